@@ -62,6 +62,24 @@ HSP_EVENT_NAMES = (
     "STAY", "MOVEMENT", "IDLE_INTERACT_X", "IDLE_INTERACT_EMPTY",
 )
 HSP = {name: i for i, name in enumerate(HSP_EVENT_NAMES)}
+def _ev_table(*names):
+    return np.array([EV[n] if n else 0 for n in names], dtype=np.int64)
+
+
+# event columns by object code (index 0 unused) and, for pots, by ingredient (0 onion, 1 tomato)
+_DROP_EV = _ev_table(None, "onion_drop", "tomato_drop", "dish_drop", "soup_drop")
+_PICK_EV = _ev_table(None, "onion_pickup", "tomato_pickup", "dish_pickup", "soup_pickup")
+_USEFUL_DROP_EV = _ev_table(None, "useful_onion_drop", "useful_tomato_drop", "useful_dish_drop", None)
+_USEFUL_PICK_EV = _ev_table(None, "useful_onion_pickup", "useful_tomato_pickup", "useful_dish_pickup", None)
+_POTTING_EV = _ev_table("potting_onion", "potting_tomato")
+_OPTIMAL_EV = _ev_table("optimal_onion_potting", "optimal_tomato_potting")
+_VIABLE_EV = _ev_table("viable_onion_potting", "viable_tomato_potting")
+_CATASTROPHIC_EV = _ev_table("catastrophic_onion_potting", "catastrophic_tomato_potting")
+_USELESS_EV = _ev_table("useless_onion_potting", "useless_tomato_potting")
+_H_STAY, _H_MOVE, _H_IDLE_X, _H_IDLE_EMPTY = (HSP[k] for k in ("STAY", "MOVEMENT", "IDLE_INTERACT_X",
+                                                                "IDLE_INTERACT_EMPTY"))
+_PUT_H = np.array([0] + [HSP[f"put_{n}_on_X"] for n in ("onion", "tomato", "dish", "soup")])
+_PICKX_H = np.array([0] + [HSP[f"pickup_{n}_from_X"] for n in ("onion", "tomato", "dish", "soup")])
 # HSP's old-format list of 13 events, in its order (FACTS 2)
 HSP_OLD_EVENT_NAMES = (
     "put_onion_on_X", "put_dish_on_X", "put_soup_on_X", "pickup_onion_from_X", "pickup_onion_from_O",
@@ -122,7 +140,7 @@ class OvercookedVecEnv:
 
     def __init__(self, layout: str | Layout, num_envs: int = 1, horizon: int = 400, seed: int = 0,
                  obs: str | None = "lossless", shaping: dict[str, float] | None = None,
-                 random_start: bool = False, auto_reset: bool = True, obs_dtype: Any = np.int16):
+                 random_start: bool = False, auto_reset: bool = True, obs_dtype: Any = np.uint8):
         self.layout = get_layout(layout)
         if int(num_envs) < 1:
             raise ConcordError(f"num_envs must be a positive integer, got {num_envs}")
@@ -142,6 +160,8 @@ class OvercookedVecEnv:
                 raise ConcordError(f"unknown shaping weight {k!r}; allowed: {', '.join(DEFAULT_SHAPING)}")
             self.shaping[k] = float(v)
         self.rng = np.random.default_rng(seed)
+        self._new_dyn = self.layout.dynamics == "new"
+        self._loose_soups_cook = False  # set when a loaded state has a soup cooking outside a pot
         self._build_tables()
         self._alloc()
         self._arange = np.arange(self.num_envs)
@@ -194,11 +214,10 @@ class OvercookedVecEnv:
                         if a + b > 0]
                 best[no * 4 + nt] = max([0.0] + vals)
         self.best_value = best
-        # static encoding channels
-        self._static26 = np.zeros((self.n_cells, 6), dtype=self.obs_dtype)
-        for ch, code in enumerate((_POT, _COUNTER, _ONION_D, _TOMATO_D, _DISH_D, _SERVE)):
-            self._static26[:, ch] = terr == code
-        self._static20 = self._static26[:, [0, 1, 2, 4, 5]].copy()
+        # encodings: channel rows per cell code, built on first use (see _encoding_rows)
+        self._max_time = int(self.recipe_time.max())
+        self._terrain_offset = terr.astype(np.intp) * (36 + 16 * (self._max_time + 1))
+        self._rows: dict[str, np.ndarray] = {}
         # connected floor regions, for random starts
         comp = -np.ones(self.n_cells, dtype=np.int64)
         for c in cells[self.walkable]:
@@ -231,6 +250,12 @@ class OvercookedVecEnv:
         self.ep_shaped = np.zeros((B, 2), dtype=np.float64)
         self.ep_events = np.zeros((B, 2, len(EVENT_NAMES)), dtype=np.int32)
         self.ep_hsp = np.zeros((B, 2, len(HSP_EVENT_NAMES)), dtype=np.int32)
+        # flat views for cheap indexing (the arrays above are only ever modified in place)
+        self._pos_f, self._ori_f = self.pos.reshape(-1), self.ori.reshape(-1)
+        self._held_f, self._hn_f = self.held.reshape(-1), self.h_n.reshape(-1)
+        self._hbits_f, self._htick_f = self.h_bits.reshape(-1), self.h_tick.reshape(-1)
+        self._obj_f, self._n_f = self.obj.reshape(-1), self.c_n.reshape(-1)
+        self._bits_f, self._tick_f = self.c_bits.reshape(-1), self.c_tick.reshape(-1)
 
     # ------------------------------------------------------------------ reset
     def _clear(self, idx: np.ndarray) -> None:
@@ -280,6 +305,19 @@ class OvercookedVecEnv:
     def _soup_ready(self, n: np.ndarray, bits: np.ndarray, tick: np.ndarray) -> np.ndarray:
         return (tick >= 0) & (tick >= self.recipe_time[_recipe_key(n, bits)])
 
+    def _pot_summary(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per env, before any interaction: non-empty pots (ready, cooking or partly filled),
+        whether every pot is full, and whether no pot is full (the reference's ``pot_states``)."""
+        pc = self.pot_cells
+        psoup = self.obj[:, pc] == SOUP
+        pn, ptick = self.c_n[:, pc], self.c_tick[:, pc]
+        pidle = ptick < 0
+        cooking_or_ready = psoup & ~pidle
+        partial = psoup & pidle & (pn >= 1) & (pn <= 2)
+        full = cooking_or_ready | (psoup & pidle & (pn == 3))
+        n_full = full.sum(1)
+        return (cooking_or_ready | partial).sum(1), n_full == len(pc), n_full == 0
+
     def step(self, actions: np.ndarray):
         """Advance every env by one joint action ``actions [num_envs, 2]`` (ints 0..5).
 
@@ -289,211 +327,61 @@ class OvercookedVecEnv:
         :data:`EVENT_NAMES`), ``hsp_events [B, 2, 19]`` (:data:`HSP_EVENT_NAMES`), and, when an
         env finished its episode, ``episode``: a dict of arrays over those envs (``env_ids``,
         ``sparse_return``, ``sparse_return_by_agent``, ``shaped_return_by_agent``,
-        ``event_counts``, ``hsp_event_counts``, ``length``).
+        ``event_counts``, ``hsp_event_counts``, ``length``).  With ``auto_reset`` the envs that
+        finished are reset in the same call and their returned observation is the new episode's.
         """
         acts = np.asarray(actions)
         if acts.shape != (self.num_envs, 2):
             raise ConcordError(f"actions must have shape ({self.num_envs}, 2), got {acts.shape}")
-        acts = acts.astype(np.int64, copy=False)
+        if acts.dtype != np.int64:
+            if not np.issubdtype(acts.dtype, np.integer):
+                raise ConcordError(f"actions must be integers in 0..5, got dtype {acts.dtype}")
+            acts = acts.astype(np.int64)
         if acts.min() < 0 or acts.max() > 5:
             raise ConcordError("actions must be integers in 0..5 (north, south, east, west, stay, interact)")
         B = self.num_envs
-        ar = self._arange
         events = np.zeros((B, 2, len(EVENT_NAMES)), dtype=bool)
         hsp = np.zeros((B, 2, len(HSP_EVENT_NAMES)), dtype=bool)
         sparse = np.zeros((B, 2), dtype=np.float64)
         shaped = np.zeros((B, 2), dtype=np.float64)
-
-        # pot summary before any interaction (the reference computes it once per step)
-        pobj = self.obj[:, self.pot_cells]
-        psoup = pobj == SOUP
-        pn, pbits, ptick = self.c_n[:, self.pot_cells], self.c_bits[:, self.pot_cells], self.c_tick[:, self.pot_cells]
-        pidle = ptick < 0
-        pready = psoup & self._soup_ready(pn, pbits, ptick)
-        pcooking = psoup & ~pidle & ~pready
-        ppartial = psoup & pidle & (pn >= 1) & (pn <= 2)
-        pfull = pready | pcooking | (psoup & pidle & (pn == 3))
-        n_nonempty = (pready | pcooking | ppartial).sum(1)
-        all_full = pfull.sum(1) == len(self.pot_cells)
-        no_full = ~pfull.any(1)
-
+        hsp[:, :, _H_STAY] = acts == STAY
+        hsp[:, :, _H_MOVE] = acts < 4
         interact = acts == INTERACT
-        hsp[:, :, HSP["STAY"]] = acts == STAY
-        hsp[:, :, HSP["MOVEMENT"]] = acts < 4
-        new_dyn = self.layout.dynamics == "new"
-        for p in (0, 1):
-            q = 1 - p
-            act = interact[:, p]
-            if not act.any():
-                continue
-            f = self.neighbor[self.pos[:, p], self.ori[:, p]]
-            terr = self.terrain[f]
-            held = self.held[:, p]
-            has = held != NONE
-            fobj = self.obj[ar, f]
-            other = self.held[:, q]
-            ev, hs = events[:, p], hsp[:, p]
-
-            # counter: drop or pick up
-            on_x = act & (terr == _COUNTER)
-            drop = on_x & has & (fobj == NONE)
-            pick = on_x & ~has & (fobj != NONE)
-            hs[:, HSP["IDLE_INTERACT_X"]] = on_x & ~drop & ~pick
-            if drop.any() or pick.any():
-                dishes_on_counters = (self.obj[:, self.counter_cells] == DISH).sum(1)
-                player_dishes = (self.held == DISH).sum(1)
-                ingr_drop_useful = all_full & (other != DISH)
-                ingr_pick_useful = ~(all_full & (other != DISH))
-                dish_useful = (dishes_on_counters == 0) & (player_dishes < n_nonempty)
-                for code, name in ((ONION, "onion"), (TOMATO, "tomato"), (DISH, "dish"), (SOUP, "soup")):
-                    d = drop & (held == code)
-                    k = pick & (fobj == code)
-                    ev[:, EV[f"{name}_drop"]] |= d
-                    ev[:, EV[f"{name}_pickup"]] |= k
-                    hs[:, HSP[f"put_{name}_on_X"]] = d
-                    hs[:, HSP[f"pickup_{name}_from_X"]] = k
-                    if code in (ONION, TOMATO):
-                        ev[:, EV[f"useful_{name}_drop"]] |= d & ingr_drop_useful
-                        ev[:, EV[f"useful_{name}_pickup"]] |= k & ingr_pick_useful
-                    elif code == DISH:
-                        ev[:, EV["useful_dish_drop"]] |= d & no_full & (other != ONION)
-                        ev[:, EV["useful_dish_pickup"]] |= k & dish_useful
-                di, pi = np.flatnonzero(drop), np.flatnonzero(pick)
-                fd, fp = f[di], f[pi]
-                self.obj[di, fd] = held[di]
-                self.c_n[di, fd], self.c_bits[di, fd] = self.h_n[di, p], self.h_bits[di, p]
-                self.c_tick[di, fd] = self.h_tick[di, p]
-                self.held[di, p] = NONE
-                self.held[pi, p] = self.obj[pi, fp]
-                self.h_n[pi, p], self.h_bits[pi, p] = self.c_n[pi, fp], self.c_bits[pi, fp]
-                self.h_tick[pi, p] = self.c_tick[pi, fp]
-                self.obj[pi, fp] = NONE
-                self.c_n[pi, fp], self.c_bits[pi, fp], self.c_tick[pi, fp] = 0, 0, -1
-                self.h_n[di, p], self.h_bits[di, p], self.h_tick[di, p] = 0, 0, -1
-
-            # dispensers
-            onion_d = act & (terr == _ONION_D) & ~has
-            tomato_d = act & (terr == _TOMATO_D) & ~has
-            dish_d = act & (terr == _DISH_D) & ~has
-            if onion_d.any():
-                ev[:, EV["onion_pickup"]] |= onion_d
-                ev[:, EV["useful_onion_pickup"]] |= onion_d & ~(all_full & (other != DISH))
-                hs[:, HSP["pickup_onion_from_O"]] = onion_d
-                self.held[onion_d, p] = ONION
-            if tomato_d.any():  # the reference logs no event for a tomato from the dispenser
-                hs[:, HSP["pickup_tomato_from_T"]] = tomato_d
-                self.held[tomato_d, p] = TOMATO
-            if dish_d.any():
-                dishes_on_counters = (self.obj[:, self.counter_cells] == DISH).sum(1)
-                player_dishes = (self.held == DISH).sum(1)
-                useful = dish_d & (dishes_on_counters == 0) & (player_dishes < n_nonempty)
-                ev[:, EV["dish_pickup"]] |= dish_d
-                ev[:, EV["useful_dish_pickup"]] |= useful
-                hs[:, HSP["pickup_dish_from_D"]] = dish_d
-                hs[:, HSP["USEFUL_DISH_PICKUP"]] = useful
-                shaped[:, p] += useful * self.shaping["dish_pickup"]
-                self.held[dish_d, p] = DISH
-
-            # pots
-            on_pot = act & (terr == _POT)
-            if on_pot.any():
-                fn, fbits, ftick = self.c_n[ar, f], self.c_bits[ar, f], self.c_tick[ar, f]
-                is_soup = fobj == SOUP
-                idle = ftick < 0
-                if new_dyn:  # an empty-handed interaction starts cooking
-                    start = on_pot & ~has & is_soup & idle & (fn > 0)
-                    si = np.flatnonzero(start)
-                    self.c_tick[si, f[si]] = 0
-                ready = is_soup & self._soup_ready(fn, fbits, ftick)
-                take = on_pot & (held == DISH) & ready
-                if take.any():
-                    ev[:, EV["soup_pickup"]] |= take
-                    hs[:, HSP["SOUP_PICKUP"]] = take
-                    shaped[:, p] += take * self.shaping["soup_pickup"]
-                    ti = np.flatnonzero(take)
-                    ft = f[ti]
-                    self.held[ti, p] = SOUP
-                    self.h_n[ti, p], self.h_bits[ti, p], self.h_tick[ti, p] = fn[ti], fbits[ti], ftick[ti]
-                    self.obj[ti, ft] = NONE
-                    self.c_n[ti, ft], self.c_bits[ti, ft], self.c_tick[ti, ft] = 0, 0, -1
-                ingr = (held == ONION) | (held == TOMATO)
-                # an empty pot gets an empty soup, then the ingredient goes in if the soup is not full
-                fn_eff = np.where(is_soup, fn, 0)
-                fbits_eff = np.where(is_soup, fbits, 0)
-                idle_eff = np.where(is_soup, idle, True)
-                put = on_pot & ingr & idle_eff & (fn_eff < 3)
-                made = on_pot & ingr & ~is_soup
-                if made.any():
-                    mi = np.flatnonzero(made)
-                    self.obj[mi, f[mi]] = SOUP
-                    self.c_n[mi, f[mi]], self.c_bits[mi, f[mi]], self.c_tick[mi, f[mi]] = 0, 0, -1
-                if put.any():
-                    new_n = np.where(put, fn_eff + 1, fn_eff)
-                    new_bits = np.where(put, fbits_eff | ((held == TOMATO).astype(np.int8) << fn_eff.astype(np.int8)),
-                                        fbits_eff)
-                    old_val = self.best_value[_recipe_key(fn_eff, fbits_eff)]
-                    new_val = self.best_value[_recipe_key(new_n, new_bits)]
-                    shaped[:, p] += put * self.shaping["placement_in_pot"]
-                    hs[:, HSP["PLACEMENT_IN_POT"]] = put
-                    for code, name in ((ONION, "onion"), (TOMATO, "tomato")):
-                        m = put & (held == code)
-                        ev[:, EV[f"potting_{name}"]] |= m
-                        ev[:, EV[f"optimal_{name}_potting"]] |= m & (old_val == new_val)
-                        ev[:, EV[f"viable_{name}_potting"]] |= m & (new_val > 0)
-                        ev[:, EV[f"catastrophic_{name}_potting"]] |= m & (old_val > 0) & (new_val == 0)
-                        ev[:, EV[f"useless_{name}_potting"]] |= m & (old_val == 0)
-                    ui = np.flatnonzero(put)
-                    fu = f[ui]
-                    self.c_n[ui, fu] = new_n[ui]
-                    self.c_bits[ui, fu] = new_bits[ui]
-                    self.held[ui, p] = NONE
-
-            # serving
-            serve = act & (terr == _SERVE) & (held == SOUP)
-            if serve.any():
-                si = np.flatnonzero(serve)
-                value = self.delivery_value[_recipe_key(self.h_n[si, p], self.h_bits[si, p])]
-                sparse[si, p] += value
-                ev[:, EV["soup_delivery"]] |= serve
-                hs[:, HSP["delivery"]] = serve
-                self.held[si, p] = NONE
-                self.h_n[si, p], self.h_bits[si, p], self.h_tick[si, p] = 0, 0, -1
-
-            # an interaction that matched no branch of the reference's if/elif chain
-            matched = on_x | onion_d | tomato_d | dish_d | (act & (terr == _POT) & has) | (
-                act & (terr == _SERVE) & has)
-            if not new_dyn:
-                hs[:, HSP["IDLE_INTERACT_EMPTY"]] = act & ~matched
-            else:
-                hs[:, HSP["IDLE_INTERACT_EMPTY"]] = act & ~matched & ~(terr == _POT)
+        if interact.any():
+            summary = self._pot_summary()  # from the state before either chef acts
+            for p in (0, 1):
+                ii = np.flatnonzero(interact[:, p])
+                if ii.size:
+                    self._interact(p, ii, summary, events, hsp, sparse, shaped)
 
         # movement: both chefs move at once; a clash (same cell, or a swap) keeps both in place
         old = self.pos
         target = self.move_target[old, acts]
         clash = (target[:, 0] == target[:, 1]) | ((target[:, 0] == old[:, 1]) & (target[:, 1] == old[:, 0]))
-        self.pos = np.where(clash[:, None], old, target)
-        self.ori = np.where(acts < 4, acts, self.ori)
+        np.copyto(self.pos, np.where(clash[:, None], old, target))
+        np.copyto(self.ori, acts, where=acts < 4)
 
-        # environment effects: full pots start cooking (old dynamics), cooking soups tick
-        soup = self.obj == SOUP
-        if not new_dyn:
-            begin = soup & (self.c_tick < 0) & (self.c_n == 3)
-            self.c_tick[begin] = 0
-        cooking = soup & (self.c_tick >= 0) & (self.c_tick < self.recipe_time[_recipe_key(self.c_n, self.c_bits)])
-        self.c_tick += cooking
+        # environment effects: a full idle soup starts cooking (old dynamics), cooking soups tick.
+        # Soups outside pots are always ready in play; a loaded state may hold others, then all cells count.
+        cells = slice(None) if self._loose_soups_cook else self.pot_cells
+        obj, n, bits, tick = self.obj[:, cells], self.c_n[:, cells], self.c_bits[:, cells], self.c_tick[:, cells]
+        soup = obj == SOUP
+        if not self._new_dyn:
+            tick = np.where(soup & (tick < 0) & (n == 3), 0, tick)
+        cooking = soup & (tick >= 0) & (tick < self.recipe_time[_recipe_key(n, bits)])
+        self.c_tick[:, cells] = tick + cooking
         self.timestep += 1
 
         reward = sparse.sum(1)
-        shaped_total = shaped
         self.ep_sparse += reward
         self.ep_sparse_agent += sparse
-        self.ep_shaped += shaped_total
+        self.ep_shaped += shaped
         self.ep_events += events
         self.ep_hsp += hsp
         done = self.timestep >= self.horizon
         info: dict[str, Any] = {
             "sparse_reward_by_agent": sparse,
-            "shaped_reward_by_agent": shaped_total,
+            "shaped_reward_by_agent": shaped,
             "events": events,
             "hsp_events": hsp,
         }
@@ -512,6 +400,153 @@ class OvercookedVecEnv:
                 self._reset_envs(ids)
         return self._observe(), reward, done, info
 
+    def _interact(self, p: int, ii: np.ndarray, summary, events, hsp, sparse, shaped) -> None:
+        """Resolve chef ``p``'s INTERACT in envs ``ii``, as the reference's if/elif chain does.
+
+        Cells and hands are addressed through flat indices (``env * N + cell``, ``env * 2 + chef``)
+        into flat views of the state arrays, which is several times cheaper than 2-D fancy indexing.
+        """
+        N = self.n_cells
+        n_nonempty, all_full, no_full = (a[ii] for a in summary)
+        m = ii.size
+        ev = np.zeros((m, len(EVENT_NAMES)), dtype=bool)
+        hs = np.zeros((m, len(HSP_EVENT_NAMES)), dtype=bool)
+        rows = np.arange(m)
+        me = ii * 2 + p  # flat index of this chef
+        you = ii * 2 + (1 - p)
+        f = self.neighbor[self._pos_f[me], self._ori_f[me]]
+        fc = ii * N + f  # flat index of the faced cell
+        terr = self.terrain[f]
+        held = self._held_f[me]
+        has = held != NONE
+        fobj = self._obj_f[fc]
+        other = self._held_f[you]
+        obj_f, n_f, bits_f, tick_f = self._obj_f, self._n_f, self._bits_f, self._tick_f
+        held_f, hn_f, hbits_f, htick_f = self._held_f, self._hn_f, self._hbits_f, self._htick_f
+
+        def dish_pickup_useful(r):
+            # evaluated on the current state (after chef 1's interaction when p is chef 2)
+            on_counters = (obj_f[(ii[r] * N)[:, None] + self.counter_cells] == DISH).sum(1)
+            in_hands = (held_f[ii[r] * 2] == DISH).astype(np.int64) + (held_f[ii[r] * 2 + 1] == DISH)
+            return (on_counters == 0) & (in_hands < n_nonempty[r])
+
+        ingr_drop_useful = all_full & (other != DISH)
+
+        # counter: drop onto an empty counter, or pick up from a full one
+        on_x = terr == _COUNTER
+        drop = on_x & has & (fobj == NONE)
+        pick = on_x & ~has & (fobj != NONE)
+        hs[:, _H_IDLE_X] = on_x & ~drop & ~pick
+        if drop.any():
+            r = rows[drop]
+            c = held[r]
+            ev[r, _DROP_EV[c]] = True
+            hs[r, _PUT_H[c]] = True
+            useful = np.where(c <= TOMATO, ingr_drop_useful[r], (c == DISH) & no_full[r] & (other[r] != ONION))
+            ev[r[useful], _USEFUL_DROP_EV[c[useful]]] = True
+            src, dst = me[r], fc[r]
+            obj_f[dst], n_f[dst], bits_f[dst], tick_f[dst] = c, hn_f[src], hbits_f[src], htick_f[src]
+            held_f[src], hn_f[src], hbits_f[src], htick_f[src] = NONE, 0, 0, -1
+        if pick.any():
+            r = rows[pick]
+            c = fobj[r]
+            ev[r, _PICK_EV[c]] = True
+            hs[r, _PICKX_H[c]] = True
+            useful = np.zeros(r.size, dtype=bool)
+            ing = c <= TOMATO
+            useful[ing] = ~ingr_drop_useful[r[ing]]
+            dish = c == DISH
+            if dish.any():
+                useful[dish] = dish_pickup_useful(r[dish])
+            ev[r[useful], _USEFUL_PICK_EV[c[useful]]] = True
+            src, dst = fc[r], me[r]
+            held_f[dst], hn_f[dst], hbits_f[dst], htick_f[dst] = c, n_f[src], bits_f[src], tick_f[src]
+            obj_f[src], n_f[src], bits_f[src], tick_f[src] = NONE, 0, 0, -1
+
+        # dispensers (an empty hand takes one)
+        onion_d = (terr == _ONION_D) & ~has
+        tomato_d = (terr == _TOMATO_D) & ~has
+        dish_d = (terr == _DISH_D) & ~has
+        if onion_d.any():
+            r = rows[onion_d]  # these columns are shared with counter pickups: set rows, never whole columns
+            ev[r, EV["onion_pickup"]] = True
+            ev[r[~ingr_drop_useful[r]], EV["useful_onion_pickup"]] = True
+            hs[:, HSP["pickup_onion_from_O"]] = onion_d
+            held_f[me[onion_d]] = ONION
+        if tomato_d.any():  # the reference logs no event for a tomato from the dispenser
+            hs[:, HSP["pickup_tomato_from_T"]] = tomato_d
+            held_f[me[tomato_d]] = TOMATO
+        if dish_d.any():
+            r = rows[dish_d]
+            useful = dish_pickup_useful(r)
+            ev[r, EV["dish_pickup"]] = True
+            ev[r[useful], EV["useful_dish_pickup"]] = True
+            hs[r, HSP["pickup_dish_from_D"]] = True
+            hs[r[useful], HSP["USEFUL_DISH_PICKUP"]] = True
+            shaped[ii[r[useful]], p] += self.shaping["dish_pickup"]
+            held_f[me[r]] = DISH
+
+        # pots
+        on_pot = terr == _POT
+        if on_pot.any():
+            r = rows[on_pot]
+            cell = fc[r]
+            h = held[r]
+            is_soup = fobj[r] == SOUP
+            fn, fbits, ftick = n_f[cell], bits_f[cell], tick_f[cell]
+            if self._new_dyn:  # an empty hand on an idle, non-empty soup starts cooking
+                tick_f[cell[(h == NONE) & is_soup & (ftick < 0) & (fn > 0)]] = 0
+            take = (h == DISH) & is_soup & (ftick >= 0) & (ftick >= self.recipe_time[_recipe_key(fn, fbits)])
+            if take.any():
+                t, src, dst = r[take], cell[take], me[r[take]]
+                ev[t, EV["soup_pickup"]] = True
+                hs[t, HSP["SOUP_PICKUP"]] = True
+                shaped[ii[t], p] += self.shaping["soup_pickup"]
+                held_f[dst], hn_f[dst], hbits_f[dst], htick_f[dst] = SOUP, fn[take], fbits[take], ftick[take]
+                obj_f[src], n_f[src], bits_f[src], tick_f[src] = NONE, 0, 0, -1
+            # an ingredient goes in unless the soup is full (an empty pot gets a new soup first)
+            ingr = (h == ONION) | (h == TOMATO)
+            fn0 = np.where(is_soup, fn, 0)
+            fb0 = np.where(is_soup, fbits, 0)
+            put = ingr & (~is_soup | (ftick < 0)) & (fn0 < 3)
+            made = ingr & ~is_soup
+            if made.any():
+                cm = cell[made]
+                obj_f[cm], n_f[cm], bits_f[cm], tick_f[cm] = SOUP, 0, 0, -1
+            if put.any():
+                u, cu, hu = r[put], cell[put], h[put]
+                n0, b0 = fn0[put], fb0[put]
+                b1 = b0 | ((hu == TOMATO).astype(np.int8) << n0)
+                old_val = self.best_value[_recipe_key(n0, b0)]
+                new_val = self.best_value[_recipe_key(n0 + 1, b1)]
+                shaped[ii[u], p] += self.shaping["placement_in_pot"]
+                hs[u, HSP["PLACEMENT_IN_POT"]] = True
+                k = (hu == TOMATO).astype(np.int64)  # column offset: onion events, then tomato events
+                ev[u, _POTTING_EV[k]] = True
+                ev[u[old_val == new_val], _OPTIMAL_EV[k[old_val == new_val]]] = True
+                ev[u[new_val > 0], _VIABLE_EV[k[new_val > 0]]] = True
+                cat = (old_val > 0) & (new_val == 0)
+                ev[u[cat], _CATASTROPHIC_EV[k[cat]]] = True
+                ev[u[old_val == 0], _USELESS_EV[k[old_val == 0]]] = True
+                n_f[cu], bits_f[cu] = n0 + 1, b1
+                held_f[me[u]] = NONE
+
+        # serving: a soup in hand is delivered for its order's value
+        serve = (terr == _SERVE) & (held == SOUP)
+        if serve.any():
+            r = rows[serve]
+            src = me[r]
+            sparse[ii[r], p] += self.delivery_value[_recipe_key(hn_f[src], hbits_f[src])]
+            ev[r, EV["soup_delivery"]] = True
+            hs[r, HSP["delivery"]] = True
+            held_f[src], hn_f[src], hbits_f[src], htick_f[src] = NONE, 0, 0, -1
+
+        # an interaction that matched no branch of the reference's if/elif chain (HSP's idle interact)
+        matched = on_x | onion_d | tomato_d | dish_d | (on_pot & (has | self._new_dyn)) | ((terr == _SERVE) & has)
+        hs[:, _H_IDLE_EMPTY] = ~matched
+        events.reshape(-1, len(EVENT_NAMES))[me] = ev
+        hsp.reshape(-1, len(HSP_EVENT_NAMES))[me] |= hs
+
     def event_infos(self, events: np.ndarray) -> dict[str, np.ndarray]:
         """The step's events as the reference's ``event_infos`` dict: name -> bool array [B, 2]."""
         return {name: events[:, :, i] for i, name in enumerate(EVENT_NAMES)}
@@ -523,74 +558,98 @@ class OvercookedVecEnv:
         ``lossless`` equals the reference's ``lossless_state_encoding`` (26 channels, the
         observing chef's layers first); ``lossless20`` is HSP's old-format 20-channel encoding
         for onion-only layouts, whose cook-time channel holds the soup's cooking ticks.
+
+        Every cell gets an integer code (terrain, what lies or is held there, which chef stands
+        there and facing where, from this point of view); one ``np.take`` from a table of
+        precomputed channel rows then writes the whole observation.
         """
         if kind not in ENCODINGS:
             raise ConcordError(f"unknown encoding {kind!r}; allowed: {', '.join(ENCODINGS)}")
-        B, N = self.num_envs, self.n_cells
-        C = 26 if kind == "lossless" else 20
         if kind == "lossless20" and self.layout.has_tomatoes:
             raise ConcordError(f"layout {self.layout.name!r} has tomatoes; the 20-channel old-format "
                                "encoding covers onion-only layouts, use 'lossless'")
-        out = np.zeros((B, 2, N, C), dtype=self.obs_dtype)
+        rows = self._encoding_rows(kind)
+        B, N = self.num_envs, self.n_cells
         ar = self._arange
-        for view in (0, 1):
-            for slot, who in ((0, view), (1, 1 - view)):
-                out[ar, view, self.pos[:, who], slot] = 1
-                out[ar, view, self.pos[:, who], 2 + 4 * slot + self.ori[:, who]] = 1
-        # objects on cells and in hands
-        soup = self.obj == SOUP
-        tom = _POPCOUNT[self.c_bits & 7]
-        n_on = (self.c_n - tom) * soup
-        n_to = tom * soup
-        pot_soup = soup & self.is_pot
-        idle = self.c_tick < 0
-        hsoup = self.held == SOUP
-        htom = _POPCOUNT[self.h_bits & 7]
+        s = self.obj.astype(np.intp)  # content code; soups are fixed below
+        cc = self.counter_cells
+        loose = self.obj[:, cc] == SOUP
+        if loose.any():
+            bi, ci = np.nonzero(loose)
+            cells = cc[ci]
+            s[bi, cells] = 4 + _recipe_key(self.c_n[bi, cells], self.c_bits[bi, cells])
+        pc = self.pot_cells
+        pn, pb, pt = self.c_n[:, pc], self.c_bits[:, pc], self.c_tick[:, pc]
+        rk = _recipe_key(pn, pb)
+        cooking_code = 36 + rk * (self._max_time + 1) + (self.recipe_time[rk] - pt)
+        s[:, pc] = np.where(self.obj[:, pc] == SOUP, np.where(pt < 0, 20 + rk, cooking_code), 0)
+        held = self.held.astype(np.intp)
+        hsoup = held == SOUP
+        if hsoup.any():
+            held[hsoup] = 4 + _recipe_key(self.h_n[hsoup], self.h_bits[hsoup])
+        pos, ori = self.pos, self.ori
+        s[ar, pos[:, 0]] = held[:, 0]
+        s[ar, pos[:, 1]] = held[:, 1]
+        code = np.empty((B, 2, N), dtype=np.intp)
+        code[:] = ((self._terrain_offset + s) * 9)[:, None]
+        # chefs: 1 + heading for the observer, 5 + heading for the other chef
+        at = (ar * (2 * N))[:, None] + np.concatenate([pos, N + pos[:, ::-1]], axis=1)
+        code.reshape(-1)[at.ravel()] += (np.concatenate([ori, ori[:, ::-1]], axis=1) + (1, 5, 1, 5)).ravel()
+        out = np.take(rows, code, axis=0)
         if kind == "lossless":
-            out[:, :, :, 10:16] = self._static26
-            ch = np.zeros((B, N, 9), dtype=self.obs_dtype)
-            in_pot_idle = pot_soup & idle
-            in_pot_cook = pot_soup & ~idle
-            loose = soup & ~self.is_pot
-            ch[:, :, 0] = n_on * in_pot_idle
-            ch[:, :, 1] = n_to * in_pot_idle
-            ch[:, :, 2] = n_on * (in_pot_cook | loose)
-            ch[:, :, 3] = n_to * (in_pot_cook | loose)
-            remaining = self.recipe_time[_recipe_key(self.c_n, self.c_bits)] - self.c_tick
-            ch[:, :, 4] = remaining * in_pot_cook
-            ch[:, :, 5] = (in_pot_cook & (remaining <= 0)) | loose
-            ch[:, :, 6] = self.obj == DISH
-            ch[:, :, 7] = self.obj == ONION
-            ch[:, :, 8] = self.obj == TOMATO
-            for who in (0, 1):
-                cell = self.pos[:, who]
-                h = self.held[:, who]
-                hs_ = hsoup[:, who]
-                ch[ar, cell, 2] += (self.h_n[:, who] - htom[:, who]) * hs_
-                ch[ar, cell, 3] += htom[:, who] * hs_
-                ch[ar, cell, 5] += hs_
-                ch[ar, cell, 6] += h == DISH
-                ch[ar, cell, 7] += h == ONION
-                ch[ar, cell, 8] += h == TOMATO
-            out[:, :, :, 16:25] = ch[:, None]
             urgent = (self.horizon - self.timestep) < 40
-            out[urgent, :, :, 25] = 1
+            if urgent.any():
+                out[urgent, :, :, 25] = 1
+        return out.reshape(B, 2, self.width, self.height, rows.shape[1])
+
+    def _encoding_rows(self, kind: str) -> np.ndarray:
+        """Channel rows of every cell code ``(terrain * S + content) * 9 + chef``, built once per kind.
+
+        Content codes: 0 nothing, 1 onion, 2 tomato, 3 dish, 4 + r a soup outside a pot, 20 + r an
+        idle soup in a pot, 36 + r * (T + 1) + t a cooking or ready soup in a pot with t ticks to
+        go (r = recipe key, T = longest cook time).  Chef codes: 0 none, 1-4 the observer facing
+        north/south/east/west, 5-8 the other chef.
+        """
+        if kind in self._rows:
+            return self._rows[kind]
+        T = self._max_time
+        S = 36 + 16 * (T + 1)
+        C = 26 if kind == "lossless" else 20
+        static = (_POT, _COUNTER, _ONION_D, _TOMATO_D, _DISH_D, _SERVE) if kind == "lossless" else (
+            _POT, _COUNTER, _ONION_D, _DISH_D, _SERVE)
+        rows = np.zeros((7, S, 9, C), dtype=self.obs_dtype)
+        for i, t in enumerate(static):
+            rows[t, :, :, 10 + i] = 1
+        for pc in range(1, 9):
+            slot, heading = divmod(pc - 1, 4)
+            rows[:, :, pc, slot] = 1
+            rows[:, :, pc, 2 + 4 * slot + heading] = 1
+        if kind == "lossless":
+            rows[:, 1, :, 23] = 1
+            rows[:, 2, :, 24] = 1
+            rows[:, 3, :, 22] = 1
         else:
-            out[:, :, :, 10:15] = self._static20
-            ch = np.zeros((B, N, 5), dtype=self.obs_dtype)
-            ch[:, :, 0] = self.c_n * pot_soup
-            ch[:, :, 1] = np.maximum(self.c_tick, 0) * pot_soup
-            ch[:, :, 2] = soup & ~self.is_pot
-            ch[:, :, 3] = self.obj == DISH
-            ch[:, :, 4] = self.obj == ONION
-            for who in (0, 1):
-                cell = self.pos[:, who]
-                h = self.held[:, who]
-                ch[ar, cell, 2] += hsoup[:, who]
-                ch[ar, cell, 3] += h == DISH
-                ch[ar, cell, 4] += h == ONION
-            out[:, :, :, 15:20] = ch[:, None]
-        return out.reshape(B, 2, self.width, self.height, C)
+            rows[:, 1, :, 19] = 1
+            rows[:, 3, :, 18] = 1
+        for no in range(4):
+            for nt in range(4 - no):
+                r = no * 4 + nt
+                if kind == "lossless":
+                    rows[:, 4 + r, :, 18], rows[:, 4 + r, :, 19], rows[:, 4 + r, :, 21] = no, nt, 1
+                    rows[:, 20 + r, :, 16], rows[:, 20 + r, :, 17] = no, nt
+                else:
+                    rows[:, 4 + r, :, 17] = 1
+                    rows[:, 20 + r, :, 15] = no + nt
+                for left in range(T + 1):
+                    k = 36 + r * (T + 1) + left
+                    if kind == "lossless":
+                        rows[:, k, :, 18], rows[:, k, :, 19], rows[:, k, :, 20] = no, nt, left
+                        rows[:, k, :, 21] = left == 0
+                    else:
+                        rows[:, k, :, 15] = no + nt
+                        rows[:, k, :, 16] = max(int(self.recipe_time[r]) - left, 0)
+        self._rows[kind] = rows.reshape(-1, C)
+        return self._rows[kind]
 
     # ------------------------------------------------------------------ state dicts
     def _pos_xy(self, cell: int) -> tuple[int, int]:
@@ -711,12 +770,23 @@ class OvercookedVecEnv:
             for i, o in enumerate(objects):
                 code, xy, n, bits, tick = self._parse_object(o, f"{where}, objects[{i}]")
                 cell = self._cell(xy, f"{where}, objects[{i}]")
-                if self.walkable[cell]:
-                    raise ConcordError(f"{where}, objects[{i}]: object on floor tile {xy}; objects lie on counters or pots")
+                if not (self.is_counter[cell] or (self.is_pot[cell] and code == SOUP)):
+                    raise ConcordError(f"{where}, objects[{i}]: a {OBJECT_NAMES[code]} at {xy} is on neither a "
+                                       "counter nor (for soups) a pot")
                 if self.obj[b, cell] != NONE:
                     raise ConcordError(f"{where}, objects[{i}]: two objects at {xy}")
                 self.obj[b, cell], self.c_n[b, cell], self.c_bits[b, cell], self.c_tick[b, cell] = code, n, bits, tick
             self.timestep[b] = int(d.get("timestep", 0))
+        soup = self.obj == SOUP
+        time = self.recipe_time[_recipe_key(self.c_n, self.c_bits)]
+        loose = soup & ~self.is_pot
+        self._loose_soups_cook = bool((loose & (((self.c_tick >= 0) & (self.c_tick < time)) |
+                                                ((self.c_tick < 0) & (self.c_n == 3)))).any())
+        over = (soup & (self.c_tick > time)).any() or (
+            (self.held == SOUP) & (self.h_tick > self.recipe_time[_recipe_key(self.h_n, self.h_bits)])).any()
+        if over or (self.c_tick < -1).any() or (self.h_tick < -1).any():
+            raise ConcordError("a loaded soup has a cooking tick outside -1 (idle) .. its cook time; the Python "
+                               "game never cooks past the cook time (cap the ticks: the 2019 data needs a cap of 20)")
         return self._observe()
 
     # ------------------------------------------------------------------ helpers

@@ -179,7 +179,9 @@ def _allowed_global(module: str, name: str) -> bool:
         return False
     if any(module == d or module.startswith(d + ".") for d in _DENIED_SUBPACKAGES):
         return False
-    return name not in _DENIED_NAMES and not name.startswith("__")
+    if name.startswith("__") and not name.startswith("__pyx_unpickle_"):  # e.g. __builtins__
+        return False  # (Cython's __pyx_unpickle_* helpers rebuild pandas extension types)
+    return name not in _DENIED_NAMES
 
 
 def _numpy2_module(module: str) -> str:
@@ -338,7 +340,7 @@ def convert_legacy_state(d: Mapping[str, Any] | str, timestep: int = 0, cook_tim
     by position; a held object sits at its holder's position; soup cook counters are capped at
     ``cook_time_cap``.
     """
-    if isinstance(d, str):
+    if type(d) is str:
         d = ast.literal_eval(d)
     players = []
     for p in d["players"]:
@@ -355,7 +357,7 @@ def convert_legacy_state(d: Mapping[str, Any] | str, timestep: int = 0, cook_tim
             }
         )
     raw_objects = d.get("objects", {})
-    if isinstance(raw_objects, Mapping):
+    if isinstance(raw_objects, dict) or isinstance(raw_objects, Mapping):  # dict first: fast path
         raw_objects = list(raw_objects.values())
     objects = [_convert_object(o, _pos(o["position"]), cook_time_cap) for o in raw_objects]
     objects.sort(key=lambda o: o["position"])
@@ -393,7 +395,7 @@ def canonical_state(d: Mapping[str, Any]) -> dict:
         for p in d["players"]
     )
     raw = d.get("objects", [])
-    if isinstance(raw, Mapping):
+    if isinstance(raw, dict) or isinstance(raw, Mapping):
         raw = list(raw.values())
     objects = {}
     for o in raw:
@@ -473,8 +475,34 @@ def _game_blocks(frame) -> list[tuple[int, int]]:
     return list(zip(starts, starts[1:] + [n]))
 
 
-def _parse(s: Any) -> Any:
-    return ast.literal_eval(s) if isinstance(s, str) else s
+_PARSED_COLUMNS = ("state", "next_state", "joint_action", "layout")
+
+
+@functools.lru_cache(maxsize=len(SPLITS))
+def _parsed_columns(split: str) -> dict[str, Any]:
+    """The frame's columns as arrays/lists, the string columns parsed with ``ast.literal_eval``.
+
+    Cached per split next to the frame: parsing is most of the loading time. Equal strings (the
+    next_state of a row is the state of the next one; idle stretches repeat) are parsed once and
+    share one object, so the result is read-only by convention (the converter never mutates it).
+    """
+    frame = load_frame(split)
+    memo: dict[str, Any] = {}
+
+    def parse(value: Any) -> Any:
+        if not isinstance(value, str):
+            return value
+        out = memo.get(value)
+        if out is None:
+            out = memo[value] = ast.literal_eval(value)
+        return out
+
+    columns: dict[str, Any] = {}
+    for name in ("reward", "score", "layout_name", "workerid_num", "run"):
+        columns[name] = frame[name].to_numpy()
+    for name in _PARSED_COLUMNS:
+        columns[name] = [parse(v) for v in frame[name].tolist()]
+    return columns
 
 
 def load_games(
@@ -488,9 +516,7 @@ def load_games(
         raise ConcordError(f"cook_time_cap must be >= 1, got {cook_time_cap}")
     frame = load_frame(split)
     wanted_data = {HUMAN_LAYOUTS[name] for name in wanted}
-    columns = {c: frame[c].to_numpy() for c in
-               ("state", "next_state", "joint_action", "reward", "score", "layout", "layout_name",
-                "workerid_num", "run")}
+    columns = _parsed_columns(split)
     games = []
     for start, stop in _game_blocks(frame):
         data_name = str(columns["layout_name"][start])
@@ -498,10 +524,10 @@ def load_games(
             continue
         states, next_states, actions = [], [], []
         for t, row in enumerate(range(start, stop)):
-            states.append(convert_legacy_state(_parse(columns["state"][row]), t, cook_time_cap))
-            next_states.append(convert_legacy_state(_parse(columns["next_state"][row]), t + 1, cook_time_cap))
-            actions.append([action_index(a) for a in _parse(columns["joint_action"][row])])
-        grid = _parse(columns["layout"][start])
+            states.append(convert_legacy_state(columns["state"][row], t, cook_time_cap))
+            next_states.append(convert_legacy_state(columns["next_state"][row], t + 1, cook_time_cap))
+            actions.append([action_index(a) for a in columns["joint_action"][row]])
+        grid = columns["layout"][start]
         games.append(
             HumanGame(
                 layout=_DATA_TO_OURS[data_name],
