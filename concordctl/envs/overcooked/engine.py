@@ -216,7 +216,8 @@ class OvercookedVecEnv:
         self.best_value = best
         # encodings: channel rows per cell code, built on first use (see _encoding_rows)
         self._max_time = int(self.recipe_time.max())
-        self._terrain_offset = terr.astype(np.intp) * (36 + 16 * (self._max_time + 1))
+        self._terrain_offset = terr.astype(np.intp) * (36 + 16 * (self._max_time + 1)) * 9
+        self._content9 = np.array([0, 9, 18, 27, 36], dtype=np.intp)  # object code -> 9 * content code
         self._rows: dict[str, np.ndarray] = {}
         # connected floor regions, for random starts
         comp = -np.ones(self.n_cells, dtype=np.int64)
@@ -344,8 +345,11 @@ class OvercookedVecEnv:
         hsp = np.zeros((B, 2, len(HSP_EVENT_NAMES)), dtype=bool)
         sparse = np.zeros((B, 2), dtype=np.float64)
         shaped = np.zeros((B, 2), dtype=np.float64)
-        hsp[:, :, _H_STAY] = acts == STAY
-        hsp[:, :, _H_MOVE] = acts < 4
+        stay, move = acts == STAY, acts < 4
+        hsp[:, :, _H_STAY] = stay
+        hsp[:, :, _H_MOVE] = move
+        self.ep_hsp[:, :, _H_STAY] += stay
+        self.ep_hsp[:, :, _H_MOVE] += move
         interact = acts == INTERACT
         if interact.any():
             summary = self._pot_summary()  # from the state before either chef acts
@@ -376,8 +380,6 @@ class OvercookedVecEnv:
         self.ep_sparse += reward
         self.ep_sparse_agent += sparse
         self.ep_shaped += shaped
-        self.ep_events += events
-        self.ep_hsp += hsp
         done = self.timestep >= self.horizon
         info: dict[str, Any] = {
             "sparse_reward_by_agent": sparse,
@@ -546,6 +548,9 @@ class OvercookedVecEnv:
         hs[:, _H_IDLE_EMPTY] = ~matched
         events.reshape(-1, len(EVENT_NAMES))[me] = ev
         hsp.reshape(-1, len(HSP_EVENT_NAMES))[me] |= hs
+        # episode counts: only the interacting chefs have events beyond STAY / MOVEMENT
+        self.ep_events.reshape(-1, len(EVENT_NAMES))[me] += ev
+        self.ep_hsp.reshape(-1, len(HSP_EVENT_NAMES))[me] += hs
 
     def event_infos(self, events: np.ndarray) -> dict[str, np.ndarray]:
         """The step's events as the reference's ``event_infos`` dict: name -> bool array [B, 2]."""
@@ -571,27 +576,27 @@ class OvercookedVecEnv:
         rows = self._encoding_rows(kind)
         B, N = self.num_envs, self.n_cells
         ar = self._arange
-        s = self.obj.astype(np.intp)  # content code; soups are fixed below
+        s = self._content9[self.obj]  # 9 * content code; soups are fixed below
         cc = self.counter_cells
         loose = self.obj[:, cc] == SOUP
         if loose.any():
             bi, ci = np.nonzero(loose)
             cells = cc[ci]
-            s[bi, cells] = 4 + _recipe_key(self.c_n[bi, cells], self.c_bits[bi, cells])
+            s[bi, cells] = 9 * (4 + _recipe_key(self.c_n[bi, cells], self.c_bits[bi, cells]))
         pc = self.pot_cells
         pn, pb, pt = self.c_n[:, pc], self.c_bits[:, pc], self.c_tick[:, pc]
         rk = _recipe_key(pn, pb)
         cooking_code = 36 + rk * (self._max_time + 1) + (self.recipe_time[rk] - pt)
-        s[:, pc] = np.where(self.obj[:, pc] == SOUP, np.where(pt < 0, 20 + rk, cooking_code), 0)
-        held = self.held.astype(np.intp)
-        hsoup = held == SOUP
+        s[:, pc] = np.where(self.obj[:, pc] == SOUP, np.where(pt < 0, 20 + rk, cooking_code), 0) * 9
+        held = self._content9[self.held]
+        hsoup = self.held == SOUP
         if hsoup.any():
-            held[hsoup] = 4 + _recipe_key(self.h_n[hsoup], self.h_bits[hsoup])
+            held[hsoup] = 9 * (4 + _recipe_key(self.h_n[hsoup], self.h_bits[hsoup]))
         pos, ori = self.pos, self.ori
-        s[ar, pos[:, 0]] = held[:, 0]
-        s[ar, pos[:, 1]] = held[:, 1]
+        s.reshape(-1)[(ar * N)[:, None] + pos] = held
+        s += self._terrain_offset
         code = np.empty((B, 2, N), dtype=np.intp)
-        code[:] = ((self._terrain_offset + s) * 9)[:, None]
+        code[:] = s[:, None]
         # chefs: 1 + heading for the observer, 5 + heading for the other chef
         at = (ar * (2 * N))[:, None] + np.concatenate([pos, N + pos[:, ::-1]], axis=1)
         code.reshape(-1)[at.ravel()] += (np.concatenate([ori, ori[:, ::-1]], axis=1) + (1, 5, 1, 5)).ravel()

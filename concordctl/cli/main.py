@@ -1,0 +1,58 @@
+"""The ``concordctl`` command: one typer sub-app per verb group."""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+from rich.console import Console
+
+from concordctl import __version__
+from concordctl.cli import env as env_cli
+from concordctl.errors import ConcordError
+
+app = typer.Typer(
+    name="concordctl",
+    help="Continual human-AI coordination research: Overcooked engine, teammate zoo, Concord and baselines.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+app.add_typer(env_cli.app, name="env")
+
+
+def _version(value: bool) -> None:
+    if value:
+        print(f"concordctl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
+    """concordctl: build teammates, train continual agents, evaluate and report."""
+
+
+def main() -> None:
+    """Entry point: user-facing errors become one red line on stderr and exit code 2."""
+    try:
+        app(standalone_mode=False)
+    except ConcordError as exc:
+        Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        sys.exit(2)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except (typer.Abort, KeyboardInterrupt):
+        Console(stderr=True).print("[red]aborted[/]")
+        sys.exit(130)
+    except Exception as exc:  # click usage errors
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException):
+            exc.show()
+            sys.exit(exc.exit_code)
+        raise
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
