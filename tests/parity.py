@@ -74,11 +74,12 @@ def random_state(layout_name: str, rng: np.random.Generator) -> dict:
             "all_orders": [{"ingredients": o} for o in lay.orders], "timestep": int(rng.integers(0, 300))}
 
 
-def run_parity(layout: str, episodes: int, steps: int, seed: int, random_starts: int, horizon: int = 400) -> dict:
+def run_parity(layout: str, episodes: int, steps: int, seed: int, random_starts: int, horizon: int = 400,
+               env_cls=OvercookedVecEnv) -> dict:
     """Step ``episodes`` games in one engine batch and each through the reference; compare after
     every step.  Returns counts; raises AssertionError with the first difference."""
     rng = np.random.default_rng(seed)
-    env = OvercookedVecEnv(layout, num_envs=episodes, horizon=horizon, auto_reset=False, obs="lossless")
+    env = env_cls(layout, num_envs=episodes, horizon=horizon, auto_reset=False, obs="lossless")
     starts = [random_state(layout, rng) if e < random_starts else None for e in range(episodes)]
     if any(s is not None for s in starts):
         base = env.get_state_dicts()

@@ -89,24 +89,51 @@ def test_refuses_malicious_pickles(tmp_path):
     assert issubclass(hd.UnsafePickleError, ConcordError)
 
     # builtins outside the allow-list, file machinery inside pandas/numpy, dotted attribute walks
-    for payload in (
-        pickle.dumps(_Evil(eval, "1+1")),
-        pickle.dumps(_Evil(getattr, 1, "real")),
-        pickle.dumps(_Evil(pd.read_pickle, str(evil))),
-        pickle.dumps(_Evil(np.load, str(evil))),
-        b"\x80\x04\x8c\x06pandas\x94\x8c\x0eio.pickle.read\x94\x93\x94.",
-        b"\x80\x04\x8c\x06pandas\x94\x8c\x02io\x94\x93\x94.",
+    for func, *args in (
+        (eval, "1+1"),
+        (getattr, 1, "real"),
+        (pd.read_pickle, str(evil)),
+        (pd.read_csv, str(evil)),
+        (pd.HDFStore, str(marker), "w"),
+        (pd.eval, "1+1"),
+        (pd.set_option, "display.width", 1),
+        (np.load, str(evil)),
+        (np.savetxt, str(marker), np.zeros(1)),
+        (np.memmap, str(marker), "uint8", "w+", 0, (1,)),
     ):
         with pytest.raises(hd.UnsafePickleError):
-            hd.safe_load_pickle(payload)
+            hd.safe_load_pickle(pickle.dumps(_Evil(func, *args)))
+    for raw in (
+        b"\x80\x04\x8c\x06pandas\x94\x8c\x0eio.pickle.read\x94\x93\x94.",  # dotted name
+        b"\x80\x04\x8c\x06pandas\x94\x8c\x02io\x94\x93\x94.",  # a module
+        b"\x80\x04\x8c\x11pandas.core.frame\x94\x8c\x0c__builtins__\x94\x93\x94.",
+    ):
+        with pytest.raises(hd.UnsafePickleError):
+            hd.safe_load_pickle(raw)
+    assert not marker.exists()
 
-    # ordinary pandas data still loads
+    # ordinary pandas/numpy data still loads, with every protocol
     df = pd.DataFrame(
-        {"a": [1, 2], "b": ["x", "y"], "c": pd.to_datetime(["2019-05-14", "2019-05-15"]),
-         "d": pd.Categorical(["u", "v"])},
-        index=pd.Index([3, 4]),
+        {
+            "int": [1, 2],
+            "str": ["x", "y"],
+            "when": pd.to_datetime(["2019-05-14", "2019-05-15"]).tz_localize("UTC"),
+            "cat": pd.Categorical(["u", "v"]),
+            "nullable": pd.array([1, None], dtype="Int64"),
+            "delta": pd.to_timedelta([1, 2], unit="s"),
+            "period": pd.period_range("2019-01", periods=2, freq="M"),
+            "missing": [pd.NA, pd.NaT],
+            "f32": np.array([1.5, np.nan], dtype=np.float32),
+            "string": pd.array(["p", None], dtype="string"),
+            "objects": [np.int64(3), {"x": (1, 2)}],
+            "sparse": pd.arrays.SparseArray([0, 1]),
+        },
+        index=pd.MultiIndex.from_tuples([(1, "a"), (2, "b")]),
     )
-    pd.testing.assert_frame_equal(hd.safe_load_pickle(pickle.dumps(df)), df)
+    for protocol in (2, 4, 5):
+        pd.testing.assert_frame_equal(hd.safe_load_pickle(pickle.dumps(df, protocol=protocol)), df)
+        arr = np.arange(6.0).reshape(2, 3)
+        np.testing.assert_array_equal(hd.safe_load_pickle(pickle.dumps(arr, protocol=protocol)), arr)
 
 
 def test_missing_package_and_bad_arguments(monkeypatch):

@@ -1,24 +1,27 @@
 """The batched Overcooked engine.
 
 Every game of a batch advances in one vectorised ``step``: the state is a bundle of numpy arrays
-with a leading batch axis, and the transition is written with masks and fancy indexing, never a
-Python loop over environments.  The only loop is over the two chefs, because the reference resolves
-chef 1's interaction before chef 2's (chef 2 sees what chef 1 just did).
+with a leading batch axis, and the transition is written with masks, lookup tables and fancy
+indexing, never a Python loop over environments.  The only loop is over the two chefs, because
+the reference resolves chef 1's interaction before chef 2's (chef 2 sees what chef 1 just did).
 
 The dynamics are those of the PyPI ``overcooked`` package (a maintained fork of overcooked-ai);
 with ``dynamics: old`` (the paper's), a pot starts cooking by itself once it holds three
 ingredients.  Parity, state for state, reward for reward, event for event and observation for
 observation, is checked by ``tests/test_engine_parity.py``.
 
-State layout (``B`` envs, ``N = width * height`` cells, cell index ``x * height + y``):
+State (``B`` envs, ``N = width * height`` cells, cell index ``x * height + y``):
 
-- players: ``pos [B, 2]`` (cell index), ``ori [B, 2]`` (0 north, 1 south, 2 east, 3 west),
-  ``held [B, 2]`` (object code) and the held soup's ``h_n``, ``h_bits``, ``h_tick``;
-- cells: ``obj [B, N]`` (object code) with the soup fields ``c_n``, ``c_bits``, ``c_tick``.
+- chefs: ``pos [B, 2]`` (cell index), ``ori [B, 2]`` (0 north, 1 south, 2 east, 3 west),
+  ``hand [B, 2]`` (what they hold, packed as below) and ``hand_tick [B, 2]``;
+- cells: ``cell [B, N]`` (what lies there, packed) and ``cell_tick [B, N]``.
 
-Object codes: 0 none, 1 onion, 2 tomato, 3 dish, 4 soup.  A soup keeps the order of its
-ingredients as a count ``n`` and a bit mask (bit k set = the k-th ingredient is a tomato), so the
-reference's state dicts are reproduced exactly; ``tick`` is the cooking tick (-1 = idle).
+An object is packed into one byte: bits 0-2 the kind (0 none, 1 onion, 2 tomato, 3 dish,
+4 soup), bits 3-4 a soup's number of ingredients, bits 5-7 which of them are tomatoes (bit k+5
+set = the k-th ingredient is a tomato), so the reference's ingredient lists are reproduced in
+order.  The tick is a soup's cooking tick (-1 = idle; -1 for everything that is not a soup).
+Everything about a soup that the rules ask (recipe, cook time, value, what adding an ingredient
+gives) is a 256-entry lookup table on that byte.
 """
 
 from __future__ import annotations
@@ -52,8 +55,8 @@ EVENT_NAMES = (
 )
 EV = {name: i for i, name in enumerate(EVENT_NAMES)}
 
-# HSP-style events (Yu et al. 2023), from which hidden rewards are built.  The first 13 of FACTS 2
-# plus the tomato variants and the movement / idle-interaction counters of the HSP code.
+# HSP-style events (Yu et al. 2023), from which hidden rewards are built: the 13 old-format events
+# of FACTS 2, their tomato variants, and the movement / idle-interaction counters of the HSP code.
 HSP_EVENT_NAMES = (
     "put_onion_on_X", "put_tomato_on_X", "put_dish_on_X", "put_soup_on_X",
     "pickup_onion_from_X", "pickup_onion_from_O", "pickup_tomato_from_X", "pickup_tomato_from_T",
@@ -62,30 +65,33 @@ HSP_EVENT_NAMES = (
     "STAY", "MOVEMENT", "IDLE_INTERACT_X", "IDLE_INTERACT_EMPTY",
 )
 HSP = {name: i for i, name in enumerate(HSP_EVENT_NAMES)}
-def _ev_table(*names):
-    return np.array([EV[n] if n else 0 for n in names], dtype=np.int64)
-
-
-# event columns by object code (index 0 unused) and, for pots, by ingredient (0 onion, 1 tomato)
-_DROP_EV = _ev_table(None, "onion_drop", "tomato_drop", "dish_drop", "soup_drop")
-_PICK_EV = _ev_table(None, "onion_pickup", "tomato_pickup", "dish_pickup", "soup_pickup")
-_USEFUL_DROP_EV = _ev_table(None, "useful_onion_drop", "useful_tomato_drop", "useful_dish_drop", None)
-_USEFUL_PICK_EV = _ev_table(None, "useful_onion_pickup", "useful_tomato_pickup", "useful_dish_pickup", None)
-_POTTING_EV = _ev_table("potting_onion", "potting_tomato")
-_OPTIMAL_EV = _ev_table("optimal_onion_potting", "optimal_tomato_potting")
-_VIABLE_EV = _ev_table("viable_onion_potting", "viable_tomato_potting")
-_CATASTROPHIC_EV = _ev_table("catastrophic_onion_potting", "catastrophic_tomato_potting")
-_USELESS_EV = _ev_table("useless_onion_potting", "useless_tomato_potting")
-_H_STAY, _H_MOVE, _H_IDLE_X, _H_IDLE_EMPTY = (HSP[k] for k in ("STAY", "MOVEMENT", "IDLE_INTERACT_X",
-                                                                "IDLE_INTERACT_EMPTY"))
-_PUT_H = np.array([0] + [HSP[f"put_{n}_on_X"] for n in ("onion", "tomato", "dish", "soup")])
-_PICKX_H = np.array([0] + [HSP[f"pickup_{n}_from_X"] for n in ("onion", "tomato", "dish", "soup")])
 # HSP's old-format list of 13 events, in its order (FACTS 2)
 HSP_OLD_EVENT_NAMES = (
     "put_onion_on_X", "put_dish_on_X", "put_soup_on_X", "pickup_onion_from_X", "pickup_onion_from_O",
     "pickup_dish_from_X", "pickup_dish_from_D", "pickup_soup_from_X", "USEFUL_DISH_PICKUP",
     "SOUP_PICKUP", "PLACEMENT_IN_POT", "delivery", "STAY",
 )
+
+
+def _cols(table: dict, *names) -> np.ndarray:
+    return np.array([table[n] if n else 0 for n in names], dtype=np.intp)
+
+
+# event columns by object kind (index 0 unused) and, for potting, by ingredient (0 onion, 1 tomato)
+_DROP_EV = _cols(EV, None, "onion_drop", "tomato_drop", "dish_drop", "soup_drop")
+_PICK_EV = _cols(EV, None, "onion_pickup", "tomato_pickup", "dish_pickup", "soup_pickup")
+_USEFUL_DROP_EV = _cols(EV, None, "useful_onion_drop", "useful_tomato_drop", "useful_dish_drop", None)
+_USEFUL_PICK_EV = _cols(EV, None, "useful_onion_pickup", "useful_tomato_pickup", "useful_dish_pickup", None)
+_POTTING_EV = _cols(EV, "potting_onion", "potting_tomato")
+_OPTIMAL_EV = _cols(EV, "optimal_onion_potting", "optimal_tomato_potting")
+_VIABLE_EV = _cols(EV, "viable_onion_potting", "viable_tomato_potting")
+_CATASTROPHIC_EV = _cols(EV, "catastrophic_onion_potting", "catastrophic_tomato_potting")
+_USELESS_EV = _cols(EV, "useless_onion_potting", "useless_tomato_potting")
+_PUT_H = _cols(HSP, None, "put_onion_on_X", "put_tomato_on_X", "put_dish_on_X", "put_soup_on_X")
+_PICKX_H = _cols(HSP, None, "pickup_onion_from_X", "pickup_tomato_from_X", "pickup_dish_from_X",
+                 "pickup_soup_from_X")
+_H_STAY, _H_MOVE, _H_IDLE_X, _H_IDLE_EMPTY = (HSP[k] for k in ("STAY", "MOVEMENT", "IDLE_INTERACT_X",
+                                                                "IDLE_INTERACT_EMPTY"))
 
 DEFAULT_SHAPING = {"placement_in_pot": 3.0, "dish_pickup": 3.0, "soup_pickup": 5.0}
 
@@ -102,18 +108,26 @@ LOSSLESS20_CHANNELS = LOSSLESS_CHANNELS[:10] + (
     "onions_in_pot", "onions_cook_time", "onion_soup_loc", "dishes", "onions",
 )
 ENCODINGS = ("lossless", "lossless20")
-_POPCOUNT = np.array([0, 1, 1, 2, 1, 2, 2, 3], dtype=np.int64)
+
+# the packed byte
+_PACKED = np.arange(256)
+_KIND = (_PACKED & 7).astype(np.uint8)
+_NING = (_PACKED >> 3) & 3
+_TOMS = np.array([bin(int(b)).count("1") for b in range(8)])[_PACKED >> 5]
+# recipe key 4 * onions + tomatoes of a soup (0 for anything else)
+_RKEY = np.where(_KIND == SOUP, (_NING - _TOMS) * 4 + _TOMS, 0).astype(np.intp)
 
 
-def _recipe_key(n: np.ndarray, bits: np.ndarray) -> np.ndarray:
-    """Index into the 16-entry recipe tables: 4 * onions + tomatoes."""
-    n = n.astype(np.int64)
-    tom = _POPCOUNT[bits & 7]
-    return (n - tom) * 4 + tom
+def pack(kind: int, ingredients: list[str] | tuple[str, ...] = ()) -> int:
+    """The packed byte of an object (``ingredients`` only for soups)."""
+    bits = sum(1 << k for k, i in enumerate(ingredients) if i == "tomato")
+    return kind | (len(ingredients) << 3) | (bits << 5)
 
 
-def _ingredients(n: int, bits: int) -> list[str]:
-    return ["tomato" if (bits >> k) & 1 else "onion" for k in range(n)]
+def unpack(byte: int) -> tuple[int, list[str]]:
+    """Kind and ingredient list of a packed object."""
+    n, bits = (byte >> 3) & 3, byte >> 5
+    return byte & 7, ["tomato" if (bits >> k) & 1 else "onion" for k in range(n)]
 
 
 class OvercookedVecEnv:
@@ -132,7 +146,7 @@ class OvercookedVecEnv:
         ``soup_pickup`` (default 3 / 3 / 5).
     random_start: start each episode with the chefs at random free cells of their own connected
         region instead of the layout's start tiles.
-    obs_dtype: dtype of the observation arrays.
+    obs_dtype: dtype of the observation arrays (every value is a small non-negative count).
     """
 
     num_agents = 2
@@ -180,13 +194,13 @@ class OvercookedVecEnv:
         self.walkable = terr == _FLOOR
         cells = np.arange(self.n_cells)
         xs, ys = cells // H, cells % H
-        nb = np.empty((self.n_cells, 4), dtype=np.int64)
+        nb = np.empty((self.n_cells, 4), dtype=np.intp)
         for d, (dx, dy) in enumerate(DIRECTIONS):
             nx, ny = xs + dx, ys + dy
             inside = (nx >= 0) & (nx < W) & (ny >= 0) & (ny < H)
             nb[:, d] = np.where(inside, np.clip(nx, 0, W - 1) * H + np.clip(ny, 0, H - 1), cells)
-        self.neighbor = nb  # facing cell for each orientation
-        # target cell of each action (stay/interact: stay put); blocked moves stay put
+        self.neighbor = nb  # the faced cell for each heading
+        # target cell of each action (stay / interact: stay put); a blocked move stays put
         mv = np.repeat(cells[:, None], 6, axis=1)
         mv[:, :4] = np.where(self.walkable[nb], nb, cells[:, None])
         self.move_target = mv
@@ -194,30 +208,42 @@ class OvercookedVecEnv:
         self.counter_cells = np.flatnonzero(terr == _COUNTER)
         self.is_counter = terr == _COUNTER
         self.is_pot = terr == _POT
-        starts = lay.start_positions
-        self.start_cells = np.array([x * H + y for x, y in starts], dtype=np.int64)
-        # recipe tables indexed by 4 * onions + tomatoes (entries with more than 3 unused)
+        self.start_cells = np.array([x * H + y for x, y in lay.start_positions], dtype=np.intp)
+        # recipe tables indexed by the recipe key 4 * onions + tomatoes
         self.recipe_time = np.full(16, lay.cook_time, dtype=np.int64)
         self.delivery_value = np.zeros(16, dtype=np.float64)
         for no in range(4):
             for nt in range(4 - no):
-                if no + nt == 0:
-                    continue
-                ing = ("onion",) * no + ("tomato",) * nt
-                self.recipe_time[no * 4 + nt] = lay.recipe_time(ing)
-                self.delivery_value[no * 4 + nt] = lay.delivery_value(ing)
-        # best delivery value reachable by adding ingredients (the reference's optimal recipe)
+                if no + nt:
+                    ing = ("onion",) * no + ("tomato",) * nt
+                    self.recipe_time[no * 4 + nt] = lay.recipe_time(ing)
+                    self.delivery_value[no * 4 + nt] = lay.delivery_value(ing)
+        # best delivery value reachable by adding ingredients (the reference's "optimal recipe")
         best = np.zeros(16, dtype=np.float64)
         for no in range(4):
             for nt in range(4 - no):
-                vals = [self.delivery_value[a * 4 + b] for a in range(no, 4) for b in range(nt, 4 - a)
-                        if a + b > 0]
+                vals = [self.delivery_value[a * 4 + b] for a in range(no, 4) for b in range(nt, 4 - a) if a + b]
                 best[no * 4 + nt] = max([0.0] + vals)
-        self.best_value = best
+        # the same tables on the packed byte
+        self._time = self.recipe_time[_RKEY]
+        self._value = self.delivery_value[_RKEY]
+        self._best = best[_RKEY]
+        self._best[0] = best[0]  # an empty pot: the best of everything
+        # what an ingredient (0 onion, 1 tomato) put into a pot holding this byte makes
+        add = np.zeros((256, 2), dtype=np.uint8)
+        for b in range(256):
+            kind, ings = unpack(b)
+            if (kind == SOUP and len(ings) < 3) or b == 0:
+                add[b, 0] = pack(SOUP, ings + ["onion"])
+                add[b, 1] = pack(SOUP, ings + ["tomato"])
+        self._add = add
         # encodings: channel rows per cell code, built on first use (see _encoding_rows)
         self._max_time = int(self.recipe_time.max())
-        self._terrain_offset = terr.astype(np.intp) * (36 + 16 * (self._max_time + 1)) * 9
-        self._content9 = np.array([0, 9, 18, 27, 36], dtype=np.intp)  # object code -> 9 * content code
+        S = 36 + 16 * (self._max_time + 1)
+        self._terrain_offset = terr.astype(np.intp) * S * 9
+        self._loose9 = np.where(_KIND == SOUP, 4 + _RKEY, _KIND).astype(np.intp) * 9
+        self._pot_idle9 = (20 + _RKEY) * 9
+        self._pot_cook9 = (36 + _RKEY * (self._max_time + 1) + self._time) * 9  # minus 9 * tick
         self._rows: dict[str, np.ndarray] = {}
         # connected floor regions, for random starts
         comp = -np.ones(self.n_cells, dtype=np.int64)
@@ -235,16 +261,12 @@ class OvercookedVecEnv:
 
     def _alloc(self) -> None:
         B, N = self.num_envs, self.n_cells
-        self.pos = np.zeros((B, 2), dtype=np.int64)
-        self.ori = np.zeros((B, 2), dtype=np.int64)
-        self.held = np.zeros((B, 2), dtype=np.int8)
-        self.h_n = np.zeros((B, 2), dtype=np.int8)
-        self.h_bits = np.zeros((B, 2), dtype=np.int8)
-        self.h_tick = np.full((B, 2), -1, dtype=np.int32)
-        self.obj = np.zeros((B, N), dtype=np.int8)
-        self.c_n = np.zeros((B, N), dtype=np.int8)
-        self.c_bits = np.zeros((B, N), dtype=np.int8)
-        self.c_tick = np.full((B, N), -1, dtype=np.int32)
+        self.pos = np.zeros((B, 2), dtype=np.intp)
+        self.ori = np.zeros((B, 2), dtype=np.intp)
+        self.hand = np.zeros((B, 2), dtype=np.uint8)
+        self.hand_tick = np.full((B, 2), -1, dtype=np.int32)
+        self.cell = np.zeros((B, N), dtype=np.uint8)
+        self.cell_tick = np.full((B, N), -1, dtype=np.int32)
         self.timestep = np.zeros(B, dtype=np.int64)
         self.ep_sparse = np.zeros(B, dtype=np.float64)
         self.ep_sparse_agent = np.zeros((B, 2), dtype=np.float64)
@@ -253,22 +275,16 @@ class OvercookedVecEnv:
         self.ep_hsp = np.zeros((B, 2, len(HSP_EVENT_NAMES)), dtype=np.int32)
         # flat views for cheap indexing (the arrays above are only ever modified in place)
         self._pos_f, self._ori_f = self.pos.reshape(-1), self.ori.reshape(-1)
-        self._held_f, self._hn_f = self.held.reshape(-1), self.h_n.reshape(-1)
-        self._hbits_f, self._htick_f = self.h_bits.reshape(-1), self.h_tick.reshape(-1)
-        self._obj_f, self._n_f = self.obj.reshape(-1), self.c_n.reshape(-1)
-        self._bits_f, self._tick_f = self.c_bits.reshape(-1), self.c_tick.reshape(-1)
+        self._hand_f, self._htick_f = self.hand.reshape(-1), self.hand_tick.reshape(-1)
+        self._cell_f, self._ctick_f = self.cell.reshape(-1), self.cell_tick.reshape(-1)
 
     # ------------------------------------------------------------------ reset
     def _clear(self, idx: np.ndarray) -> None:
         """Empty the kitchen and the hands of envs ``idx`` and restart their episode statistics."""
-        self.obj[idx] = NONE
-        self.c_n[idx] = 0
-        self.c_bits[idx] = 0
-        self.c_tick[idx] = -1
-        self.held[idx] = NONE
-        self.h_n[idx] = 0
-        self.h_bits[idx] = 0
-        self.h_tick[idx] = -1
+        self.cell[idx] = NONE
+        self.cell_tick[idx] = -1
+        self.hand[idx] = NONE
+        self.hand_tick[idx] = -1
         self.ori[idx] = NORTH
         self.timestep[idx] = 0
         self.ep_sparse[idx] = 0
@@ -282,11 +298,12 @@ class OvercookedVecEnv:
             return
         self._clear(idx)
         if self.random_start:
-            p0 = self.region_cells[0][self.rng.integers(len(self.region_cells[0]), size=idx.size)]
-            p1 = self.region_cells[1][self.rng.integers(len(self.region_cells[1]), size=idx.size)]
+            r0, r1 = self.region_cells
+            p0 = r0[self.rng.integers(len(r0), size=idx.size)]
+            p1 = r1[self.rng.integers(len(r1), size=idx.size)]
             clash = p1 == p0
             while clash.any():
-                p1[clash] = self.region_cells[1][self.rng.integers(len(self.region_cells[1]), size=int(clash.sum()))]
+                p1[clash] = r1[self.rng.integers(len(r1), size=int(clash.sum()))]
                 clash = p1 == p0
             self.pos[idx, 0], self.pos[idx, 1] = p0, p1
         else:
@@ -296,6 +313,7 @@ class OvercookedVecEnv:
         """Reset every env to its start state; returns the observations (or None if ``obs=None``)."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
+        self._loose_soups_cook = False
         self._reset_envs(self._arange)
         return self._observe()
 
@@ -303,21 +321,18 @@ class OvercookedVecEnv:
         return None if self.obs_kind is None else self.encode(self.obs_kind)
 
     # ------------------------------------------------------------------ step
-    def _soup_ready(self, n: np.ndarray, bits: np.ndarray, tick: np.ndarray) -> np.ndarray:
-        return (tick >= 0) & (tick >= self.recipe_time[_recipe_key(n, bits)])
-
     def _pot_summary(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per env, before any interaction: non-empty pots (ready, cooking or partly filled),
         whether every pot is full, and whether no pot is full (the reference's ``pot_states``)."""
         pc = self.pot_cells
-        psoup = self.obj[:, pc] == SOUP
-        pn, ptick = self.c_n[:, pc], self.c_tick[:, pc]
-        pidle = ptick < 0
-        cooking_or_ready = psoup & ~pidle
-        partial = psoup & pidle & (pn >= 1) & (pn <= 2)
-        full = cooking_or_ready | (psoup & pidle & (pn == 3))
+        content, tick = self.cell[:, pc], self.cell_tick[:, pc]
+        soup = content >= SOUP
+        n = _NING[content]
+        started = soup & (tick >= 0)
+        idle = soup & (tick < 0)
+        full = started | (idle & (n == 3))
         n_full = full.sum(1)
-        return (cooking_or_ready | partial).sum(1), n_full == len(pc), n_full == 0
+        return (started | (idle & (n >= 1) & (n <= 2))).sum(1), n_full == len(pc), n_full == 0
 
     def step(self, actions: np.ndarray):
         """Advance every env by one joint action ``actions [num_envs, 2]`` (ints 0..5).
@@ -334,10 +349,10 @@ class OvercookedVecEnv:
         acts = np.asarray(actions)
         if acts.shape != (self.num_envs, 2):
             raise ConcordError(f"actions must have shape ({self.num_envs}, 2), got {acts.shape}")
-        if acts.dtype != np.int64:
+        if acts.dtype != np.intp:
             if not np.issubdtype(acts.dtype, np.integer):
                 raise ConcordError(f"actions must be integers in 0..5, got dtype {acts.dtype}")
-            acts = acts.astype(np.int64)
+            acts = acts.astype(np.intp)
         if acts.min() < 0 or acts.max() > 5:
             raise ConcordError("actions must be integers in 0..5 (north, south, east, west, stay, interact)")
         B = self.num_envs
@@ -363,17 +378,16 @@ class OvercookedVecEnv:
         target = self.move_target[old, acts]
         clash = (target[:, 0] == target[:, 1]) | ((target[:, 0] == old[:, 1]) & (target[:, 1] == old[:, 0]))
         np.copyto(self.pos, np.where(clash[:, None], old, target))
-        np.copyto(self.ori, acts, where=acts < 4)
+        np.copyto(self.ori, acts, where=move)
 
         # environment effects: a full idle soup starts cooking (old dynamics), cooking soups tick.
-        # Soups outside pots are always ready in play; a loaded state may hold others, then all cells count.
+        # In play only pots hold unfinished soups; a loaded state may put one elsewhere, then all cells count.
         cells = slice(None) if self._loose_soups_cook else self.pot_cells
-        obj, n, bits, tick = self.obj[:, cells], self.c_n[:, cells], self.c_bits[:, cells], self.c_tick[:, cells]
-        soup = obj == SOUP
+        content, tick = self.cell[:, cells], self.cell_tick[:, cells]
+        soup = content >= SOUP
         if not self._new_dyn:
-            tick = np.where(soup & (tick < 0) & (n == 3), 0, tick)
-        cooking = soup & (tick >= 0) & (tick < self.recipe_time[_recipe_key(n, bits)])
-        self.c_tick[:, cells] = tick + cooking
+            tick = np.where(soup & (tick < 0) & (_NING[content] == 3), 0, tick)
+        self.cell_tick[:, cells] = tick + (soup & (tick >= 0) & (tick < self._time[content]))
         self.timestep += 1
 
         reward = sparse.sum(1)
@@ -381,12 +395,8 @@ class OvercookedVecEnv:
         self.ep_sparse_agent += sparse
         self.ep_shaped += shaped
         done = self.timestep >= self.horizon
-        info: dict[str, Any] = {
-            "sparse_reward_by_agent": sparse,
-            "shaped_reward_by_agent": shaped,
-            "events": events,
-            "hsp_events": hsp,
-        }
+        info: dict[str, Any] = {"sparse_reward_by_agent": sparse, "shaped_reward_by_agent": shaped,
+                                "events": events, "hsp_events": hsp}
         if done.any():
             ids = np.flatnonzero(done)
             info["episode"] = {
@@ -406,7 +416,7 @@ class OvercookedVecEnv:
         """Resolve chef ``p``'s INTERACT in envs ``ii``, as the reference's if/elif chain does.
 
         Cells and hands are addressed through flat indices (``env * N + cell``, ``env * 2 + chef``)
-        into flat views of the state arrays, which is several times cheaper than 2-D fancy indexing.
+        into flat views of the state, several times cheaper than 2-D fancy indexing.
         """
         N = self.n_cells
         n_nonempty, all_full, no_full = (a[ii] for a in summary)
@@ -414,79 +424,80 @@ class OvercookedVecEnv:
         ev = np.zeros((m, len(EVENT_NAMES)), dtype=bool)
         hs = np.zeros((m, len(HSP_EVENT_NAMES)), dtype=bool)
         rows = np.arange(m)
-        me = ii * 2 + p  # flat index of this chef
-        you = ii * 2 + (1 - p)
+        me = ii * 2 + p
         f = self.neighbor[self._pos_f[me], self._ori_f[me]]
-        fc = ii * N + f  # flat index of the faced cell
+        fc = ii * N + f  # the faced cell
         terr = self.terrain[f]
-        held = self._held_f[me]
+        cell_f, ctick_f, hand_f, htick_f = self._cell_f, self._ctick_f, self._hand_f, self._htick_f
+        held = hand_f[me]  # packed; non-soup objects are their kind code
         has = held != NONE
-        fobj = self._obj_f[fc]
-        other = self._held_f[you]
-        obj_f, n_f, bits_f, tick_f = self._obj_f, self._n_f, self._bits_f, self._tick_f
-        held_f, hn_f, hbits_f, htick_f = self._held_f, self._hn_f, self._hbits_f, self._htick_f
+        facing = cell_f[fc]
+        other = hand_f[ii * 2 + (1 - p)]
 
         def dish_pickup_useful(r):
-            # evaluated on the current state (after chef 1's interaction when p is chef 2)
-            on_counters = (obj_f[(ii[r] * N)[:, None] + self.counter_cells] == DISH).sum(1)
-            in_hands = (held_f[ii[r] * 2] == DISH).astype(np.int64) + (held_f[ii[r] * 2 + 1] == DISH)
+            # on the current state (after chef 1's interaction when this is chef 2)
+            on_counters = (cell_f[(ii[r] * N)[:, None] + self.counter_cells] == DISH).sum(1)
+            in_hands = (hand_f[ii[r] * 2] == DISH).astype(np.intp) + (hand_f[ii[r] * 2 + 1] == DISH)
             return (on_counters == 0) & (in_hands < n_nonempty[r])
 
-        ingr_drop_useful = all_full & (other != DISH)
+        ingr_drop_useful = all_full & (other != DISH)  # the reference's is_ingredient_drop_useful
 
         # counter: drop onto an empty counter, or pick up from a full one
         on_x = terr == _COUNTER
-        drop = on_x & has & (fobj == NONE)
-        pick = on_x & ~has & (fobj != NONE)
+        drop = on_x & has & (facing == NONE)
+        pick = on_x & ~has & (facing != NONE)
         hs[:, _H_IDLE_X] = on_x & ~drop & ~pick
         if drop.any():
             r = rows[drop]
-            c = held[r]
-            ev[r, _DROP_EV[c]] = True
-            hs[r, _PUT_H[c]] = True
-            useful = np.where(c <= TOMATO, ingr_drop_useful[r], (c == DISH) & no_full[r] & (other[r] != ONION))
-            ev[r[useful], _USEFUL_DROP_EV[c[useful]]] = True
+            obj = held[r]
+            kind = _KIND[obj]
+            ev[r, _DROP_EV[kind]] = True
+            hs[r, _PUT_H[kind]] = True
+            useful = np.where(kind <= TOMATO, ingr_drop_useful[r], (kind == DISH) & no_full[r] & (other[r] != ONION))
+            ev[r[useful], _USEFUL_DROP_EV[kind[useful]]] = True
             src, dst = me[r], fc[r]
-            obj_f[dst], n_f[dst], bits_f[dst], tick_f[dst] = c, hn_f[src], hbits_f[src], htick_f[src]
-            held_f[src], hn_f[src], hbits_f[src], htick_f[src] = NONE, 0, 0, -1
+            cell_f[dst], ctick_f[dst] = obj, htick_f[src]
+            hand_f[src], htick_f[src] = NONE, -1
         if pick.any():
             r = rows[pick]
-            c = fobj[r]
-            ev[r, _PICK_EV[c]] = True
-            hs[r, _PICKX_H[c]] = True
+            obj = facing[r]
+            kind = _KIND[obj]
+            ev[r, _PICK_EV[kind]] = True
+            hs[r, _PICKX_H[kind]] = True
             useful = np.zeros(r.size, dtype=bool)
-            ing = c <= TOMATO
+            ing = kind <= TOMATO
             useful[ing] = ~ingr_drop_useful[r[ing]]
-            dish = c == DISH
+            dish = kind == DISH
             if dish.any():
                 useful[dish] = dish_pickup_useful(r[dish])
-            ev[r[useful], _USEFUL_PICK_EV[c[useful]]] = True
+            ev[r[useful], _USEFUL_PICK_EV[kind[useful]]] = True
             src, dst = fc[r], me[r]
-            held_f[dst], hn_f[dst], hbits_f[dst], htick_f[dst] = c, n_f[src], bits_f[src], tick_f[src]
-            obj_f[src], n_f[src], bits_f[src], tick_f[src] = NONE, 0, 0, -1
+            hand_f[dst], htick_f[dst] = obj, ctick_f[src]
+            cell_f[src], ctick_f[src] = NONE, -1
 
-        # dispensers (an empty hand takes one)
+        # dispensers: an empty hand takes one
         onion_d = (terr == _ONION_D) & ~has
         tomato_d = (terr == _TOMATO_D) & ~has
         dish_d = (terr == _DISH_D) & ~has
         if onion_d.any():
-            r = rows[onion_d]  # these columns are shared with counter pickups: set rows, never whole columns
+            r = rows[onion_d]  # these event columns are shared with counter pickups: set rows only
             ev[r, EV["onion_pickup"]] = True
             ev[r[~ingr_drop_useful[r]], EV["useful_onion_pickup"]] = True
-            hs[:, HSP["pickup_onion_from_O"]] = onion_d
-            held_f[me[onion_d]] = ONION
+            hs[r, HSP["pickup_onion_from_O"]] = True
+            hand_f[me[r]] = ONION
         if tomato_d.any():  # the reference logs no event for a tomato from the dispenser
-            hs[:, HSP["pickup_tomato_from_T"]] = tomato_d
-            held_f[me[tomato_d]] = TOMATO
+            r = rows[tomato_d]
+            hs[r, HSP["pickup_tomato_from_T"]] = True
+            hand_f[me[r]] = TOMATO
         if dish_d.any():
             r = rows[dish_d]
-            useful = dish_pickup_useful(r)
+            useful = r[dish_pickup_useful(r)]
             ev[r, EV["dish_pickup"]] = True
-            ev[r[useful], EV["useful_dish_pickup"]] = True
+            ev[useful, EV["useful_dish_pickup"]] = True
             hs[r, HSP["pickup_dish_from_D"]] = True
-            hs[r[useful], HSP["USEFUL_DISH_PICKUP"]] = True
-            shaped[ii[r[useful]], p] += self.shaping["dish_pickup"]
-            held_f[me[r]] = DISH
+            hs[useful, HSP["USEFUL_DISH_PICKUP"]] = True
+            shaped[ii[useful], p] += self.shaping["dish_pickup"]
+            hand_f[me[r]] = DISH
 
         # pots
         on_pot = terr == _POT
@@ -494,61 +505,56 @@ class OvercookedVecEnv:
             r = rows[on_pot]
             cell = fc[r]
             h = held[r]
-            is_soup = fobj[r] == SOUP
-            fn, fbits, ftick = n_f[cell], bits_f[cell], tick_f[cell]
+            content = facing[r]
+            tick = ctick_f[cell]
+            soup = content >= SOUP
             if self._new_dyn:  # an empty hand on an idle, non-empty soup starts cooking
-                tick_f[cell[(h == NONE) & is_soup & (ftick < 0) & (fn > 0)]] = 0
-            take = (h == DISH) & is_soup & (ftick >= 0) & (ftick >= self.recipe_time[_recipe_key(fn, fbits)])
+                ctick_f[cell[(h == NONE) & soup & (tick < 0) & (_NING[content] > 0)]] = 0
+            take = (h == DISH) & soup & (tick >= 0) & (tick >= self._time[content])
             if take.any():
                 t, src, dst = r[take], cell[take], me[r[take]]
                 ev[t, EV["soup_pickup"]] = True
                 hs[t, HSP["SOUP_PICKUP"]] = True
                 shaped[ii[t], p] += self.shaping["soup_pickup"]
-                held_f[dst], hn_f[dst], hbits_f[dst], htick_f[dst] = SOUP, fn[take], fbits[take], ftick[take]
-                obj_f[src], n_f[src], bits_f[src], tick_f[src] = NONE, 0, 0, -1
-            # an ingredient goes in unless the soup is full (an empty pot gets a new soup first)
-            ingr = (h == ONION) | (h == TOMATO)
-            fn0 = np.where(is_soup, fn, 0)
-            fb0 = np.where(is_soup, fbits, 0)
-            put = ingr & (~is_soup | (ftick < 0)) & (fn0 < 3)
-            made = ingr & ~is_soup
-            if made.any():
-                cm = cell[made]
-                obj_f[cm], n_f[cm], bits_f[cm], tick_f[cm] = SOUP, 0, 0, -1
+                hand_f[dst], htick_f[dst] = content[take], tick[take]
+                cell_f[src], ctick_f[src] = NONE, -1
+            # an ingredient goes in unless the soup is full (an empty pot starts a new soup)
+            put = ((h == ONION) | (h == TOMATO)) & (tick < 0) & (_NING[content] < 3)
             if put.any():
-                u, cu, hu = r[put], cell[put], h[put]
-                n0, b0 = fn0[put], fb0[put]
-                b1 = b0 | ((hu == TOMATO).astype(np.int8) << n0)
-                old_val = self.best_value[_recipe_key(n0, b0)]
-                new_val = self.best_value[_recipe_key(n0 + 1, b1)]
+                u, cu, before = r[put], cell[put], content[put]
+                tom = (h[put] == TOMATO).astype(np.intp)
+                after = self._add[before, tom]
+                old_val, new_val = self._best[before], self._best[after]
                 shaped[ii[u], p] += self.shaping["placement_in_pot"]
                 hs[u, HSP["PLACEMENT_IN_POT"]] = True
-                k = (hu == TOMATO).astype(np.int64)  # column offset: onion events, then tomato events
-                ev[u, _POTTING_EV[k]] = True
-                ev[u[old_val == new_val], _OPTIMAL_EV[k[old_val == new_val]]] = True
-                ev[u[new_val > 0], _VIABLE_EV[k[new_val > 0]]] = True
-                cat = (old_val > 0) & (new_val == 0)
-                ev[u[cat], _CATASTROPHIC_EV[k[cat]]] = True
-                ev[u[old_val == 0], _USELESS_EV[k[old_val == 0]]] = True
-                n_f[cu], bits_f[cu] = n0 + 1, b1
-                held_f[me[u]] = NONE
+                ev[u, _POTTING_EV[tom]] = True
+                k = old_val == new_val
+                ev[u[k], _OPTIMAL_EV[tom[k]]] = True
+                k = new_val > 0
+                ev[u[k], _VIABLE_EV[tom[k]]] = True
+                k = (old_val > 0) & (new_val == 0)
+                ev[u[k], _CATASTROPHIC_EV[tom[k]]] = True
+                k = old_val == 0
+                ev[u[k], _USELESS_EV[tom[k]]] = True
+                cell_f[cu] = after
+                hand_f[me[u]] = NONE
 
         # serving: a soup in hand is delivered for its order's value
-        serve = (terr == _SERVE) & (held == SOUP)
+        serve = (terr == _SERVE) & (held >= SOUP)
         if serve.any():
             r = rows[serve]
             src = me[r]
-            sparse[ii[r], p] += self.delivery_value[_recipe_key(hn_f[src], hbits_f[src])]
+            sparse[ii[r], p] += self._value[hand_f[src]]
             ev[r, EV["soup_delivery"]] = True
             hs[r, HSP["delivery"]] = True
-            held_f[src], hn_f[src], hbits_f[src], htick_f[src] = NONE, 0, 0, -1
+            hand_f[src], htick_f[src] = NONE, -1
 
         # an interaction that matched no branch of the reference's if/elif chain (HSP's idle interact)
         matched = on_x | onion_d | tomato_d | dish_d | (on_pot & (has | self._new_dyn)) | ((terr == _SERVE) & has)
         hs[:, _H_IDLE_EMPTY] = ~matched
         events.reshape(-1, len(EVENT_NAMES))[me] = ev
         hsp.reshape(-1, len(HSP_EVENT_NAMES))[me] |= hs
-        # episode counts: only the interacting chefs have events beyond STAY / MOVEMENT
+        # episode counts: beyond STAY / MOVEMENT only interacting chefs have events
         self.ep_events.reshape(-1, len(EVENT_NAMES))[me] += ev
         self.ep_hsp.reshape(-1, len(HSP_EVENT_NAMES))[me] += hs
 
@@ -565,7 +571,7 @@ class OvercookedVecEnv:
         for onion-only layouts, whose cook-time channel holds the soup's cooking ticks.
 
         Every cell gets an integer code (terrain, what lies or is held there, which chef stands
-        there and facing where, from this point of view); one ``np.take`` from a table of
+        there facing where, from this point of view); one ``np.take`` from a table of
         precomputed channel rows then writes the whole observation.
         """
         if kind not in ENCODINGS:
@@ -576,24 +582,13 @@ class OvercookedVecEnv:
         rows = self._encoding_rows(kind)
         B, N = self.num_envs, self.n_cells
         ar = self._arange
-        s = self._content9[self.obj]  # 9 * content code; soups are fixed below
-        cc = self.counter_cells
-        loose = self.obj[:, cc] == SOUP
-        if loose.any():
-            bi, ci = np.nonzero(loose)
-            cells = cc[ci]
-            s[bi, cells] = 9 * (4 + _recipe_key(self.c_n[bi, cells], self.c_bits[bi, cells]))
+        s = self._loose9[self.cell]  # 9 * content code (pots fixed next)
         pc = self.pot_cells
-        pn, pb, pt = self.c_n[:, pc], self.c_bits[:, pc], self.c_tick[:, pc]
-        rk = _recipe_key(pn, pb)
-        cooking_code = 36 + rk * (self._max_time + 1) + (self.recipe_time[rk] - pt)
-        s[:, pc] = np.where(self.obj[:, pc] == SOUP, np.where(pt < 0, 20 + rk, cooking_code), 0) * 9
-        held = self._content9[self.held]
-        hsoup = self.held == SOUP
-        if hsoup.any():
-            held[hsoup] = 9 * (4 + _recipe_key(self.h_n[hsoup], self.h_bits[hsoup]))
+        content, tick = self.cell[:, pc], self.cell_tick[:, pc]
+        s[:, pc] = np.where(content >= SOUP, np.where(tick < 0, self._pot_idle9[content],
+                                                      self._pot_cook9[content] - 9 * tick), 0)
         pos, ori = self.pos, self.ori
-        s.reshape(-1)[(ar * N)[:, None] + pos] = held
+        s.reshape(-1)[(ar * N)[:, None] + pos] = self._loose9[self.hand]  # what the chefs hold
         s += self._terrain_offset
         code = np.empty((B, 2, N), dtype=np.intp)
         code[:] = s[:, None]
@@ -625,10 +620,10 @@ class OvercookedVecEnv:
         rows = np.zeros((7, S, 9, C), dtype=self.obs_dtype)
         for i, t in enumerate(static):
             rows[t, :, :, 10 + i] = 1
-        for pc in range(1, 9):
-            slot, heading = divmod(pc - 1, 4)
-            rows[:, :, pc, slot] = 1
-            rows[:, :, pc, 2 + 4 * slot + heading] = 1
+        for chef in range(1, 9):
+            slot, heading = divmod(chef - 1, 4)
+            rows[:, :, chef, slot] = 1
+            rows[:, :, chef, 2 + 4 * slot + heading] = 1
         if kind == "lossless":
             rows[:, 1, :, 23] = 1
             rows[:, 2, :, 24] = 1
@@ -660,13 +655,12 @@ class OvercookedVecEnv:
     def _pos_xy(self, cell: int) -> tuple[int, int]:
         return (int(cell) // self.height, int(cell) % self.height)
 
-    def _object_dict(self, code: int, xy: tuple[int, int], n: int, bits: int, tick: int) -> dict:
-        name = OBJECT_NAMES[code]
-        if code != SOUP:
-            return {"name": name, "position": xy}
-        ingredients = _ingredients(n, bits)
+    def _object_dict(self, byte: int, xy: tuple[int, int], tick: int) -> dict:
+        kind, ingredients = unpack(byte)
+        if kind != SOUP:
+            return {"name": OBJECT_NAMES[kind], "position": xy}
         idle = tick < 0
-        time = int(self.recipe_time[_recipe_key(np.array(n), np.array(bits))])
+        time = int(self._time[byte])
         ready = (not idle) and tick >= time
         return {
             "name": "soup", "position": xy,
@@ -675,7 +669,8 @@ class OvercookedVecEnv:
             "is_idle": bool(idle), "cook_time": -1 if idle else time, "_cooking_tick": int(tick),
         }
 
-    def _orders_dicts(self, orders) -> list[dict]:
+    @staticmethod
+    def _orders_dicts(orders) -> list[dict]:
         def recipe_int(o):  # the reference sorts recipes by this integer
             no, nt = o.count("onion"), o.count("tomato")
             enc = no + 4 * nt
@@ -694,51 +689,49 @@ class OvercookedVecEnv:
             players = []
             for p in (0, 1):
                 xy = self._pos_xy(self.pos[b, p])
-                code = int(self.held[b, p])
-                held = None if code == NONE else self._object_dict(
-                    code, xy, int(self.h_n[b, p]), int(self.h_bits[b, p]), int(self.h_tick[b, p]))
+                byte = int(self.hand[b, p])
+                held = None if byte == NONE else self._object_dict(byte, xy, int(self.hand_tick[b, p]))
                 players.append({"position": xy, "orientation": DIRECTIONS[int(self.ori[b, p])],
                                 "held_object": held})
-            objects = []
-            for c in np.flatnonzero(self.obj[b]):
-                xy = self._pos_xy(c)
-                objects.append(self._object_dict(int(self.obj[b, c]), xy, int(self.c_n[b, c]),
-                                                 int(self.c_bits[b, c]), int(self.c_tick[b, c])))
+            objects = [self._object_dict(int(self.cell[b, c]), self._pos_xy(c), int(self.cell_tick[b, c]))
+                       for c in np.flatnonzero(self.cell[b])]
             objects.sort(key=lambda o: o["position"])
-            out.append({"players": players, "objects": objects, "bonus_orders": bonus,
+            out.append({"players": players, "objects": objects, "bonus_orders": [dict(o) for o in bonus],
                         "all_orders": [dict(o) for o in all_orders], "timestep": int(self.timestep[b])})
         return out
 
-    def _parse_object(self, o: Any, where: str) -> tuple[int, tuple[int, int], int, int, int]:
+    def _parse_object(self, o: Any, where: str) -> tuple[int, tuple[int, int], int]:
+        """(packed byte, position, tick) of an object dict in the reference's or the legacy format."""
         if not isinstance(o, dict) or o.get("name") not in _OBJ_CODE:
             raise ConcordError(f"{where}: expected an object dict with name onion, tomato, dish or soup, got {o!r}")
-        code = _OBJ_CODE[o["name"]]
+        kind = _OBJ_CODE[o["name"]]
         try:
             xy = (int(o["position"][0]), int(o["position"][1]))
         except (KeyError, TypeError, IndexError, ValueError):
             raise ConcordError(f"{where}: object without a valid 'position'") from None
-        n = bits = 0
-        tick = -1
-        if code == SOUP:
-            if "_ingredients" in o:
-                names = [i["name"] if isinstance(i, dict) else i for i in o["_ingredients"]]
-                tick = int(o.get("cooking_tick", o.get("_cooking_tick", -1)))
-            elif "state" in o:  # legacy [type, n, cook_time]
-                kind, count, t = o["state"]
-                names = [kind] * int(count)
-                tick = -1 if int(t) == 0 else int(t)
-                if int(t) >= 20:
-                    tick = int(self.recipe_time[_recipe_key(np.array(len(names)),
-                                                            np.array(7 if kind == "tomato" else 0))])
-            else:
-                raise ConcordError(f"{where}: soup needs '_ingredients' (or the legacy 'state')")
-            if len(names) > 3 or any(i not in ("onion", "tomato") for i in names):
-                raise ConcordError(f"{where}: a soup holds at most 3 ingredients, each onion or tomato")
-            n = len(names)
-            bits = sum(1 << k for k, i in enumerate(names) if i == "tomato")
-        return code, xy, n, bits, tick
+        if kind != SOUP:
+            return kind, xy, -1
+        if "_ingredients" in o:
+            names = [i["name"] if isinstance(i, dict) else i for i in o["_ingredients"]]
+            tick = int(o.get("cooking_tick", o.get("_cooking_tick", -1)))
+        elif "state" in o:  # legacy [type, n, cook_time], as the reference's from_dict reads it
+            soup_type, count, t = o["state"]
+            names = [soup_type] * int(count)
+            tick = -1 if int(t) == 0 else int(t)
+        else:
+            raise ConcordError(f"{where}: a soup needs '_ingredients' (or the legacy 'state')")
+        if len(names) > 3 or any(i not in ("onion", "tomato") for i in names):
+            raise ConcordError(f"{where}: a soup holds at most 3 ingredients, each onion or tomato; got {names}")
+        byte = pack(SOUP, names)
+        if "state" in o and int(o["state"][2]) >= 20:
+            tick = int(self._time[byte])  # the reference's legacy branch: finished soups are ready
+        if tick < -1 or tick > self._time[byte]:
+            raise ConcordError(f"{where}: cooking tick {tick} is outside -1 (idle) .. {int(self._time[byte])} "
+                               "(its cook time); the Python game never cooks past the cook time "
+                               "(the 2019 data needs its cook counter capped at 20)")
+        return byte, xy, tick
 
-    def _cell(self, xy: tuple[int, int], where: str) -> int:
+    def _cell_of(self, xy: tuple[int, int], where: str) -> int:
         x, y = xy
         if not (0 <= x < self.width and 0 <= y < self.height):
             raise ConcordError(f"{where}: position {xy} is outside the {self.width}x{self.height} grid")
@@ -746,7 +739,7 @@ class OvercookedVecEnv:
 
     def set_state_dicts(self, dicts: list[dict]) -> np.ndarray | None:
         """Load one state dict per env (the reference's ``to_dict`` format, or the 2019 data's
-        legacy format).  Episode statistics of those envs restart.  Returns the observations."""
+        legacy format).  Episode statistics restart.  Returns the observations."""
         if len(dicts) != self.num_envs:
             raise ConcordError(f"set_state_dicts needs {self.num_envs} states, got {len(dicts)}")
         self._clear(self._arange)
@@ -756,7 +749,7 @@ class OvercookedVecEnv:
             if not isinstance(players, (list, tuple)) or len(players) != 2:
                 raise ConcordError(f"{where}: 'players' must list two chefs")
             for p, pl in enumerate(players):
-                cell = self._cell(tuple(pl["position"]), f"{where}, player {p}")
+                cell = self._cell_of(tuple(pl["position"]), f"{where}, player {p}")
                 if not self.walkable[cell]:
                     raise ConcordError(f"{where}, player {p}: position {tuple(pl['position'])} is not a floor tile")
                 ori = tuple(pl["orientation"])
@@ -765,44 +758,39 @@ class OvercookedVecEnv:
                 self.pos[b, p], self.ori[b, p] = cell, DIRECTIONS.index(ori)
                 ho = pl.get("held_object")
                 if ho is not None:
-                    code, _, n, bits, tick = self._parse_object(ho, f"{where}, player {p} held_object")
-                    self.held[b, p], self.h_n[b, p], self.h_bits[b, p], self.h_tick[b, p] = code, n, bits, tick
+                    byte, _, tick = self._parse_object(ho, f"{where}, player {p} held_object")
+                    self.hand[b, p], self.hand_tick[b, p] = byte, tick
             if self.pos[b, 0] == self.pos[b, 1]:
                 raise ConcordError(f"{where}: both chefs stand on the same tile")
             objects = d.get("objects", [])
             if isinstance(objects, dict):  # legacy {"x,y": obj}
                 objects = list(objects.values())
             for i, o in enumerate(objects):
-                code, xy, n, bits, tick = self._parse_object(o, f"{where}, objects[{i}]")
-                cell = self._cell(xy, f"{where}, objects[{i}]")
-                if not (self.is_counter[cell] or (self.is_pot[cell] and code == SOUP)):
-                    raise ConcordError(f"{where}, objects[{i}]: a {OBJECT_NAMES[code]} at {xy} is on neither a "
+                byte, xy, tick = self._parse_object(o, f"{where}, objects[{i}]")
+                cell = self._cell_of(xy, f"{where}, objects[{i}]")
+                kind = byte & 7
+                if not (self.is_counter[cell] or (self.is_pot[cell] and kind == SOUP)):
+                    raise ConcordError(f"{where}, objects[{i}]: a {OBJECT_NAMES[kind]} at {xy} is on neither a "
                                        "counter nor (for soups) a pot")
-                if self.obj[b, cell] != NONE:
+                if self.cell[b, cell] != NONE:
                     raise ConcordError(f"{where}, objects[{i}]: two objects at {xy}")
-                self.obj[b, cell], self.c_n[b, cell], self.c_bits[b, cell], self.c_tick[b, cell] = code, n, bits, tick
+                self.cell[b, cell], self.cell_tick[b, cell] = byte, tick
             self.timestep[b] = int(d.get("timestep", 0))
-        soup = self.obj == SOUP
-        time = self.recipe_time[_recipe_key(self.c_n, self.c_bits)]
-        loose = soup & ~self.is_pot
-        self._loose_soups_cook = bool((loose & (((self.c_tick >= 0) & (self.c_tick < time)) |
-                                                ((self.c_tick < 0) & (self.c_n == 3)))).any())
-        over = (soup & (self.c_tick > time)).any() or (
-            (self.held == SOUP) & (self.h_tick > self.recipe_time[_recipe_key(self.h_n, self.h_bits)])).any()
-        if over or (self.c_tick < -1).any() or (self.h_tick < -1).any():
-            raise ConcordError("a loaded soup has a cooking tick outside -1 (idle) .. its cook time; the Python "
-                               "game never cooks past the cook time (cap the ticks: the 2019 data needs a cap of 20)")
+        loose = (self.cell >= SOUP) & ~self.is_pot
+        tick = self.cell_tick
+        unfinished = ((tick >= 0) & (tick < self._time[self.cell])) | ((tick < 0) & (_NING[self.cell] == 3))
+        self._loose_soups_cook = bool((loose & unfinished).any())
         return self._observe()
 
     # ------------------------------------------------------------------ helpers
     def render_text(self, b: int = 0) -> str:
-        """A plain-text picture of env ``b`` (chefs as 1/2 with their heading)."""
+        """A plain-text picture of env ``b``: objects as o/t/d/s, chefs as arrows of their heading."""
         arrows = "^v><"
         rows = [list(r) for r in self.layout.terrain]
         marks = {ONION: "o", TOMATO: "t", DISH: "d", SOUP: "s"}
-        for c in np.flatnonzero(self.obj[b]):
+        for c in np.flatnonzero(self.cell[b]):
             x, y = self._pos_xy(c)
-            rows[y][x] = marks[int(self.obj[b, c])]
+            rows[y][x] = marks[int(self.cell[b, c]) & 7]
         for p in (0, 1):
             x, y = self._pos_xy(self.pos[b, p])
             rows[y][x] = arrows[int(self.ori[b, p])]

@@ -42,6 +42,7 @@ __all__ = [
     "action_index",
     "canonical_state",
     "convert_legacy_state",
+    "describe_difference",
     "human_data_path",
     "load_frame",
     "load_games",
@@ -118,8 +119,16 @@ class UnsafePickleError(ConcordError, pickle.UnpicklingError):
     """A pickle asked for a global outside the allow-list."""
 
 
+# What a data pickle may reference. pandas/numpy globals must pass three checks:
+#  1. the module is under pandas/numpy but not in a sub-package with file/eval machinery, and the
+#     name is a plain (undotted, non-dunder) name not on the deny list;
+#  2. the resolved object is defined in pandas/numpy (its ``__module__``), and is not a module;
+#  3. it is a class (other than file-backed ones), a ufunc, a non-callable constant (e.g. pandas.NA)
+#     or a function whose name marks it as a pickle reconstructor (``_reconstruct``,
+#     ``_new_Index``, ``__pyx_unpickle_*``, ``_unpickle_block``, ...). Any other function
+#     (``pandas.read_csv``, ``numpy.savetxt``, ``pandas.eval``) is refused.
+# Standard-library globals are allowed by exact name only.
 _ALLOWED_PACKAGES = ("pandas", "numpy")
-# sub-packages of the allowed packages that hold file/eval/exec machinery; never needed by data
 _DENIED_SUBPACKAGES = (
     "pandas.io",
     "pandas.core.computation",
@@ -139,15 +148,16 @@ _DENIED_SUBPACKAGES = (
     "numpy.ctypeslib",
     "numpy._pytesttester",
 )
-# callables that can reach the file system, the interpreter or another unpickler
 _DENIED_NAMES = frozenset(
     {
-        "eval", "exec", "compile", "open", "load", "loads", "save", "savez", "fromfile",
-        "tofile", "memmap", "genfromtxt", "loadtxt", "read_pickle", "to_pickle", "system",
-        "getattr", "setattr", "delattr", "__import__", "import_module", "query", "apply",
-        "pipe", "get_include", "show_config", "info", "source", "lookfor", "test",
+        "eval", "exec", "compile", "open", "load", "loads", "save", "savez", "savez_compressed",
+        "savetxt", "fromfile", "fromregex", "tofile", "memmap", "genfromtxt", "loadtxt",
+        "read_pickle", "to_pickle", "system", "getattr", "setattr", "delattr", "__import__",
+        "import_module", "HDFStore", "ExcelWriter", "ExcelFile", "DataSource", "NpzFile",
     }
 )
+_DENIED_CLASS_SUFFIXES = ("Writer", "Reader", "Store", "File")  # file-backed pandas classes
+_RECONSTRUCTOR_NAMES = frozenset({"scalar", "_frombuffer", "new_block", "new_block_2d"})
 _ALLOWED_STDLIB: dict[str, frozenset[str]] = {
     "builtins": frozenset(
         {
@@ -155,33 +165,39 @@ _ALLOWED_STDLIB: dict[str, frozenset[str]] = {
             "tuple", "dict", "set", "frozenset", "slice", "range", "NotImplemented", "Ellipsis",
         }
     ),
-    "__builtin__": frozenset({"object", "bool", "int", "float", "complex", "str", "bytes",
-                              "bytearray", "list", "tuple", "dict", "set", "frozenset", "slice",
-                              "range", "unicode", "long"}),
     "copyreg": frozenset({"_reconstructor"}),
-    "copy_reg": frozenset({"_reconstructor"}),
     "collections": frozenset({"OrderedDict", "defaultdict", "deque", "Counter"}),
     "datetime": frozenset({"datetime", "date", "time", "timedelta", "timezone", "tzinfo"}),
     "_codecs": frozenset({"encode"}),
 }
+_ALLOWED_ORIGINS = frozenset(_ALLOWED_PACKAGES)
 
 
-_ALLOWED_ORIGINS = frozenset(_ALLOWED_PACKAGES) | {m for m in _ALLOWED_STDLIB if not m.startswith("__")}
+def _in_denied_subpackage(module: str) -> bool:
+    return any(module == d or module.startswith(d + ".") for d in _DENIED_SUBPACKAGES)
 
 
 def _allowed_global(module: str, name: str) -> bool:
+    """Check 1 (before anything is imported)."""
     if not module or not name or "." in name:  # dotted names would let attribute walks escape
         return False
     if module in _ALLOWED_STDLIB:
         return name in _ALLOWED_STDLIB[module]
-    top = module.split(".", 1)[0]
-    if top not in _ALLOWED_PACKAGES:
-        return False
-    if any(module == d or module.startswith(d + ".") for d in _DENIED_SUBPACKAGES):
+    if module.split(".", 1)[0] not in _ALLOWED_PACKAGES or _in_denied_subpackage(module):
         return False
     if name.startswith("__") and not name.startswith("__pyx_unpickle_"):  # e.g. __builtins__
-        return False  # (Cython's __pyx_unpickle_* helpers rebuild pandas extension types)
+        return False
     return name not in _DENIED_NAMES
+
+
+def _is_reconstructor_name(name: str) -> bool:
+    low = name.lower()
+    return (
+        "unpickle" in low
+        or "reconstruct" in low
+        or name.startswith("_new_")
+        or name in _RECONSTRUCTOR_NAMES
+    )
 
 
 def _numpy2_module(module: str) -> str:
@@ -197,15 +213,30 @@ def _numpy2_module(module: str) -> str:
 
 
 def _check_resolved(obj: Any, module: str, name: str) -> Any:
+    """Checks 2 and 3 (on the object the global resolved to)."""
     import types
 
+    def refuse(why: str):
+        raise UnsafePickleError(f"refusing pickle global {module}.{name}: {why}")
+
+    if module in _ALLOWED_STDLIB:
+        return obj
     if isinstance(obj, types.ModuleType):
-        raise UnsafePickleError(f"refusing pickle global {module}.{name}: it is a module")
-    # a name re-exported by an allowed module must itself come from an allowed place
+        refuse("it is a module")
     origin = getattr(obj, "__module__", None)
-    if isinstance(origin, str) and origin.split(".", 1)[0] not in _ALLOWED_ORIGINS:
-        raise UnsafePickleError(f"refusing pickle global {module}.{name}: defined in {origin}")
-    return obj
+    if isinstance(origin, str) and (
+        origin.split(".", 1)[0] not in _ALLOWED_ORIGINS or _in_denied_subpackage(origin)
+    ):
+        refuse(f"it is defined in {origin}")
+    if isinstance(obj, type):
+        if obj.__name__ in _DENIED_NAMES or obj.__name__.endswith(_DENIED_CLASS_SUFFIXES):
+            refuse("file-backed class")
+        return obj
+    if isinstance(obj, np.ufunc) or not callable(obj):
+        return obj
+    if _is_reconstructor_name(name):
+        return obj
+    refuse("a function that is not a pickle reconstructor")
 
 
 def _make_unpickler_class() -> type:
@@ -224,6 +255,14 @@ def _make_unpickler_class() -> type:
         """Unpickler whose ``find_class`` only resolves an allow-list of pandas/numpy globals."""
 
         def find_class(self, module: str, name: str) -> Any:  # noqa: D401
+            if getattr(self, "proto", 4) < 3 and getattr(self, "fix_imports", True):
+                # Python 2 names (__builtin__, copy_reg), mapped as pickle itself would
+                import _compat_pickle
+
+                if (module, name) in _compat_pickle.NAME_MAPPING:
+                    module, name = _compat_pickle.NAME_MAPPING[(module, name)]
+                elif module in _compat_pickle.IMPORT_MAPPING:
+                    module = _compat_pickle.IMPORT_MAPPING[module]
             if not _allowed_global(module, name):
                 raise UnsafePickleError(
                     f"refusing pickle global {module}.{name}: only pandas/numpy classes and a few "

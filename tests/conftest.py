@@ -1,0 +1,82 @@
+"""Shared helpers: hand-made Overcooked states in the reference's ``to_dict`` format, and one
+step of the reference package (the PyPI ``overcooked``) from such a state."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from concordctl.envs.overcooked import EVENT_NAMES, HSP_EVENT_NAMES, OvercookedVecEnv, get_layout
+
+# orientations as the reference writes them
+NORTH, SOUTH, EAST, WEST = (0, -1), (0, 1), (1, 0), (-1, 0)
+# action indices (overcooked-ai's order)
+A_N, A_S, A_E, A_W, A_STAY, A_INTERACT = range(6)
+
+
+def item(name: str, xy: tuple[int, int]) -> dict:
+    return {"name": name, "position": tuple(xy)}
+
+
+def soup(xy: tuple[int, int], ingredients, tick: int = -1, cook_time: int = 20) -> dict:
+    """A soup dict as ``SoupState.to_dict()`` writes it (``tick`` -1 = idle)."""
+    xy = tuple(xy)
+    idle = tick < 0
+    ready = (not idle) and tick >= cook_time
+    return {"name": "soup", "position": xy, "_ingredients": [item(i, xy) for i in ingredients],
+            "cooking_tick": tick, "is_cooking": (not idle) and not ready, "is_ready": ready,
+            "is_idle": idle, "cook_time": -1 if idle else cook_time, "_cooking_tick": tick}
+
+
+def chef(xy, orientation, held: str | dict | None = None) -> dict:
+    xy = tuple(xy)
+    if isinstance(held, str):
+        held = item(held, xy)
+    return {"position": xy, "orientation": tuple(orientation), "held_object": held}
+
+
+def state(layout: str, players, objects=(), timestep: int = 0) -> dict:
+    lay = get_layout(layout)
+    return {"players": list(players), "objects": list(objects), "bonus_orders": [],
+            "all_orders": [{"ingredients": tuple(o)} for o in lay.orders], "timestep": timestep}
+
+
+def canonical(d: dict) -> dict:
+    """A state dict with objects in position order and positions/orientations as tuples."""
+    def fix(o):
+        if o is None:
+            return None
+        o = dict(o)
+        o["position"] = tuple(o["position"])
+        if "_ingredients" in o:
+            o["_ingredients"] = [fix(i) for i in o["_ingredients"]]
+        return o
+
+    players = [{"position": tuple(p["position"]), "orientation": tuple(p["orientation"]),
+                "held_object": fix(p.get("held_object"))} for p in d["players"]]
+    objects = sorted((fix(o) for o in d["objects"]), key=lambda o: o["position"])
+    return {"players": players, "objects": objects, "timestep": d["timestep"]}
+
+
+def events_of(info, env_index: int, chef_index: int, kind: str = "events") -> set[str]:
+    """Names of the events (``events``) or HSP events (``hsp_events``) that fired for one chef."""
+    names = EVENT_NAMES if kind == "events" else HSP_EVENT_NAMES
+    return {names[k] for k in np.flatnonzero(info[kind][env_index, chef_index])}
+
+
+def engine_step(layout: str, states: list[dict], actions, **kwargs):
+    """Load ``states`` into a fresh batch, step ``actions`` once; returns (env, obs, reward, done, info)."""
+    env = OvercookedVecEnv(layout, num_envs=len(states), auto_reset=False, **kwargs)
+    env.set_state_dicts(states)
+    obs, reward, done, info = env.step(np.asarray(actions, dtype=np.int64).reshape(len(states), 2))
+    return env, obs, reward, done, info
+
+
+def reference_step(layout: str, state_dict: dict, action_pair, horizon: int = 400):
+    """One transition of the reference package: (next state dict, infos, lossless encodings)."""
+    from concordctl.envs.overcooked import reference as ref
+
+    mdp = ref.reference_mdp(layout)  # built right before use: the reference's Recipe config is global
+    new_state, infos = mdp.get_state_transition(ref.state_from_dict(state_dict), ref.actions(action_pair))
+    enc = mdp.lossless_state_encoding(new_state, horizon=horizon)
+    return new_state.to_dict(), infos, enc
+
