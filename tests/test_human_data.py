@@ -389,14 +389,18 @@ def test_reference_reproduces_every_transition(games_by_split):
     assert all(v[0] == v[1] == v[2] and v[0] > 7000 for v in report.values()), report
 
 
-@pytest.mark.slow
 def test_engine_replays_every_transition(games_by_split):
-    try:
-        from concordctl.envs.overcooked import OvercookedVecEnv  # noqa: F401
-    except ImportError:
-        pytest.skip("the project's engine is not available")
+    """The engine reproduces every recorded next state and reward (x4) of both splits (one
+    batched step per layout and split, about 4 s each)."""
+    from concordctl.envs.overcooked import OvercookedVecEnv
+
+    def make_env(layout, num_envs, horizon):
+        return OvercookedVecEnv(layout, num_envs=num_envs, horizon=horizon, obs=None)
+
     for split, games in games_by_split.items():
-        result = hd.replay(games)
+        result = hd.replay(games, make_env)
+        assert set(result) == set(hd.HUMAN_LAYOUTS)
+        assert all(v["transitions"] > 7000 for v in result.values())
         bad = {k: v for k, v in result.items()
                if not (v["transitions"] == v["states_matched"] == v["rewards_matched"])}
         assert not bad, (split, bad)

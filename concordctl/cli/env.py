@@ -102,6 +102,8 @@ def replay_human(layout: Optional[str] = typer.Option(None, help="One of the fiv
                  json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
     """Put every recorded state of the 2019 human-human trials into the engine, step the recorded
     joint action, and count the recorded next states and rewards (x4) it reproduces."""
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
     from concordctl.envs.overcooked import OvercookedVecEnv
     from concordctl.envs.overcooked import human_data as hd
     from concordctl.errors import ConcordError
@@ -111,14 +113,20 @@ def replay_human(layout: Optional[str] = typer.Option(None, help="One of the fiv
     layouts = None if layout is None else [get_layout(layout).name]
     splits = ["train", "test"] if split == "both" else [split]
     results = {}
-    ok = True
-    for sp in splits:
-        games = hd.load_games(sp, layouts=layouts, cook_time_cap=cook_time_cap)
-        res = hd.replay(games, lambda lay, num_envs, horizon=10**9: OvercookedVecEnv(
-            lay, num_envs=num_envs, horizon=horizon, obs=None))
-        results[sp] = res
-        ok &= all(r["states_matched"] == r["transitions"] and r["rewards_matched"] == r["transitions"]
-                  for r in res.values())
+
+    def make_env(lay, num_envs, horizon):
+        return OvercookedVecEnv(lay, num_envs=num_envs, horizon=horizon, obs=None)
+
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
+                  console=Console(stderr=True), transient=True) as progress:
+        for sp in splits:
+            task = progress.add_task(f"{sp} split: reading and parsing the trials", total=None)
+            games = hd.load_games(sp, layouts=layouts, cook_time_cap=cook_time_cap)
+            progress.update(task, description=f"{sp} split: replaying {sum(len(g) for g in games):,} transitions")
+            results[sp] = hd.replay(games, make_env)
+            progress.remove_task(task)
+    ok = all(r["states_matched"] == r["transitions"] == r["rewards_matched"]
+             for res in results.values() for r in res.values())
     if json_out:
         print(json.dumps(results, indent=2, default=str))
     else:
