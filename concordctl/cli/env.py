@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
@@ -51,8 +52,8 @@ def list_layouts(json_out: bool = typer.Option(False, "--json", help="Print one 
 def show(layout: str = typer.Argument(..., help="Layout name, alias, or path to a layout file.")):
     """Draw a layout's grid in colour, with its recipes."""
     lay = get_layout(layout)
-    console.print(f"[bold]{lay.name}[/] ({lay.width}x{lay.height}, {lay.dynamics} dynamics"
-                  + (f", aliases: {', '.join(lay.aliases)}" if lay.aliases else "") + ")")
+    console.print(f"[bold]{escape(lay.name)}[/] ({lay.width}x{lay.height}, {lay.dynamics} dynamics"
+                  + (f", aliases: {escape(', '.join(lay.aliases))}" if lay.aliases else "") + ")")
     for row in lay.grid:
         line = Text()
         for ch in row:
@@ -141,6 +142,6 @@ def replay_human(layout: Optional[str] = typer.Option(None, help="One of the fiv
             console.print(table)
             for name, r in res.items():
                 if r.get("first_mismatch"):
-                    console.print(f"[yellow]{name}: first mismatch: {r['first_mismatch']}[/]")
+                    console.print(f"[yellow]{name}: first mismatch: {escape(str(r['first_mismatch']))}[/]")
     if not ok:
         raise typer.Exit(1)

@@ -240,10 +240,12 @@ class OvercookedVecEnv:
         # encodings: channel rows per cell code, built on first use (see _encoding_rows)
         self._max_time = int(self.recipe_time.max())
         S = 36 + 16 * (self._max_time + 1)
-        self._terrain_offset = terr.astype(np.intp) * S * 9
-        self._loose9 = np.where(_KIND == SOUP, 4 + _RKEY, _KIND).astype(np.intp) * 9
-        self._pot_idle9 = (20 + _RKEY) * 9
-        self._pot_cook9 = (36 + _RKEY * (self._max_time + 1) + self._time) * 9  # minus 9 * tick
+        if 7 * S * 9 >= 2**31:
+            raise ConcordError(f"layout {lay.name!r}: cook times up to {self._max_time} ticks are too long to encode")
+        self._terrain_offset = (terr.astype(np.int32) * S * 9).astype(np.int32)
+        self._loose9 = (np.where(_KIND == SOUP, 4 + _RKEY, _KIND) * 9).astype(np.int32)
+        self._pot_idle9 = ((20 + _RKEY) * 9).astype(np.int32)
+        self._pot_cook9 = ((36 + _RKEY * (self._max_time + 1) + self._time) * 9).astype(np.int32)  # minus 9 * tick
         self._rows: dict[str, np.ndarray] = {}
         # connected floor regions, for random starts
         comp = -np.ones(self.n_cells, dtype=np.int64)
@@ -582,15 +584,15 @@ class OvercookedVecEnv:
         rows = self._encoding_rows(kind)
         B, N = self.num_envs, self.n_cells
         ar = self._arange
-        s = self._loose9[self.cell]  # 9 * content code (pots fixed next)
+        s = np.take(self._loose9, self.cell)  # 9 * content code (int32; pots fixed next)
         pc = self.pot_cells
         content, tick = self.cell[:, pc], self.cell_tick[:, pc]
         s[:, pc] = np.where(content >= SOUP, np.where(tick < 0, self._pot_idle9[content],
                                                       self._pot_cook9[content] - 9 * tick), 0)
         pos, ori = self.pos, self.ori
-        s.reshape(-1)[(ar * N)[:, None] + pos] = self._loose9[self.hand]  # what the chefs hold
+        s.reshape(-1)[(ar * N)[:, None] + pos] = np.take(self._loose9, self.hand)  # what the chefs hold
         s += self._terrain_offset
-        code = np.empty((B, 2, N), dtype=np.intp)
+        code = np.empty((B, 2, N), dtype=np.int32)
         code[:] = s[:, None]
         # chefs: 1 + heading for the observer, 5 + heading for the other chef
         at = (ar * (2 * N))[:, None] + np.concatenate([pos, N + pos[:, ::-1]], axis=1)
@@ -739,46 +741,57 @@ class OvercookedVecEnv:
 
     def set_state_dicts(self, dicts: list[dict]) -> np.ndarray | None:
         """Load one state dict per env (the reference's ``to_dict`` format, or the 2019 data's
-        legacy format).  Episode statistics restart.  Returns the observations."""
+        legacy format).  All dicts are checked before any env changes: a bad one raises a
+        ConcordError naming it and leaves every env as it was.  Episode statistics restart.
+        Returns the observations."""
         if len(dicts) != self.num_envs:
             raise ConcordError(f"set_state_dicts needs {self.num_envs} states, got {len(dicts)}")
-        self._clear(self._arange)
+        B, N = self.num_envs, self.n_cells
+        pos, ori = np.zeros((B, 2), dtype=np.intp), np.zeros((B, 2), dtype=np.intp)
+        hand, hand_tick = np.zeros((B, 2), dtype=np.uint8), np.full((B, 2), -1, dtype=np.int32)
+        cell, cell_tick = np.zeros((B, N), dtype=np.uint8), np.full((B, N), -1, dtype=np.int32)
+        timestep = np.zeros(B, dtype=np.int64)
         for b, d in enumerate(dicts):
             where = f"state {b}"
             players = d.get("players") if isinstance(d, dict) else None
             if not isinstance(players, (list, tuple)) or len(players) != 2:
                 raise ConcordError(f"{where}: 'players' must list two chefs")
             for p, pl in enumerate(players):
-                cell = self._cell_of(tuple(pl["position"]), f"{where}, player {p}")
-                if not self.walkable[cell]:
-                    raise ConcordError(f"{where}, player {p}: position {tuple(pl['position'])} is not a floor tile")
-                ori = tuple(pl["orientation"])
-                if ori not in DIRECTIONS:
-                    raise ConcordError(f"{where}, player {p}: orientation {ori} is not one of {DIRECTIONS}")
-                self.pos[b, p], self.ori[b, p] = cell, DIRECTIONS.index(ori)
+                try:
+                    xy, heading = tuple(pl["position"]), tuple(pl["orientation"])
+                except (KeyError, TypeError):
+                    raise ConcordError(f"{where}, player {p}: needs 'position' and 'orientation'") from None
+                c = self._cell_of(xy, f"{where}, player {p}")
+                if not self.walkable[c]:
+                    raise ConcordError(f"{where}, player {p}: position {xy} is not a floor tile")
+                if heading not in DIRECTIONS:
+                    raise ConcordError(f"{where}, player {p}: orientation {heading} is not one of {DIRECTIONS}")
+                pos[b, p], ori[b, p] = c, DIRECTIONS.index(heading)
                 ho = pl.get("held_object")
                 if ho is not None:
-                    byte, _, tick = self._parse_object(ho, f"{where}, player {p} held_object")
-                    self.hand[b, p], self.hand_tick[b, p] = byte, tick
-            if self.pos[b, 0] == self.pos[b, 1]:
+                    hand[b, p], _, hand_tick[b, p] = self._parse_object(ho, f"{where}, player {p} held_object")
+            if pos[b, 0] == pos[b, 1]:
                 raise ConcordError(f"{where}: both chefs stand on the same tile")
             objects = d.get("objects", [])
             if isinstance(objects, dict):  # legacy {"x,y": obj}
                 objects = list(objects.values())
             for i, o in enumerate(objects):
                 byte, xy, tick = self._parse_object(o, f"{where}, objects[{i}]")
-                cell = self._cell_of(xy, f"{where}, objects[{i}]")
+                c = self._cell_of(xy, f"{where}, objects[{i}]")
                 kind = byte & 7
-                if not (self.is_counter[cell] or (self.is_pot[cell] and kind == SOUP)):
+                if not (self.is_counter[c] or (self.is_pot[c] and kind == SOUP)):
                     raise ConcordError(f"{where}, objects[{i}]: a {OBJECT_NAMES[kind]} at {xy} is on neither a "
                                        "counter nor (for soups) a pot")
-                if self.cell[b, cell] != NONE:
+                if cell[b, c] != NONE:
                     raise ConcordError(f"{where}, objects[{i}]: two objects at {xy}")
-                self.cell[b, cell], self.cell_tick[b, cell] = byte, tick
-            self.timestep[b] = int(d.get("timestep", 0))
-        loose = (self.cell >= SOUP) & ~self.is_pot
-        tick = self.cell_tick
-        unfinished = ((tick >= 0) & (tick < self._time[self.cell])) | ((tick < 0) & (_NING[self.cell] == 3))
+                cell[b, c], cell_tick[b, c] = byte, tick
+            timestep[b] = int(d.get("timestep", 0))
+        self._clear(self._arange)
+        for dst, src in ((self.pos, pos), (self.ori, ori), (self.hand, hand), (self.hand_tick, hand_tick),
+                         (self.cell, cell), (self.cell_tick, cell_tick), (self.timestep, timestep)):
+            dst[...] = src
+        loose = (cell >= SOUP) & ~self.is_pot
+        unfinished = ((cell_tick >= 0) & (cell_tick < self._time[cell])) | ((cell_tick < 0) & (_NING[cell] == 3))
         self._loose_soups_cook = bool((loose & unfinished).any())
         return self._observe()
 
