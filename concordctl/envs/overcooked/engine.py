@@ -12,16 +12,19 @@ observation, is checked by ``tests/test_engine_parity.py``.
 
 State (``B`` envs, ``N = width * height`` cells, cell index ``x * height + y``):
 
-- chefs: ``pos [B, 2]`` (cell index), ``ori [B, 2]`` (0 north, 1 south, 2 east, 3 west),
-  ``hand [B, 2]`` (what they hold, packed as below) and ``hand_tick [B, 2]``;
-- cells: ``cell [B, N]`` (what lies there, packed) and ``cell_tick [B, N]``.
+- chefs: ``pos [B, 2]`` (cell index), ``ori [B, 2]`` (0 north, 1 south, 2 east, 3 west) and
+  ``hand [B, 2]`` (the word of what they hold);
+- cells: ``cell [B, N]`` (the word of what lies there).
 
-An object is packed into one byte: bits 0-2 the kind (0 none, 1 onion, 2 tomato, 3 dish,
-4 soup), bits 3-4 a soup's number of ingredients, bits 5-7 which of them are tomatoes (bit k+5
-set = the k-th ingredient is a tomato), so the reference's ingredient lists are reproduced in
-order.  The tick is a soup's cooking tick (-1 = idle; -1 for everything that is not a soup).
-Everything about a soup that the rules ask (recipe, cook time, value, what adding an ingredient
-gives) is a 256-entry lookup table on that byte.
+A word (int32) packs an object and its cooking tick: bits 0-2 the kind (0 none, 1 onion,
+2 tomato, 3 dish, 4 soup), bits 3-4 a soup's number of ingredients, bits 5-7 which of them are
+tomatoes (bit k+5 set = the k-th ingredient is a tomato, so the reference's ingredient lists are
+reproduced in order), and above bit 8 the cooking tick + 1 (0 = idle, and for everything that is
+not a soup).  Moving an object moves its word; a soup cooks by adding 256.  Everything the rules
+ask about an object (recipe, cook time, value, what adding an ingredient gives) is a 256-entry
+lookup table on the low byte, and what an INTERACT does is a table on (faced terrain, held byte,
+faced byte, the faced soup's cooking state) built once from a scalar transcription of the
+reference's rules (:meth:`OvercookedVecEnv._interaction_rule`).
 """
 
 from __future__ import annotations
@@ -118,6 +121,12 @@ _TOMS = np.array([bin(int(b)).count("1") for b in range(8)])[_PACKED >> 5]
 _RKEY = np.where(_KIND == SOUP, (_NING - _TOMS) * 4 + _TOMS, 0).astype(np.intp)
 
 
+_TICK = 256  # a word's tick unit
+_INTERACTION_TABLES: dict = {}  # (layout, shaping) -> tabulated interaction rules
+_VIEW_ORDER = np.array([0, 1, 1, 0])  # chefs in the order (view 0 observer, other, view 1 observer, other)
+_CHEF_CODE = np.array([1, 5, 1, 5])  # 1 + heading for the observer, 5 + heading for the other chef
+
+
 def pack(kind: int, ingredients: list[str] | tuple[str, ...] = ()) -> int:
     """The packed byte of an object (``ingredients`` only for soups)."""
     bits = sum(1 << k for k, i in enumerate(ingredients) if i == "tomato")
@@ -126,8 +135,22 @@ def pack(kind: int, ingredients: list[str] | tuple[str, ...] = ()) -> int:
 
 def unpack(byte: int) -> tuple[int, list[str]]:
     """Kind and ingredient list of a packed object."""
-    n, bits = (byte >> 3) & 3, byte >> 5
+    n, bits = (byte >> 3) & 3, (byte >> 5) & 7
     return byte & 7, ["tomato" if (bits >> k) & 1 else "onion" for k in range(n)]
+
+
+# the bytes play can produce: nothing, onion, tomato, dish, and soups of 0-3 ingredients in any order
+VALID_BYTES = [0, ONION, TOMATO, DISH] + [pack(SOUP, [("onion", "tomato")[(b >> k) & 1] for k in range(n)])
+                                         for n in range(4) for b in range(1 << n)]
+_BYTE_CLASS = np.zeros(256, dtype=np.intp)
+_BYTE_CLASS[VALID_BYTES] = np.arange(len(VALID_BYTES))
+_NCLASS = len(VALID_BYTES)
+# usefulness checks of the reference (log_object_pickup / log_object_drop)
+_USE_NONE, _USE_INGR_DROP, _USE_INGR_PICK, _USE_DISH_DROP, _USE_DISH_PICK = range(5)
+_N_EV = len(EVENT_NAMES)
+_N_FLAGS = _N_EV + len(HSP_EVENT_NAMES)  # event flags: the reference's, then HSP's
+_F_STAY, _F_MOVE = _N_EV + HSP["STAY"], _N_EV + HSP["MOVEMENT"]
+assert _F_MOVE == _F_STAY + 1
 
 
 class OvercookedVecEnv:
@@ -179,6 +202,8 @@ class OvercookedVecEnv:
         self._build_tables()
         self._alloc()
         self._arange = np.arange(self.num_envs)
+        # where the chefs' cells are in the [B, 2 views, N] code array: (view 0: chef 0, chef 1; view 1: chef 1, chef 0)
+        self._chef_base = (self._arange * (2 * self.n_cells))[:, None] + np.array([0, 0, 1, 1]) * self.n_cells
         self.reset()
 
     # ------------------------------------------------------------------ static tables
@@ -237,6 +262,7 @@ class OvercookedVecEnv:
                 add[b, 0] = pack(SOUP, ings + ["onion"])
                 add[b, 1] = pack(SOUP, ings + ["tomato"])
         self._add = add
+        self._build_interaction_table()
         # encodings: channel rows per cell code, built on first use (see _encoding_rows)
         self._max_time = int(self.recipe_time.max())
         S = 36 + 16 * (self._max_time + 1)
@@ -265,35 +291,29 @@ class OvercookedVecEnv:
         B, N = self.num_envs, self.n_cells
         self.pos = np.zeros((B, 2), dtype=np.intp)
         self.ori = np.zeros((B, 2), dtype=np.intp)
-        self.hand = np.zeros((B, 2), dtype=np.uint8)
-        self.hand_tick = np.full((B, 2), -1, dtype=np.int32)
-        self.cell = np.zeros((B, N), dtype=np.uint8)
-        self.cell_tick = np.full((B, N), -1, dtype=np.int32)
+        self.hand = np.zeros((B, 2), dtype=np.int32)
+        self.cell = np.zeros((B, N), dtype=np.int32)
         self.timestep = np.zeros(B, dtype=np.int64)
         self.ep_sparse = np.zeros(B, dtype=np.float64)
         self.ep_sparse_agent = np.zeros((B, 2), dtype=np.float64)
         self.ep_shaped = np.zeros((B, 2), dtype=np.float64)
-        self.ep_events = np.zeros((B, 2, len(EVENT_NAMES)), dtype=np.int32)
-        self.ep_hsp = np.zeros((B, 2, len(HSP_EVENT_NAMES)), dtype=np.int32)
+        # episode counts of both event families: [..., :25] the reference's, [..., 25:] HSP's
+        self.ep_counts = np.zeros((B, 2, _N_FLAGS), dtype=np.int32)
         # flat views for cheap indexing (the arrays above are only ever modified in place)
         self._pos_f, self._ori_f = self.pos.reshape(-1), self.ori.reshape(-1)
-        self._hand_f, self._htick_f = self.hand.reshape(-1), self.hand_tick.reshape(-1)
-        self._cell_f, self._ctick_f = self.cell.reshape(-1), self.cell_tick.reshape(-1)
+        self._hand_f, self._cell_f = self.hand.reshape(-1), self.cell.reshape(-1)
 
     # ------------------------------------------------------------------ reset
     def _clear(self, idx: np.ndarray) -> None:
         """Empty the kitchen and the hands of envs ``idx`` and restart their episode statistics."""
         self.cell[idx] = NONE
-        self.cell_tick[idx] = -1
         self.hand[idx] = NONE
-        self.hand_tick[idx] = -1
         self.ori[idx] = NORTH
         self.timestep[idx] = 0
         self.ep_sparse[idx] = 0
         self.ep_sparse_agent[idx] = 0
         self.ep_shaped[idx] = 0
-        self.ep_events[idx] = 0
-        self.ep_hsp[idx] = 0
+        self.ep_counts[idx] = 0
 
     def _reset_envs(self, idx: np.ndarray) -> None:
         if idx.size == 0:
@@ -326,15 +346,14 @@ class OvercookedVecEnv:
     def _pot_summary(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per env, before any interaction: non-empty pots (ready, cooking or partly filled),
         whether every pot is full, and whether no pot is full (the reference's ``pot_states``)."""
-        pc = self.pot_cells
-        content, tick = self.cell[:, pc], self.cell_tick[:, pc]
-        soup = content >= SOUP
-        n = _NING[content]
-        started = soup & (tick >= 0)
-        idle = soup & (tick < 0)
-        full = started | (idle & (n == 3))
+        word = self.cell[:, self.pot_cells]
+        byte = word & 255
+        soup = byte >= SOUP
+        started = word >= _TICK  # tick >= 0
+        idle_n = np.where(soup & ~started, _NING[byte], 0)
+        full = started | (idle_n == 3)
         n_full = full.sum(1)
-        return (started | (idle & (n >= 1) & (n <= 2))).sum(1), n_full == len(pc), n_full == 0
+        return (started | (idle_n == 1) | (idle_n == 2)).sum(1), n_full == len(self.pot_cells), n_full == 0
 
     def step(self, actions: np.ndarray):
         """Advance every env by one joint action ``actions [num_envs, 2]`` (ints 0..5).
@@ -355,25 +374,23 @@ class OvercookedVecEnv:
             if not np.issubdtype(acts.dtype, np.integer):
                 raise ConcordError(f"actions must be integers in 0..5, got dtype {acts.dtype}")
             acts = acts.astype(np.intp)
-        if acts.min() < 0 or acts.max() > 5:
+        if (acts.view(np.uintp) > 5).any():  # negatives wrap to huge values
             raise ConcordError("actions must be integers in 0..5 (north, south, east, west, stay, interact)")
         B = self.num_envs
-        events = np.zeros((B, 2, len(EVENT_NAMES)), dtype=bool)
-        hsp = np.zeros((B, 2, len(HSP_EVENT_NAMES)), dtype=bool)
+        flags = np.zeros((B, 2, _N_FLAGS), dtype=bool)  # this step's events, both families
         sparse = np.zeros((B, 2), dtype=np.float64)
         shaped = np.zeros((B, 2), dtype=np.float64)
-        stay, move = acts == STAY, acts < 4
-        hsp[:, :, _H_STAY] = stay
-        hsp[:, :, _H_MOVE] = move
-        self.ep_hsp[:, :, _H_STAY] += stay
-        self.ep_hsp[:, :, _H_MOVE] += move
+        move = acts < 4
+        flags[:, :, _F_STAY] = acts == STAY
+        flags[:, :, _F_MOVE] = move
+        self.ep_counts[:, :, _F_STAY:_F_MOVE + 1] += flags[:, :, _F_STAY:_F_MOVE + 1]
         interact = acts == INTERACT
         if interact.any():
             summary = self._pot_summary()  # from the state before either chef acts
             for p in (0, 1):
                 ii = np.flatnonzero(interact[:, p])
                 if ii.size:
-                    self._interact(p, ii, summary, events, hsp, sparse, shaped)
+                    self._interact(p, ii, summary, flags, sparse, shaped)
 
         # movement: both chefs move at once; a clash (same cell, or a swap) keeps both in place
         old = self.pos
@@ -385,11 +402,13 @@ class OvercookedVecEnv:
         # environment effects: a full idle soup starts cooking (old dynamics), cooking soups tick.
         # In play only pots hold unfinished soups; a loaded state may put one elsewhere, then all cells count.
         cells = slice(None) if self._loose_soups_cook else self.pot_cells
-        content, tick = self.cell[:, cells], self.cell_tick[:, cells]
-        soup = content >= SOUP
-        if not self._new_dyn:
-            tick = np.where(soup & (tick < 0) & (_NING[content] == 3), 0, tick)
-        self.cell_tick[:, cells] = tick + (soup & (tick >= 0) & (tick < self._time[content]))
+        word = self.cell[:, cells]
+        byte = word & 255
+        soup = byte >= SOUP
+        if not self._new_dyn:  # begin cooking: tick -1 -> 0
+            word = word + (soup & (word < _TICK) & (_NING[byte] == 3)) * _TICK
+        tick = (word >> 8) - 1
+        self.cell[:, cells] = word + (soup & (tick >= 0) & (tick < self._time[byte])) * _TICK
         self.timestep += 1
 
         reward = sparse.sum(1)
@@ -398,7 +417,7 @@ class OvercookedVecEnv:
         self.ep_shaped += shaped
         done = self.timestep >= self.horizon
         info: dict[str, Any] = {"sparse_reward_by_agent": sparse, "shaped_reward_by_agent": shaped,
-                                "events": events, "hsp_events": hsp}
+                                "events": flags[:, :, :_N_EV], "hsp_events": flags[:, :, _N_EV:]}
         if done.any():
             ids = np.flatnonzero(done)
             info["episode"] = {
@@ -406,159 +425,173 @@ class OvercookedVecEnv:
                 "sparse_return": self.ep_sparse[ids].copy(),
                 "sparse_return_by_agent": self.ep_sparse_agent[ids].copy(),
                 "shaped_return_by_agent": self.ep_shaped[ids].copy(),
-                "event_counts": self.ep_events[ids].copy(),
-                "hsp_event_counts": self.ep_hsp[ids].copy(),
+                "event_counts": self.ep_counts[ids, :, :_N_EV],
+                "hsp_event_counts": self.ep_counts[ids, :, _N_EV:],
                 "length": self.timestep[ids].copy(),
             }
             if self.auto_reset:
                 self._reset_envs(ids)
         return self._observe(), reward, done, info
 
-    def _interact(self, p: int, ii: np.ndarray, summary, events, hsp, sparse, shaped) -> None:
-        """Resolve chef ``p``'s INTERACT in envs ``ii``, as the reference's if/elif chain does.
+    def _interaction_rule(self, terr: int, held: int, faced: int, state: int) -> dict:
+        """What one chef's INTERACT does, as the reference's if/elif chain in ``resolve_interacts``.
+
+        ``held`` and ``faced`` are object bytes, ``state`` the faced soup's cooking state (0 idle
+        or nothing, 1 cooking, 2 ready).  The result says how the hand and the faced cell change
+        (keep, take the other's word, or a constant word), which events always happen, which of
+        the reference's usefulness checks applies and what it adds, and the rewards.
+        """
+        out = {"hand": ("keep", 0), "cell": ("keep", 0), "ev": [], "hsp": [], "use": _USE_NONE,
+               "use_ev": [], "use_hsp": [], "shaped": 0.0, "shaped_useful": 0.0, "sparse": 0.0}
+        hk, fk = held & 7, faced & 7
+        name = {ONION: "onion", TOMATO: "tomato", DISH: "dish", SOUP: "soup"}
+        if terr == _COUNTER:
+            if held != NONE and faced == NONE:  # drop
+                out.update(hand=("set", NONE), cell=("take", 0), ev=[f"{name[hk]}_drop"], hsp=[f"put_{name[hk]}_on_X"])
+                if hk in (ONION, TOMATO):
+                    out.update(use=_USE_INGR_DROP, use_ev=[f"useful_{name[hk]}_drop"])
+                elif hk == DISH:
+                    out.update(use=_USE_DISH_DROP, use_ev=["useful_dish_drop"])
+            elif held == NONE and faced != NONE:  # pick up
+                out.update(hand=("take", 0), cell=("set", NONE), ev=[f"{name[fk]}_pickup"],
+                           hsp=[f"pickup_{name[fk]}_from_X"])
+                if fk in (ONION, TOMATO):
+                    out.update(use=_USE_INGR_PICK, use_ev=[f"useful_{name[fk]}_pickup"])
+                elif fk == DISH:
+                    out.update(use=_USE_DISH_PICK, use_ev=["useful_dish_pickup"])
+            else:
+                out["hsp"] = ["IDLE_INTERACT_X"]
+        elif terr == _ONION_D and held == NONE:
+            out.update(hand=("set", ONION), ev=["onion_pickup"], hsp=["pickup_onion_from_O"],
+                       use=_USE_INGR_PICK, use_ev=["useful_onion_pickup"])
+        elif terr == _TOMATO_D and held == NONE:  # the reference logs no event for this one
+            out.update(hand=("set", TOMATO), hsp=["pickup_tomato_from_T"])
+        elif terr == _DISH_D and held == NONE:
+            out.update(hand=("set", DISH), ev=["dish_pickup"], hsp=["pickup_dish_from_D"], use=_USE_DISH_PICK,
+                       use_ev=["useful_dish_pickup"], use_hsp=["USEFUL_DISH_PICKUP"],
+                       shaped_useful=self.shaping["dish_pickup"])
+        elif terr == _POT and held == NONE:
+            if self._new_dyn:  # the new dynamics: an empty hand starts an idle, non-empty soup
+                if fk == SOUP and state == 0 and (faced >> 3) & 3 > 0:
+                    out["cell"] = ("set", faced + _TICK)
+            else:  # nothing happens; HSP counts an idle interaction
+                out["hsp"] = ["IDLE_INTERACT_EMPTY"]
+        elif terr == _POT:
+            if hk == DISH and fk == SOUP and state == 2:  # take the soup
+                out.update(hand=("take", 0), cell=("set", NONE), ev=["soup_pickup"], hsp=["SOUP_PICKUP"],
+                           shaped=self.shaping["soup_pickup"])
+            elif hk in (ONION, TOMATO) and (faced == NONE or (fk == SOUP and state == 0 and (faced >> 3) & 3 < 3)):
+                after = int(self._add[faced, int(hk == TOMATO)])
+                old, new = self._best[faced], self._best[after]
+                ing = name[hk]
+                ev = [f"potting_{ing}"]
+                ev += [f"optimal_{ing}_potting"] if old == new else []
+                ev += [f"viable_{ing}_potting"] if new > 0 else []
+                ev += [f"catastrophic_{ing}_potting"] if old > 0 and new == 0 else []
+                ev += [f"useless_{ing}_potting"] if old == 0 else []
+                out.update(hand=("set", NONE), cell=("set", after), ev=ev, hsp=["PLACEMENT_IN_POT"],
+                           shaped=self.shaping["placement_in_pot"])
+        elif terr == _SERVE and held != NONE:
+            if hk == SOUP:
+                out.update(hand=("set", NONE), ev=["soup_delivery"], hsp=["delivery"], sparse=float(self._value[held]))
+        else:
+            out["hsp"] = ["IDLE_INTERACT_EMPTY"]
+        return out
+
+    def _tabulate_rules(self) -> dict[str, np.ndarray]:
+        K = len(TERRAIN_CODES) * _NCLASS * _NCLASS * 3
+        hand_mode, cell_mode = np.zeros(K, dtype=np.int8), np.zeros(K, dtype=np.int8)
+        hand_const, cell_const = np.zeros(K, dtype=np.int32), np.zeros(K, dtype=np.int32)
+        bits, use_bits = np.zeros(K, dtype=np.uint64), np.zeros(K, dtype=np.uint64)
+        use = np.zeros(K, dtype=np.int8)
+        shaped, shaped_useful, sparse = np.zeros(K), np.zeros(K), np.zeros(K)
+        n_ev = len(EVENT_NAMES)
+        mode = {"keep": 0, "take": 1, "set": 2}
+
+        def mask(evs, hsps):
+            return sum(1 << EV[e] for e in evs) + sum(1 << (n_ev + HSP[h]) for h in hsps)
+
+        for t in TERRAIN_CODES.values():
+            for hc, held in enumerate(VALID_BYTES):
+                for fc, faced in enumerate(VALID_BYTES):
+                    for st in range(3):
+                        k = ((t * _NCLASS + hc) * _NCLASS + fc) * 3 + st
+                        r = self._interaction_rule(t, held, faced, st)
+                        hand_mode[k], hand_const[k] = mode[r["hand"][0]], r["hand"][1]
+                        cell_mode[k], cell_const[k] = mode[r["cell"][0]], r["cell"][1]
+                        bits[k] = mask(r["ev"], r["hsp"])
+                        use[k], use_bits[k] = r["use"], mask(r["use_ev"], r["use_hsp"])
+                        shaped[k], shaped_useful[k], sparse[k] = r["shaped"], r["shaped_useful"], r["sparse"]
+        table = dict(hand_mode=hand_mode, hand_const=hand_const, cell_mode=cell_mode, cell_const=cell_const,
+                     bits=bits, use=use, use_bits=use_bits, shaped=shaped, shaped_useful=shaped_useful, sparse=sparse)
+        for arr in table.values():
+            arr.flags.writeable = False  # shared between engines
+        return table
+
+    def _build_interaction_table(self) -> None:
+        """Tabulate :meth:`_interaction_rule` over (terrain, held class, faced class, cooking state).
+
+        The table depends only on the layout and the shaping weights, so it is built once per
+        such pair in a process (about 0.1 s) and shared by every engine that uses them.
+        """
+        key = (self.layout, tuple(sorted(self.shaping.items())))
+        if key not in _INTERACTION_TABLES:
+            _INTERACTION_TABLES[key] = self._tabulate_rules()
+        self._it = _INTERACTION_TABLES[key]
+        self._it_terrain = self.terrain.astype(np.intp) * (_NCLASS * _NCLASS * 3)  # per faced cell
+        self._it_held = _BYTE_CLASS * (_NCLASS * 3)
+        self._it_faced = _BYTE_CLASS * 3
+
+    def _interact(self, p: int, ii: np.ndarray, summary, flags, sparse, shaped) -> None:
+        """Resolve chef ``p``'s INTERACT in envs ``ii`` by looking its outcome up in the table.
 
         Cells and hands are addressed through flat indices (``env * N + cell``, ``env * 2 + chef``)
         into flat views of the state, several times cheaper than 2-D fancy indexing.
         """
-        N = self.n_cells
-        n_nonempty, all_full, no_full = (a[ii] for a in summary)
-        m = ii.size
-        ev = np.zeros((m, len(EVENT_NAMES)), dtype=bool)
-        hs = np.zeros((m, len(HSP_EVENT_NAMES)), dtype=bool)
-        rows = np.arange(m)
+        N, it = self.n_cells, self._it
+        cell_f, hand_f = self._cell_f, self._hand_f
         me = ii * 2 + p
         f = self.neighbor[self._pos_f[me], self._ori_f[me]]
         fc = ii * N + f  # the faced cell
-        terr = self.terrain[f]
-        cell_f, ctick_f, hand_f, htick_f = self._cell_f, self._ctick_f, self._hand_f, self._htick_f
-        held = hand_f[me]  # packed; non-soup objects are their kind code
-        has = held != NONE
-        facing = cell_f[fc]
-        other = hand_f[ii * 2 + (1 - p)]
-
-        def dish_pickup_useful(r):
-            # on the current state (after chef 1's interaction when this is chef 2)
-            on_counters = (cell_f[(ii[r] * N)[:, None] + self.counter_cells] == DISH).sum(1)
-            in_hands = (hand_f[ii[r] * 2] == DISH).astype(np.intp) + (hand_f[ii[r] * 2 + 1] == DISH)
-            return (on_counters == 0) & (in_hands < n_nonempty[r])
-
-        ingr_drop_useful = all_full & (other != DISH)  # the reference's is_ingredient_drop_useful
-
-        # counter: drop onto an empty counter, or pick up from a full one
-        on_x = terr == _COUNTER
-        drop = on_x & has & (facing == NONE)
-        pick = on_x & ~has & (facing != NONE)
-        hs[:, _H_IDLE_X] = on_x & ~drop & ~pick
-        if drop.any():
-            r = rows[drop]
-            obj = held[r]
-            kind = _KIND[obj]
-            ev[r, _DROP_EV[kind]] = True
-            hs[r, _PUT_H[kind]] = True
-            useful = np.where(kind <= TOMATO, ingr_drop_useful[r], (kind == DISH) & no_full[r] & (other[r] != ONION))
-            ev[r[useful], _USEFUL_DROP_EV[kind[useful]]] = True
-            src, dst = me[r], fc[r]
-            cell_f[dst], ctick_f[dst] = obj, htick_f[src]
-            hand_f[src], htick_f[src] = NONE, -1
-        if pick.any():
-            r = rows[pick]
-            obj = facing[r]
-            kind = _KIND[obj]
-            ev[r, _PICK_EV[kind]] = True
-            hs[r, _PICKX_H[kind]] = True
-            useful = np.zeros(r.size, dtype=bool)
-            ing = kind <= TOMATO
-            useful[ing] = ~ingr_drop_useful[r[ing]]
-            dish = kind == DISH
-            if dish.any():
-                useful[dish] = dish_pickup_useful(r[dish])
-            ev[r[useful], _USEFUL_PICK_EV[kind[useful]]] = True
-            src, dst = fc[r], me[r]
-            hand_f[dst], htick_f[dst] = obj, ctick_f[src]
-            cell_f[src], ctick_f[src] = NONE, -1
-
-        # dispensers: an empty hand takes one
-        onion_d = (terr == _ONION_D) & ~has
-        tomato_d = (terr == _TOMATO_D) & ~has
-        dish_d = (terr == _DISH_D) & ~has
-        if onion_d.any():
-            r = rows[onion_d]  # these event columns are shared with counter pickups: set rows only
-            ev[r, EV["onion_pickup"]] = True
-            ev[r[~ingr_drop_useful[r]], EV["useful_onion_pickup"]] = True
-            hs[r, HSP["pickup_onion_from_O"]] = True
-            hand_f[me[r]] = ONION
-        if tomato_d.any():  # the reference logs no event for a tomato from the dispenser
-            r = rows[tomato_d]
-            hs[r, HSP["pickup_tomato_from_T"]] = True
-            hand_f[me[r]] = TOMATO
-        if dish_d.any():
-            r = rows[dish_d]
-            useful = r[dish_pickup_useful(r)]
-            ev[r, EV["dish_pickup"]] = True
-            ev[useful, EV["useful_dish_pickup"]] = True
-            hs[r, HSP["pickup_dish_from_D"]] = True
-            hs[useful, HSP["USEFUL_DISH_PICKUP"]] = True
-            shaped[ii[useful], p] += self.shaping["dish_pickup"]
-            hand_f[me[r]] = DISH
-
-        # pots
-        on_pot = terr == _POT
-        if on_pot.any():
-            r = rows[on_pot]
-            cell = fc[r]
-            h = held[r]
-            content = facing[r]
-            tick = ctick_f[cell]
-            soup = content >= SOUP
-            if self._new_dyn:  # an empty hand on an idle, non-empty soup starts cooking
-                ctick_f[cell[(h == NONE) & soup & (tick < 0) & (_NING[content] > 0)]] = 0
-            take = (h == DISH) & soup & (tick >= 0) & (tick >= self._time[content])
-            if take.any():
-                t, src, dst = r[take], cell[take], me[r[take]]
-                ev[t, EV["soup_pickup"]] = True
-                hs[t, HSP["SOUP_PICKUP"]] = True
-                shaped[ii[t], p] += self.shaping["soup_pickup"]
-                hand_f[dst], htick_f[dst] = content[take], tick[take]
-                cell_f[src], ctick_f[src] = NONE, -1
-            # an ingredient goes in unless the soup is full (an empty pot starts a new soup)
-            put = ((h == ONION) | (h == TOMATO)) & (tick < 0) & (_NING[content] < 3)
-            if put.any():
-                u, cu, before = r[put], cell[put], content[put]
-                tom = (h[put] == TOMATO).astype(np.intp)
-                after = self._add[before, tom]
-                old_val, new_val = self._best[before], self._best[after]
-                shaped[ii[u], p] += self.shaping["placement_in_pot"]
-                hs[u, HSP["PLACEMENT_IN_POT"]] = True
-                ev[u, _POTTING_EV[tom]] = True
-                k = old_val == new_val
-                ev[u[k], _OPTIMAL_EV[tom[k]]] = True
-                k = new_val > 0
-                ev[u[k], _VIABLE_EV[tom[k]]] = True
-                k = (old_val > 0) & (new_val == 0)
-                ev[u[k], _CATASTROPHIC_EV[tom[k]]] = True
-                k = old_val == 0
-                ev[u[k], _USELESS_EV[tom[k]]] = True
-                cell_f[cu] = after
-                hand_f[me[u]] = NONE
-
-        # serving: a soup in hand is delivered for its order's value
-        serve = (terr == _SERVE) & (held >= SOUP)
-        if serve.any():
-            r = rows[serve]
-            src = me[r]
-            sparse[ii[r], p] += self._value[hand_f[src]]
-            ev[r, EV["soup_delivery"]] = True
-            hs[r, HSP["delivery"]] = True
-            hand_f[src], htick_f[src] = NONE, -1
-
-        # an interaction that matched no branch of the reference's if/elif chain (HSP's idle interact)
-        matched = on_x | onion_d | tomato_d | dish_d | (on_pot & (has | self._new_dyn)) | ((terr == _SERVE) & has)
-        hs[:, _H_IDLE_EMPTY] = ~matched
-        events.reshape(-1, len(EVENT_NAMES))[me] = ev
-        hsp.reshape(-1, len(HSP_EVENT_NAMES))[me] |= hs
+        held, faced = hand_f[me], cell_f[fc]
+        hbyte, fbyte = held & 255, faced & 255
+        tick = (faced >> 8) - 1
+        state = (tick >= 0).astype(np.intp) + (tick >= self._time[fbyte])
+        k = self._it_terrain[f] + self._it_held[hbyte] + self._it_faced[fbyte] + state
+        bits = it["bits"][k]
+        gain = it["shaped"][k]
+        use = it["use"][k]
+        if use.any():
+            r = np.flatnonzero(use)
+            u = use[r]
+            n_nonempty, all_full, no_full = (a[ii[r]] for a in summary)
+            other = hand_f[ii[r] * 2 + (1 - p)]
+            ingr_drop = all_full & (other != DISH)
+            useful = np.where(u == _USE_INGR_DROP, ingr_drop, np.where(u == _USE_INGR_PICK, ~ingr_drop,
+                                                                       no_full & (other != ONION)))
+            dish = u == _USE_DISH_PICK
+            if dish.any():  # on the current state: after chef 1's interaction when this is chef 2
+                e = ii[r[dish]]
+                on_counters = (cell_f[(e * N)[:, None] + self.counter_cells] == DISH).sum(1)
+                in_hands = (hand_f[e * 2] == DISH).astype(np.intp) + (hand_f[e * 2 + 1] == DISH)
+                useful[dish] = (on_counters == 0) & (in_hands < n_nonempty[dish])
+            r = r[useful]
+            bits[r] |= it["use_bits"][k[r]]
+            gain[r] += it["shaped_useful"][k[r]]
+        # the hand and the faced cell: keep, take the other's word, or a constant
+        hm, cm = it["hand_mode"][k], it["cell_mode"][k]
+        ch, cc = hm != 0, cm != 0
+        new_hand = np.where(hm == 1, faced, it["hand_const"][k])
+        new_cell = np.where(cm == 1, held, it["cell_const"][k])
+        hand_f[me[ch]] = new_hand[ch]
+        cell_f[fc[cc]] = new_cell[cc]
+        sparse.reshape(-1)[me] += it["sparse"][k]
+        shaped.reshape(-1)[me] += gain
+        # event bits (little-endian uint64) -> one bool per event; STAY / MOVEMENT never come from here
+        got = np.unpackbits(bits.view(np.uint8).reshape(-1, 8), axis=1, count=_N_FLAGS, bitorder="little").view(bool)
+        flags.reshape(-1, _N_FLAGS)[me] |= got
         # episode counts: beyond STAY / MOVEMENT only interacting chefs have events
-        self.ep_events.reshape(-1, len(EVENT_NAMES))[me] += ev
-        self.ep_hsp.reshape(-1, len(HSP_EVENT_NAMES))[me] += hs
+        self.ep_counts.reshape(-1, _N_FLAGS)[me] += got
 
     def event_infos(self, events: np.ndarray) -> dict[str, np.ndarray]:
         """The step's events as the reference's ``event_infos`` dict: name -> bool array [B, 2]."""
@@ -584,19 +617,20 @@ class OvercookedVecEnv:
         rows = self._encoding_rows(kind)
         B, N = self.num_envs, self.n_cells
         ar = self._arange
-        s = np.take(self._loose9, self.cell)  # 9 * content code (int32; pots fixed next)
+        s = np.take(self._loose9, self.cell & 255)  # 9 * content code (int32; pots fixed next)
         pc = self.pot_cells
-        content, tick = self.cell[:, pc], self.cell_tick[:, pc]
-        s[:, pc] = np.where(content >= SOUP, np.where(tick < 0, self._pot_idle9[content],
-                                                      self._pot_cook9[content] - 9 * tick), 0)
+        word = self.cell[:, pc]
+        byte, tick = word & 255, (word >> 8) - 1
+        s[:, pc] = np.where(byte >= SOUP, np.where(tick < 0, self._pot_idle9[byte],
+                                                   self._pot_cook9[byte] - 9 * tick), 0)
         pos, ori = self.pos, self.ori
-        s.reshape(-1)[(ar * N)[:, None] + pos] = np.take(self._loose9, self.hand)  # what the chefs hold
+        s.reshape(-1)[(ar * N)[:, None] + pos] = np.take(self._loose9, self.hand & 255)  # what the chefs hold
         s += self._terrain_offset
         code = np.empty((B, 2, N), dtype=np.int32)
         code[:] = s[:, None]
         # chefs: 1 + heading for the observer, 5 + heading for the other chef
-        at = (ar * (2 * N))[:, None] + np.concatenate([pos, N + pos[:, ::-1]], axis=1)
-        code.reshape(-1)[at.ravel()] += (np.concatenate([ori, ori[:, ::-1]], axis=1) + (1, 5, 1, 5)).ravel()
+        at = self._chef_base + pos[:, _VIEW_ORDER]
+        code.reshape(-1)[at] += ori[:, _VIEW_ORDER] + _CHEF_CODE
         out = np.take(rows, code, axis=0)
         if kind == "lossless":
             urgent = (self.horizon - self.timestep) < 40
@@ -691,11 +725,11 @@ class OvercookedVecEnv:
             players = []
             for p in (0, 1):
                 xy = self._pos_xy(self.pos[b, p])
-                byte = int(self.hand[b, p])
-                held = None if byte == NONE else self._object_dict(byte, xy, int(self.hand_tick[b, p]))
+                word = int(self.hand[b, p])
+                held = None if word == NONE else self._object_dict(word & 255, xy, (word >> 8) - 1)
                 players.append({"position": xy, "orientation": DIRECTIONS[int(self.ori[b, p])],
                                 "held_object": held})
-            objects = [self._object_dict(int(self.cell[b, c]), self._pos_xy(c), int(self.cell_tick[b, c]))
+            objects = [self._object_dict(int(self.cell[b, c]) & 255, self._pos_xy(c), (int(self.cell[b, c]) >> 8) - 1)
                        for c in np.flatnonzero(self.cell[b])]
             objects.sort(key=lambda o: o["position"])
             out.append({"players": players, "objects": objects, "bonus_orders": [dict(o) for o in bonus],
@@ -748,8 +782,8 @@ class OvercookedVecEnv:
             raise ConcordError(f"set_state_dicts needs {self.num_envs} states, got {len(dicts)}")
         B, N = self.num_envs, self.n_cells
         pos, ori = np.zeros((B, 2), dtype=np.intp), np.zeros((B, 2), dtype=np.intp)
-        hand, hand_tick = np.zeros((B, 2), dtype=np.uint8), np.full((B, 2), -1, dtype=np.int32)
-        cell, cell_tick = np.zeros((B, N), dtype=np.uint8), np.full((B, N), -1, dtype=np.int32)
+        hand, hand_tick = np.zeros((B, 2), dtype=np.int32), np.full((B, 2), -1, dtype=np.int32)
+        cell, cell_tick = np.zeros((B, N), dtype=np.int32), np.full((B, N), -1, dtype=np.int32)
         timestep = np.zeros(B, dtype=np.int64)
         for b, d in enumerate(dicts):
             where = f"state {b}"
@@ -787,8 +821,8 @@ class OvercookedVecEnv:
                 cell[b, c], cell_tick[b, c] = byte, tick
             timestep[b] = int(d.get("timestep", 0))
         self._clear(self._arange)
-        for dst, src in ((self.pos, pos), (self.ori, ori), (self.hand, hand), (self.hand_tick, hand_tick),
-                         (self.cell, cell), (self.cell_tick, cell_tick), (self.timestep, timestep)):
+        for dst, src in ((self.pos, pos), (self.ori, ori), (self.hand, hand + (hand_tick + 1) * _TICK),
+                         (self.cell, cell + (cell_tick + 1) * _TICK), (self.timestep, timestep)):
             dst[...] = src
         loose = (cell >= SOUP) & ~self.is_pot
         unfinished = ((cell_tick >= 0) & (cell_tick < self._time[cell])) | ((cell_tick < 0) & (_NING[cell] == 3))
