@@ -92,16 +92,10 @@ def _assert_one_line_error(r: subprocess.CompletedProcess, *needles: str):
         assert needle in lines[0], f"{needle!r} not in {lines[0]!r}"
 
 
-def test_env_show_bad_file_is_one_line_with_file_row_and_column(tmp_path):
-    p = tmp_path / "bad.yaml"
-    p.write_text(BAD_YAML)
-    r = cli("env", "show", str(p))
-    _assert_one_line_error(r, str(p), "row 3, column 1")
-
-
-def test_env_show_bad_file_names_the_path_verbatim(tmp_path):
-    # a folder name in square brackets (e.g. "[draft]") is part of the path, not console markup
-    d = tmp_path / "[draft]"
+@pytest.mark.parametrize("folder", ["plain", "[draft]"])
+def test_env_show_bad_file_is_one_line_with_file_row_and_column(tmp_path, folder):
+    # a folder name in square brackets is part of the path, not console markup
+    d = tmp_path / folder
     d.mkdir()
     p = d / "bad.yaml"
     p.write_text(BAD_YAML)

@@ -76,26 +76,6 @@ HSP_OLD_EVENT_NAMES = (
 )
 
 
-def _cols(table: dict, *names) -> np.ndarray:
-    return np.array([table[n] if n else 0 for n in names], dtype=np.intp)
-
-
-# event columns by object kind (index 0 unused) and, for potting, by ingredient (0 onion, 1 tomato)
-_DROP_EV = _cols(EV, None, "onion_drop", "tomato_drop", "dish_drop", "soup_drop")
-_PICK_EV = _cols(EV, None, "onion_pickup", "tomato_pickup", "dish_pickup", "soup_pickup")
-_USEFUL_DROP_EV = _cols(EV, None, "useful_onion_drop", "useful_tomato_drop", "useful_dish_drop", None)
-_USEFUL_PICK_EV = _cols(EV, None, "useful_onion_pickup", "useful_tomato_pickup", "useful_dish_pickup", None)
-_POTTING_EV = _cols(EV, "potting_onion", "potting_tomato")
-_OPTIMAL_EV = _cols(EV, "optimal_onion_potting", "optimal_tomato_potting")
-_VIABLE_EV = _cols(EV, "viable_onion_potting", "viable_tomato_potting")
-_CATASTROPHIC_EV = _cols(EV, "catastrophic_onion_potting", "catastrophic_tomato_potting")
-_USELESS_EV = _cols(EV, "useless_onion_potting", "useless_tomato_potting")
-_PUT_H = _cols(HSP, None, "put_onion_on_X", "put_tomato_on_X", "put_dish_on_X", "put_soup_on_X")
-_PICKX_H = _cols(HSP, None, "pickup_onion_from_X", "pickup_tomato_from_X", "pickup_dish_from_X",
-                 "pickup_soup_from_X")
-_H_STAY, _H_MOVE, _H_IDLE_X, _H_IDLE_EMPTY = (HSP[k] for k in ("STAY", "MOVEMENT", "IDLE_INTERACT_X",
-                                                                "IDLE_INTERACT_EMPTY"))
-
 DEFAULT_SHAPING = {"placement_in_pot": 3.0, "dish_pickup": 3.0, "soup_pickup": 5.0}
 
 LOSSLESS_CHANNELS = (
@@ -119,7 +99,6 @@ _NING = (_PACKED >> 3) & 3
 _TOMS = np.array([bin(int(b)).count("1") for b in range(8)])[_PACKED >> 5]
 # recipe key 4 * onions + tomatoes of a soup (0 for anything else)
 _RKEY = np.where(_KIND == SOUP, (_NING - _TOMS) * 4 + _TOMS, 0).astype(np.intp)
-
 
 _TICK = 256  # a word's tick unit
 _INTERACTION_TABLES: dict = {}  # (layout, shaping) -> tabulated interaction rules
