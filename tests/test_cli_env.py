@@ -142,7 +142,7 @@ def test_no_arguments_prints_help_without_traceback():
 
 
 def _bench(*extra: str) -> dict:
-    r = cli("env", "bench", "--num-envs", "8", "--steps", "5", "--reference-steps", "20", "--json", *extra)
+    r = cli("env", "bench", "--num-envs", "8", "--steps", "5", "--reference-steps", "20", "--repeats", "2", "--json", *extra)
     assert r.returncode == 0, r.stderr
     out = r.stdout.strip()
     assert len(out.splitlines()) == 1, out

@@ -70,29 +70,26 @@ def show(layout: str = typer.Argument(..., help="Layout name, alias, or path to 
 @app.command("bench")
 def bench(layout: str = typer.Option("coordination_ring", help="Layout name, alias or file."),
           num_envs: int = typer.Option(1024, "--num-envs", min=1, help="Games stepped together."),
-          steps: int = typer.Option(200, min=1, help="Batched steps of the engine."),
+          steps: int = typer.Option(300, min=1, help="Batched steps of the engine per run."),
           reference_steps: int = typer.Option(2000, "--reference-steps", min=1,
-                                              help="Steps of the reference package (one env)."),
+                                              help="Steps of the reference package (one env) per run."),
+          repeats: int = typer.Option(5, min=1, help="Runs of each, interleaved; the best of each counts."),
           seed: int = typer.Option(0),
           json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
     """Time the engine (random actions, lossless observations of both chefs) against the reference
     package on one env doing the same work, in the same run, and print the ratio."""
-    from concordctl.envs.overcooked.bench import bench_engine, bench_reference
+    from concordctl.envs.overcooked.bench import compare
 
-    name = get_layout(layout).name
-    engine = bench_engine(layout, num_envs, steps, seed)
-    reference = bench_reference(layout, reference_steps, seed)
-    result = {"layout": name, "num_envs": num_envs, "engine_steps_per_s": engine,
-              "reference_steps_per_s": reference, "ratio": engine / reference}
+    result = compare(layout, num_envs, steps, reference_steps, repeats, seed)
     if json_out:
         print(json.dumps(result))
         return
-    table = Table(title=f"Engine benchmark on {name}")
+    table = Table(title=f"Engine benchmark on {result['layout']} (best of {repeats} runs each)")
     table.add_column("")
     table.add_column("env steps/s", justify="right")
-    table.add_row(f"concordctl engine, {num_envs} envs", f"{engine:,.0f}")
-    table.add_row("reference (overcooked package), 1 env", f"{reference:,.0f}")
-    table.add_row("[bold]ratio[/]", f"[bold]{engine / reference:,.1f}x[/]")
+    table.add_row(f"concordctl engine, {num_envs} envs", f"{result['engine_steps_per_s']:,.0f}")
+    table.add_row("reference (overcooked package), 1 env", f"{result['reference_steps_per_s']:,.0f}")
+    table.add_row("[bold]ratio[/]", f"[bold]{result['ratio']:,.1f}x[/]")
     console.print(table)
 
 

@@ -102,8 +102,6 @@ _RKEY = np.where(_KIND == SOUP, (_NING - _TOMS) * 4 + _TOMS, 0).astype(np.intp)
 
 _TICK = 256  # a word's tick unit
 _INTERACTION_TABLES: dict = {}  # (layout, shaping) -> tabulated interaction rules
-_VIEW_ORDER = np.array([0, 1, 1, 0])  # chefs in the order (view 0 observer, other, view 1 observer, other)
-_CHEF_CODE = np.array([1, 5, 1, 5])  # 1 + heading for the observer, 5 + heading for the other chef
 
 
 def pack(kind: int, ingredients: list[str] | tuple[str, ...] = ()) -> int:
@@ -182,7 +180,8 @@ class OvercookedVecEnv:
         self._alloc()
         self._arange = np.arange(self.num_envs)
         # where the chefs' cells are in the [B, 2 views, N] code array: (view 0: chef 0, chef 1; view 1: chef 1, chef 0)
-        self._chef_base = (self._arange * (2 * self.n_cells))[:, None] + np.array([0, 0, 1, 1]) * self.n_cells
+        self._view0 = (self._arange * (2 * self.n_cells))[:, None]  # [B, 1] into code.reshape(-1)
+        self._pot_flat = (self._arange * self.n_cells)[:, None] + self.pot_cells  # [B, pots] into cell.reshape(-1)
         self.reset()
 
     # ------------------------------------------------------------------ static tables
@@ -208,6 +207,7 @@ class OvercookedVecEnv:
         mv = np.repeat(cells[:, None], 6, axis=1)
         mv[:, :4] = np.where(self.walkable[nb], nb, cells[:, None])
         self.move_target = mv
+        self._move_flat = mv.reshape(-1)
         self.pot_cells = np.flatnonzero(terr == _POT)
         self.counter_cells = np.flatnonzero(terr == _COUNTER)
         self.is_counter = terr == _COUNTER
@@ -241,16 +241,23 @@ class OvercookedVecEnv:
                 add[b, 0] = pack(SOUP, ings + ["onion"])
                 add[b, 1] = pack(SOUP, ings + ["tomato"])
         self._add = add
+        self._max_time = int(self.recipe_time.max())
+        self._build_word_tables()
         self._build_interaction_table()
         # encodings: channel rows per cell code, built on first use (see _encoding_rows)
-        self._max_time = int(self.recipe_time.max())
         S = 36 + 16 * (self._max_time + 1)
         if 7 * S * 9 >= 2**31:
             raise ConcordError(f"layout {lay.name!r}: cook times up to {self._max_time} ticks are too long to encode")
         self._terrain_offset = (terr.astype(np.int32) * S * 9).astype(np.int32)
+        self._pot_offset = np.int32(_POT * S * 9)
         self._loose9 = (np.where(_KIND == SOUP, 4 + _RKEY, _KIND) * 9).astype(np.int32)
         self._pot_idle9 = ((20 + _RKEY) * 9).astype(np.int32)
         self._pot_cook9 = ((36 + _RKEY * (self._max_time + 1) + self._time) * 9).astype(np.int32)  # minus 9 * tick
+        # the same on whole words (object and tick): what a cell holding this word encodes as
+        byte, tick = self._w_byte, self._w_tick
+        self._w_loose9 = self._loose9[byte]
+        self._w_pot9 = np.where(_KIND[byte] == SOUP, np.where(tick < 0, self._pot_idle9[byte],
+                                                            self._pot_cook9[byte] - 9 * tick), 0).astype(np.int32)
         self._rows: dict[str, np.ndarray] = {}
         # connected floor regions, for random starts
         comp = -np.ones(self.n_cells, dtype=np.int64)
@@ -266,6 +273,33 @@ class OvercookedVecEnv:
                         stack.append(v)
         self.region_cells = [np.flatnonzero(comp == comp[s]) for s in self.start_cells]
 
+    def _build_word_tables(self) -> None:
+        """Lookup tables on whole words (every object byte with every tick it can have).
+
+        A word is below ``256 * (T + 2)`` (T the longest cook time), so the per-step questions
+        "what does this pot hold after cooking", "is it full", "what is its cooking state" are
+        one gather each.
+        """
+        w = np.arange(256 * (self._max_time + 2))
+        byte, tick = w & 255, (w >> 8) - 1
+        soup = _KIND[byte] == SOUP
+        n, time = _NING[byte], self._time[byte]
+        self._w_byte, self._w_tick = byte, tick
+        # environment effects: a full idle soup starts (old dynamics), a cooking soup ticks
+        started = np.where(soup & (tick < 0) & (n == 3), 0, tick) if not self._new_dyn else tick
+        cooks = soup & (started >= 0) & (started < time)
+        self._next_word = (byte + (started + cooks + 1) * _TICK).astype(np.int32)
+        # the reference's pot_states: full = cooking, ready or 3 idle ingredients; non-empty = cooking,
+        # ready or 1-2 idle ingredients
+        idle_n = np.where(soup & (tick < 0), n, 0)
+        full = (soup & (tick >= 0)) | (idle_n == 3)
+        nonempty = (soup & (tick >= 0)) | (idle_n == 1) | (idle_n == 2)
+        self._w_pot_counts = (full + 16 * nonempty).astype(np.int32)  # summed over pots (at most 15)
+        # the faced object's part of the interaction key: its class and cooking state (idle, cooking, ready)
+        state = (tick >= 0).astype(np.intp) + (tick >= time)
+        self._w_faced_k = _BYTE_CLASS[byte] * 3 + state
+        self._w_held_k = _BYTE_CLASS[byte] * (_NCLASS * 3)
+
     def _alloc(self) -> None:
         B, N = self.num_envs, self.n_cells
         self.pos = np.zeros((B, 2), dtype=np.intp)
@@ -277,22 +311,34 @@ class OvercookedVecEnv:
         self.ep_sparse_agent = np.zeros((B, 2), dtype=np.float64)
         self.ep_shaped = np.zeros((B, 2), dtype=np.float64)
         # episode counts of both event families: [..., :25] the reference's, [..., 25:] HSP's
-        self.ep_counts = np.zeros((B, 2, _N_FLAGS), dtype=np.int32)
+        count_dtype = np.uint16 if self.horizon < 2**16 else np.int64  # a count never exceeds the horizon
+        self.ep_counts = np.zeros((B, 2, _N_FLAGS), dtype=count_dtype)  # STAY / MOVEMENT kept apart:
+        self.ep_stay = np.zeros((B, 2), dtype=np.int32)
+        self.ep_move = np.zeros((B, 2), dtype=np.int32)
         # flat views for cheap indexing (the arrays above are only ever modified in place)
         self._pos_f, self._ori_f = self.pos.reshape(-1), self.ori.reshape(-1)
         self._hand_f, self._cell_f = self.hand.reshape(-1), self.cell.reshape(-1)
+        # the encoding's code of every cell without the chefs (terrain and what lies there), kept up to
+        # date where interactions change cells; pots are refreshed at each encode (they cook)
+        self._code = np.zeros((B, N), dtype=np.int32)
+        self._code_f = self._code.reshape(-1)
+        self._counter_dishes = np.zeros(B, dtype=np.intp)  # for the reference's "useful dish pickup"
 
     # ------------------------------------------------------------------ reset
     def _clear(self, idx: np.ndarray) -> None:
         """Empty the kitchen and the hands of envs ``idx`` and restart their episode statistics."""
         self.cell[idx] = NONE
         self.hand[idx] = NONE
+        self._code[idx] = self._terrain_offset  # an empty kitchen
+        self._counter_dishes[idx] = 0
         self.ori[idx] = NORTH
         self.timestep[idx] = 0
         self.ep_sparse[idx] = 0
         self.ep_sparse_agent[idx] = 0
         self.ep_shaped[idx] = 0
         self.ep_counts[idx] = 0
+        self.ep_stay[idx] = 0
+        self.ep_move[idx] = 0
 
     def _reset_envs(self, idx: np.ndarray) -> None:
         if idx.size == 0:
@@ -322,17 +368,15 @@ class OvercookedVecEnv:
         return None if self.obs_kind is None else self.encode(self.obs_kind)
 
     # ------------------------------------------------------------------ step
-    def _pot_summary(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per env, before any interaction: non-empty pots (ready, cooking or partly filled),
-        whether every pot is full, and whether no pot is full (the reference's ``pot_states``)."""
-        word = self.cell[:, self.pot_cells]
-        byte = word & 255
-        soup = byte >= SOUP
-        started = word >= _TICK  # tick >= 0
-        idle_n = np.where(soup & ~started, _NING[byte], 0)
-        full = started | (idle_n == 3)
-        n_full = full.sum(1)
-        return (started | (idle_n == 1) | (idle_n == 2)).sum(1), n_full == len(self.pot_cells), n_full == 0
+    def _pot_summary(self) -> np.ndarray:
+        """Per env, before any interaction, the reference's ``pot_states`` in one integer: the
+        number of full pots (cooking, ready, or 3 idle ingredients) plus 16 times the number of
+        non-empty ones (cooking, ready, or 1-2 idle ingredients)."""
+        counts = self._w_pot_counts.take(self._cell_f.take(self._pot_flat))
+        total = counts[:, 0].copy()
+        for j in range(1, counts.shape[1]):  # a few pots: column sums beat a reduction over a short axis
+            total += counts[:, j]
+        return total
 
     def step(self, actions: np.ndarray):
         """Advance every env by one joint action ``actions [num_envs, 2]`` (ints 0..5).
@@ -359,10 +403,11 @@ class OvercookedVecEnv:
         flags = np.zeros((B, 2, _N_FLAGS), dtype=bool)  # this step's events, both families
         sparse = np.zeros((B, 2), dtype=np.float64)
         shaped = np.zeros((B, 2), dtype=np.float64)
-        move = acts < 4
-        flags[:, :, _F_STAY] = acts == STAY
+        move, stay = acts < 4, acts == STAY
+        flags[:, :, _F_STAY] = stay
         flags[:, :, _F_MOVE] = move
-        self.ep_counts[:, :, _F_STAY:_F_MOVE + 1] += flags[:, :, _F_STAY:_F_MOVE + 1]
+        self.ep_stay += stay
+        self.ep_move += move
         interact = acts == INTERACT
         if interact.any():
             summary = self._pot_summary()  # from the state before either chef acts
@@ -373,24 +418,21 @@ class OvercookedVecEnv:
 
         # movement: both chefs move at once; a clash (same cell, or a swap) keeps both in place
         old = self.pos
-        target = self.move_target[old, acts]
+        target = self._move_flat[old * 6 + acts]
         clash = (target[:, 0] == target[:, 1]) | ((target[:, 0] == old[:, 1]) & (target[:, 1] == old[:, 0]))
         np.copyto(self.pos, np.where(clash[:, None], old, target))
         np.copyto(self.ori, acts, where=move)
 
         # environment effects: a full idle soup starts cooking (old dynamics), cooking soups tick.
         # In play only pots hold unfinished soups; a loaded state may put one elsewhere, then all cells count.
-        cells = slice(None) if self._loose_soups_cook else self.pot_cells
-        word = self.cell[:, cells]
-        byte = word & 255
-        soup = byte >= SOUP
-        if not self._new_dyn:  # begin cooking: tick -1 -> 0
-            word = word + (soup & (word < _TICK) & (_NING[byte] == 3)) * _TICK
-        tick = (word >> 8) - 1
-        self.cell[:, cells] = word + (soup & (tick >= 0) & (tick < self._time[byte])) * _TICK
+        if self._loose_soups_cook:
+            self.cell[:] = self._next_word[self.cell]
+        else:
+            pf = self._pot_flat
+            self._cell_f[pf] = self._next_word.take(self._cell_f.take(pf))
         self.timestep += 1
 
-        reward = sparse.sum(1)
+        reward = sparse[:, 0] + sparse[:, 1]
         self.ep_sparse += reward
         self.ep_sparse_agent += sparse
         self.ep_shaped += shaped
@@ -404,8 +446,8 @@ class OvercookedVecEnv:
                 "sparse_return": self.ep_sparse[ids].copy(),
                 "sparse_return_by_agent": self.ep_sparse_agent[ids].copy(),
                 "shaped_return_by_agent": self.ep_shaped[ids].copy(),
-                "event_counts": self.ep_counts[ids, :, :_N_EV],
-                "hsp_event_counts": self.ep_counts[ids, :, _N_EV:],
+                "event_counts": self.ep_counts[ids, :, :_N_EV].astype(np.int64),
+                "hsp_event_counts": self._hsp_counts(ids),
                 "length": self.timestep[ids].copy(),
             }
             if self.auto_reset:
@@ -501,8 +543,16 @@ class OvercookedVecEnv:
                         bits[k] = mask(r["ev"], r["hsp"])
                         use[k], use_bits[k] = r["use"], mask(r["use_ev"], r["use_hsp"])
                         shaped[k], shaped_useful[k], sparse[k] = r["shaped"], r["shaped_useful"], r["sparse"]
-        table = dict(hand_mode=hand_mode, hand_const=hand_const, cell_mode=cell_mode, cell_const=cell_const,
-                     bits=bits, use=use, use_bits=use_bits, shaped=shaped, shaped_useful=shaped_useful, sparse=sparse)
+        # dishes on counters: +1 when a dish is put on a counter, -1 when one is taken from it
+        counter_dish = np.zeros(K, dtype=np.int32)
+        for t_ in (_COUNTER,):
+            for hc, held in enumerate(VALID_BYTES):
+                for fc, faced in enumerate(VALID_BYTES):
+                    base = ((t_ * _NCLASS + hc) * _NCLASS + fc) * 3
+                    counter_dish[base:base + 3] = (held == DISH and faced == NONE) - (held == NONE and faced == DISH)
+        table = dict(ints=np.stack([hand_mode, cell_mode, use, hand_const, cell_const, counter_dish],
+                                   axis=1).astype(np.int32),
+                     floats=np.stack([shaped, shaped_useful, sparse], axis=1), bits=bits, use_bits=use_bits)
         for arr in table.values():
             arr.flags.writeable = False  # shared between engines
         return table
@@ -518,8 +568,13 @@ class OvercookedVecEnv:
             _INTERACTION_TABLES[key] = self._tabulate_rules()
         self._it = _INTERACTION_TABLES[key]
         self._it_terrain = self.terrain.astype(np.intp) * (_NCLASS * _NCLASS * 3)  # per faced cell
-        self._it_held = _BYTE_CLASS * (_NCLASS * 3)
-        self._it_faced = _BYTE_CLASS * 3
+
+    def _hsp_counts(self, ids: np.ndarray) -> np.ndarray:
+        """Episode counts of the HSP events of envs ``ids``."""
+        counts = self.ep_counts[ids, :, _N_EV:].astype(np.int64)
+        counts[:, :, _F_STAY - _N_EV] = self.ep_stay[ids]
+        counts[:, :, _F_MOVE - _N_EV] = self.ep_move[ids]
+        return counts
 
     def _interact(self, p: int, ii: np.ndarray, summary, flags, sparse, shaped) -> None:
         """Resolve chef ``p``'s INTERACT in envs ``ii`` by looking its outcome up in the table.
@@ -533,17 +588,18 @@ class OvercookedVecEnv:
         f = self.neighbor[self._pos_f[me], self._ori_f[me]]
         fc = ii * N + f  # the faced cell
         held, faced = hand_f[me], cell_f[fc]
-        hbyte, fbyte = held & 255, faced & 255
-        tick = (faced >> 8) - 1
-        state = (tick >= 0).astype(np.intp) + (tick >= self._time[fbyte])
-        k = self._it_terrain[f] + self._it_held[hbyte] + self._it_faced[fbyte] + state
+        k = self._it_terrain[f] + self._w_held_k[held] + self._w_faced_k[faced]
+        row = it["ints"][k]  # hand mode, cell mode, usefulness check, hand word, cell word
+        gain_sparse = it["floats"][k]  # shaped, shaped if useful, sparse
         bits = it["bits"][k]
-        gain = it["shaped"][k]
-        use = it["use"][k]
+        gain = gain_sparse[:, 0].copy()
+        use = row[:, 2]
         if use.any():
             r = np.flatnonzero(use)
             u = use[r]
-            n_nonempty, all_full, no_full = (a[ii[r]] for a in summary)
+            counts = summary[ii[r]]
+            n_full, n_nonempty = counts & 15, counts >> 4
+            all_full, no_full = n_full == len(self.pot_cells), n_full == 0
             other = hand_f[ii[r] * 2 + (1 - p)]
             ingr_drop = all_full & (other != DISH)
             useful = np.where(u == _USE_INGR_DROP, ingr_drop, np.where(u == _USE_INGR_PICK, ~ingr_drop,
@@ -551,24 +607,23 @@ class OvercookedVecEnv:
             dish = u == _USE_DISH_PICK
             if dish.any():  # on the current state: after chef 1's interaction when this is chef 2
                 e = ii[r[dish]]
-                on_counters = (cell_f[(e * N)[:, None] + self.counter_cells] == DISH).sum(1)
                 in_hands = (hand_f[e * 2] == DISH).astype(np.intp) + (hand_f[e * 2 + 1] == DISH)
-                useful[dish] = (on_counters == 0) & (in_hands < n_nonempty[dish])
+                useful[dish] = (self._counter_dishes[e] == 0) & (in_hands < n_nonempty[dish])
             r = r[useful]
             bits[r] |= it["use_bits"][k[r]]
-            gain[r] += it["shaped_useful"][k[r]]
-        # the hand and the faced cell: keep, take the other's word, or a constant
-        hm, cm = it["hand_mode"][k], it["cell_mode"][k]
-        ch, cc = hm != 0, cm != 0
-        new_hand = np.where(hm == 1, faced, it["hand_const"][k])
-        new_cell = np.where(cm == 1, held, it["cell_const"][k])
-        hand_f[me[ch]] = new_hand[ch]
-        cell_f[fc[cc]] = new_cell[cc]
-        sparse.reshape(-1)[me] += it["sparse"][k]
+            gain[r] += gain_sparse[r, 1]
+        # the hand and the faced cell: keep (0), take the other's word (1), or a constant word (2)
+        hm, cm = row[:, 0], row[:, 1]
+        hand_f[me] = np.where(hm == 0, held, np.where(hm == 1, faced, row[:, 3]))
+        new_cell = np.where(cm == 0, faced, np.where(cm == 1, held, row[:, 4]))
+        cell_f[fc] = new_cell
+        self._counter_dishes[ii] += row[:, 5]  # a dish put on or taken from a counter
+        self._code_f[fc] = self._terrain_offset[f] + self._w_loose9[new_cell]  # pots are refreshed by encode
+        sparse.reshape(-1)[me] += gain_sparse[:, 2]
         shaped.reshape(-1)[me] += gain
         # event bits (little-endian uint64) -> one bool per event; STAY / MOVEMENT never come from here
         got = np.unpackbits(bits.view(np.uint8).reshape(-1, 8), axis=1, count=_N_FLAGS, bitorder="little").view(bool)
-        flags.reshape(-1, _N_FLAGS)[me] |= got
+        flags.reshape(-1, _N_FLAGS)[me] = got  # an interacting chef neither stays nor moves: its row was empty
         # episode counts: beyond STAY / MOVEMENT only interacting chefs have events
         self.ep_counts.reshape(-1, _N_FLAGS)[me] += got
 
@@ -596,25 +651,23 @@ class OvercookedVecEnv:
         rows = self._encoding_rows(kind)
         B, N = self.num_envs, self.n_cells
         ar = self._arange
-        s = np.take(self._loose9, self.cell & 255)  # 9 * content code (int32; pots fixed next)
-        pc = self.pot_cells
-        word = self.cell[:, pc]
-        byte, tick = word & 255, (word >> 8) - 1
-        s[:, pc] = np.where(byte >= SOUP, np.where(tick < 0, self._pot_idle9[byte],
-                                                   self._pot_cook9[byte] - 9 * tick), 0)
+        s = self._code  # terrain and what lies on each cell, up to date but for the pots
+        pf = self._pot_flat
+        self._code_f[pf] = self._w_pot9.take(self._cell_f.take(pf)) + self._pot_offset
         pos, ori = self.pos, self.ori
-        s.reshape(-1)[(ar * N)[:, None] + pos] = np.take(self._loose9, self.hand & 255)  # what the chefs hold
-        s += self._terrain_offset
         code = np.empty((B, 2, N), dtype=np.int32)
         code[:] = s[:, None]
-        # chefs: 1 + heading for the observer, 5 + heading for the other chef
-        at = self._chef_base + pos[:, _VIEW_ORDER]
-        code.reshape(-1)[at] += ori[:, _VIEW_ORDER] + _CHEF_CODE
-        out = np.take(rows, code, axis=0)
+        # the chefs' cells (floor, terrain offset 0): what they hold, and 1 + heading for the observer,
+        # 5 + heading for the other chef (chef 0 observes in view 0, chef 1 in view 1)
+        held = np.take(self._w_loose9, self.hand) + ori
+        at = self._view0 + pos  # the chefs' cells in view 0; view 1 is N further on
+        flat = code.reshape(-1)
+        flat[at] = held + (1, 5)
+        flat[at + N] = held + (5, 1)
+        out = np.take(rows, code, axis=0, mode="clip")  # codes are in range by construction
         if kind == "lossless":
-            urgent = (self.horizon - self.timestep) < 40
-            if urgent.any():
-                out[urgent, :, :, 25] = 1
+            if self.timestep.max() > self.horizon - 40:
+                out[self.timestep > self.horizon - 40, :, :, 25] = 1
         return out.reshape(B, 2, self.width, self.height, rows.shape[1])
 
     def _encoding_rows(self, kind: str) -> np.ndarray:
@@ -806,6 +859,8 @@ class OvercookedVecEnv:
         loose = (cell >= SOUP) & ~self.is_pot
         unfinished = ((cell_tick >= 0) & (cell_tick < self._time[cell])) | ((cell_tick < 0) & (_NING[cell] == 3))
         self._loose_soups_cook = bool((loose & unfinished).any())
+        self._code[:] = np.take(self._w_loose9, self.cell) + self._terrain_offset
+        self._counter_dishes[:] = (self.cell[:, self.counter_cells] == DISH).sum(1)
         return self._observe()
 
     # ------------------------------------------------------------------ helpers
