@@ -1,0 +1,145 @@
+"""Policy architectures that a zoo can hold, and their weights as plain arrays.
+
+A stored policy is a JSON architecture record (``{"class": "mlp", ...}``) plus named arrays.
+Loading builds the class named in the record from :data:`ARCHITECTURES` (never code from the
+file) and fills it with the arrays after checking every name and shape.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from concordctl.errors import ConcordError
+
+N_ACTIONS = 6
+ARCHITECTURES: dict[str, type["PolicyNet"]] = {}
+
+
+def register(name: str) -> Callable[[type["PolicyNet"]], type["PolicyNet"]]:
+    def deco(cls: type[PolicyNet]) -> type[PolicyNet]:
+        cls.arch_class = name
+        ARCHITECTURES[name] = cls
+        return cls
+    return deco
+
+
+class PolicyNet(nn.Module):
+    """A policy over the six Overcooked actions: observations ``[n, W, H, C]`` -> logits ``[n, 6]``."""
+
+    arch_class = ""
+
+    def architecture(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    @classmethod
+    def from_architecture(cls, arch: dict[str, Any]) -> "PolicyNet":
+        raise NotImplementedError
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+def _require(arch: dict, key: str, kind: type | tuple, where: str) -> Any:
+    if key not in arch:
+        raise ConcordError(f"{where}: architecture record has no {key!r}")
+    value = arch[key]
+    if not isinstance(value, kind) or isinstance(value, bool):
+        raise ConcordError(f"{where}: architecture field {key!r} has the wrong type ({type(value).__name__})")
+    return value
+
+
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
+
+
+@register("mlp")
+class MLPPolicy(PolicyNet):
+    """A multilayer perceptron on the flattened observation."""
+
+    def __init__(self, obs_shape: tuple[int, ...], hidden: tuple[int, ...] = (64, 64), activation: str = "tanh",
+                 n_actions: int = N_ACTIONS):
+        super().__init__()
+        if activation not in ACTIVATIONS:
+            raise ConcordError(f"activation {activation!r} is not one of {', '.join(ACTIVATIONS)}")
+        self.obs_shape = tuple(int(d) for d in obs_shape)
+        self.hidden = tuple(int(h) for h in hidden)
+        self.activation = activation
+        self.n_actions = int(n_actions)
+        layers: list[nn.Module] = []
+        width = int(np.prod(self.obs_shape))
+        for h in self.hidden:
+            layers += [nn.Linear(width, h), ACTIVATIONS[activation]()]
+            width = h
+        self.body = nn.Sequential(*layers)
+        self.head = nn.Linear(width, self.n_actions)
+
+    def architecture(self) -> dict[str, Any]:
+        return {"class": "mlp", "obs_shape": list(self.obs_shape), "hidden": list(self.hidden),
+                "activation": self.activation, "n_actions": self.n_actions}
+
+    @classmethod
+    def from_architecture(cls, arch: dict[str, Any], where: str = "policy") -> "MLPPolicy":
+        obs_shape = _require(arch, "obs_shape", list, where)
+        hidden = _require(arch, "hidden", list, where)
+        if not all(isinstance(v, int) and v > 0 for v in obs_shape + hidden):
+            raise ConcordError(f"{where}: 'obs_shape' and 'hidden' must be lists of positive integers")
+        return cls(tuple(obs_shape), tuple(hidden), _require(arch, "activation", str, where),
+                   _require(arch, "n_actions", int, where))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.head(self.body(obs.reshape(obs.shape[0], -1)))
+
+
+@register("uniform")
+class UniformPolicy(PolicyNet):
+    """A scripted teammate that picks every action with the same probability (no weights)."""
+
+    def __init__(self, n_actions: int = N_ACTIONS):
+        super().__init__()
+        self.n_actions = int(n_actions)
+
+    def architecture(self) -> dict[str, Any]:
+        return {"class": "uniform", "n_actions": self.n_actions}
+
+    @classmethod
+    def from_architecture(cls, arch: dict[str, Any], where: str = "policy") -> "UniformPolicy":
+        return cls(_require(arch, "n_actions", int, where))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.zeros(obs.shape[0], self.n_actions, dtype=torch.float32)
+
+
+def build(arch: Any, where: str = "policy") -> PolicyNet:
+    """The network an architecture record describes (a registered class, never code from a file)."""
+    if not isinstance(arch, dict) or not isinstance(arch.get("class"), str):
+        raise ConcordError(f"{where}: architecture record must be an object with a 'class'")
+    cls = ARCHITECTURES.get(arch["class"])
+    if cls is None:
+        raise ConcordError(f"{where}: unknown architecture class {arch['class']!r}; known: "
+                           f"{', '.join(sorted(ARCHITECTURES))}")
+    return cls.from_architecture(arch, where)
+
+
+def to_arrays(net: nn.Module) -> dict[str, np.ndarray]:
+    """The network's parameters and buffers as float32/int arrays keyed by their state-dict names."""
+    return {k: v.detach().cpu().numpy().copy() for k, v in net.state_dict().items()}
+
+
+def load_arrays(net: nn.Module, arrays: dict[str, np.ndarray], where: str = "policy") -> nn.Module:
+    """Fill ``net`` with ``arrays``; every name and shape must match, else one error naming the first."""
+    expected = net.state_dict()
+    missing = sorted(set(expected) - set(arrays))
+    if missing:
+        raise ConcordError(f"{where}: array {missing[0]!r} is missing")
+    extra = sorted(set(arrays) - set(expected))
+    if extra:
+        raise ConcordError(f"{where}: unexpected array {extra[0]!r} for a {type(net).__name__}")
+    for name, ref in expected.items():
+        got = np.asarray(arrays[name])
+        if tuple(got.shape) != tuple(ref.shape):
+            raise ConcordError(f"{where}: array {name!r} has shape {tuple(got.shape)}, expected {tuple(ref.shape)}")
+    net.load_state_dict({k: torch.as_tensor(np.asarray(v), dtype=expected[k].dtype) for k, v in arrays.items()})
+    return net
