@@ -10,6 +10,7 @@ from rich.markup import escape
 
 from concordctl import __version__
 from concordctl.cli import env as env_cli
+from concordctl.cli import zoo as zoo_cli
 from concordctl.errors import ConcordError
 
 app = typer.Typer(
@@ -20,6 +21,7 @@ app = typer.Typer(
     add_completion=False,
 )
 app.add_typer(env_cli.app, name="env")
+app.add_typer(zoo_cli.app, name="zoo")
 
 
 def _version(value: bool) -> None:

@@ -1,0 +1,253 @@
+"""``concordctl zoo``: build, import, list, show and remove teammates in an HDF5 zoo."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from concordctl.errors import ConcordError
+
+app = typer.Typer(help="Teammate zoo: behaviour-cloned human proxies, imported human trials; list, show, remove.",
+                  no_args_is_help=True)
+console = Console()
+ZOO_DIR = Path("zoo")
+
+
+def default_zoo(layout: str) -> Path:
+    """Where a layout's zoo lives unless ``--out`` / ``--zoo`` says otherwise: ``zoo/<layout>.h5``."""
+    return ZOO_DIR / f"{layout}.h5"
+
+
+def resolve_zoo(zoo: Optional[Path]) -> Path:
+    """The zoo file a reading command uses: ``--zoo``, or the only ``zoo/*.h5`` there is."""
+    if zoo is not None:
+        return zoo
+    found = sorted(ZOO_DIR.glob("*.h5"))
+    if len(found) == 1:
+        return found[0]
+    if not found:
+        raise ConcordError(f"no zoo file in {ZOO_DIR}/; build one with `concordctl zoo build` or name one with --zoo")
+    raise ConcordError(f"several zoo files in {ZOO_DIR}/ ({', '.join(str(f) for f in found)}); name one with --zoo")
+
+
+def _progress():
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    return Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TimeElapsedColumn(), console=Console(stderr=True), transient=True)
+
+
+@app.command("build")
+def build(layout: str = typer.Option(..., help="Layout to build teammates for (name, alias or file)."),
+          mep: int = typer.Option(0, "--mep", min=0, help="Size of an MEP population to train (init / mid / final of each)."),
+          alpha: float = typer.Option(0.01, help="MEP population-entropy bonus weight."),
+          bc_human: bool = typer.Option(False, "--bc-human",
+                                        help="Behaviour-cloned proxies of the 2019 human players (one per worker, one pooled)."),
+          budget: str = typer.Option("quick", help="quick, default, paper, or env steps per member for --mep."),
+          seed: int = typer.Option(0),
+          force: bool = typer.Option(False, help="Rebuild entries that already exist with the same budget and seed."),
+          threads: int = typer.Option(1, min=1, help="Torch threads (the small policies gain little from more)."),
+          out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/<layout>.h5).")):
+    """Train teammates and add them to the zoo.  Entries already built with the same budget and
+    seed are kept, so rerunning an interrupted build only trains what is missing; the zoo file is
+    replaced only when everything of this run is written."""
+    from concordctl.envs.overcooked import get_layout
+    from concordctl.zoo.store import Zoo, ZooWriter
+
+    import torch
+
+    torch.set_num_threads(threads)
+    lay = get_layout(layout)
+    path = out or default_zoo(lay.name)
+    if not (bc_human or mep):
+        raise ConcordError("nothing to build: choose --mep N (an MEP population) and/or --bc-human "
+                           "(behaviour-cloned proxies of the 2019 human players)")
+    have = {}
+    if path.exists():
+        with Zoo(path) as z:
+            have = {i: z.summary(i)["provenance"] for i in z.ids()}
+
+    def missing(ids):
+        return [i for i in ids if force or not (i in have and have[i].get("budget") == budget
+                                                  and have[i].get("seed") == seed)]
+
+    records = []
+    with _progress() as progress:
+        if mep:
+            from concordctl.zoo import ppo
+
+            ppo.budget_config(budget)  # a bad budget fails before any work
+            kind = "mep" if mep > 1 else "sp"
+            ids = [f"{lay.name}/{kind}-{m}/{tag}" for m in range(mep) for tag in ("init", "mid", "final")]
+            if missing(ids):
+                task = progress.add_task(f"{kind.upper()} population of {mep} on {lay.name} ({budget})", total=None)
+
+                def step(done, total, info):
+                    rets = [r for r in info["train_return"] if r is not None]
+                    progress.update(task, completed=done, total=total, description=(
+                        f"{kind.upper()} x{mep} on {lay.name}: train return "
+                        f"{np.mean(rets) if rets else float('nan'):.1f}"))
+
+                recs, timing = ppo.mep_records(lay.name, mep, budget, seed, alpha, progress=step)
+                records += recs
+                progress.remove_task(task)
+                console.print(f"{kind.upper()}: {timing['env_steps']:,} env steps, "
+                              f"{timing['env_steps_per_s']:,.0f} env steps/s learning included")
+        if bc_human:
+            from concordctl.zoo import bc
+
+            if budget not in bc.BUDGETS:
+                raise ConcordError(f"--budget {budget!r} for --bc-human: allowed values are {', '.join(bc.BUDGETS)}")
+            # the proxies are written together, so the pooled one stands for the set
+            if missing([f"{lay.name}/bc-pooled/final"]):
+                task = progress.add_task(f"BC proxies of {lay.name} ({budget}): reading the human data", total=None)
+
+                def bc_step(name, epoch, train_loss, val_loss):
+                    progress.update(task, description=f"BC proxies of {lay.name} ({budget}): {name}, epoch "
+                                                      f"{epoch}, validation loss {val_loss:.3f}")
+
+                records += bc.build_bc_proxies(lay.name, budget=budget, seed=seed, progress=bc_step)
+                progress.remove_task(task)
+    if not records:
+        console.print(f"{path}: everything asked is already built (budget {budget}, seed {seed}); --force rebuilds")
+        return
+    with ZooWriter(path) as w:
+        for rec in records:
+            w.put(rec)
+    table = Table(title=f"{path}: {len(records)} entries built")
+    for col in ("id", "self-play return", "held-out accuracy (majority)"):
+        table.add_column(col, justify="left" if col == "id" else "right", no_wrap=col == "id")
+    for rec in records:
+        sp = rec.stats["sparse_return"]
+        h = rec.stats.get("heldout")
+        table.add_row(escape(rec.id), f"{sp['mean']:.1f} ± {sp['std']:.1f}",
+                      f"{h['accuracy']:.3f} ({h['majority_accuracy']:.3f})" if h else "")
+    console.print(table)
+
+
+@app.command("import-human")
+def import_human(layout: str = typer.Option(..., help="One of the five layouts of the 2019 data."),
+                 split: str = typer.Option("both", help="train, test or both."),
+                 cook_time_cap: int = typer.Option(20, help="Cap of the JavaScript game's cook counter."),
+                 zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default zoo/<layout>.h5).")):
+    """Store the 2019 human-human trials of a layout in the zoo as trajectory sets
+    (``human/<layout>/<split>``: the recorded states as JSON, joint actions, rewards, workers, games)."""
+    from concordctl.envs.overcooked import get_layout
+    from concordctl.envs.overcooked import human_data as hd
+    from concordctl.zoo.store import TrajectorySet, ZooWriter
+
+    lay = get_layout(layout)
+    if split not in ("train", "test", "both"):
+        raise ConcordError(f"--split {split!r}: allowed values are train, test, both")
+    path = zoo or default_zoo(lay.name)
+    sets = []
+    for sp in (["train", "test"] if split == "both" else [split]):
+        games = hd.load_games(sp, layouts=[lay.name], cook_time_cap=cook_time_cap)
+        states = [json.dumps(s) for g in games for s in g.states]
+        arrays = {
+            "states": np.array(states, dtype=object),
+            "actions": np.concatenate([g.actions for g in games]).astype(np.int8),
+            "rewards": np.concatenate([np.asarray(g.rewards, dtype=np.float32) * hd.REWARD_FACTOR for g in games]),
+            "worker": np.concatenate([np.full(len(g), g.worker, dtype=np.int32) for g in games]),
+            "game": np.concatenate([np.full(len(g), i, dtype=np.int32) for i, g in enumerate(games)]),
+            "timestep": np.concatenate([np.arange(len(g), dtype=np.int32) for g in games]),
+        }
+        prov = {"kind": "human", "source": "overcooked-ai 1.1.0 clean_%s_trials" % sp, "split": sp,
+                "layout": lay.name, "data_layout_name": hd.HUMAN_LAYOUTS[lay.name], "cook_time_cap": cook_time_cap,
+                "games": len(games), "workers": sorted({int(g.worker) for g in games}),
+                "reward_note": "rewards are the game's (the data's x4)", "transitions": len(states)}
+        sets.append(TrajectorySet(f"human/{lay.name}/{sp}", arrays, prov))
+    with ZooWriter(path) as w:
+        for ts in sets:
+            w.put_trajectories(ts)
+    for ts in sets:
+        console.print(f"{path}: {escape(ts.id)}: {ts.provenance['transitions']:,} transitions, "
+                      f"{ts.provenance['games']} games, workers {ts.provenance['workers']}")
+
+
+def _list_rows(path: Path) -> list[dict]:
+    from concordctl.zoo.store import Zoo
+
+    rows = []
+    with Zoo(path) as z:
+        for i in z.ids():
+            s = z.summary(i)
+            prov, stats = s["provenance"], s["stats"]
+            rows.append({"id": i, "kind": prov.get("kind"), "layout": prov.get("layout"),
+                         "checkpoint": prov.get("checkpoint"),
+                         "self_play_return": (stats.get("sparse_return") or {}).get("mean"),
+                         "self_play_return_std": (stats.get("sparse_return") or {}).get("std"),
+                         "encoding": s["encoding"], "architecture": s["architecture"]["class"],
+                         "n_params": s["n_params"]})
+        for i in z.trajectory_ids():
+            prov = z.trajectories(i).provenance
+            rows.append({"id": i, "kind": "trajectories", "layout": prov.get("layout"), "checkpoint": None,
+                         "self_play_return": None, "transitions": prov.get("transitions")})
+    return rows
+
+
+@app.command("list")
+def list_zoo(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default: the only zoo/*.h5)."),
+             json_out: bool = typer.Option(False, "--json", help="Print one JSON array.")):
+    """List the zoo's policies and trajectory sets."""
+    path = resolve_zoo(zoo)
+    rows = _list_rows(path)
+    if json_out:
+        print(json.dumps(rows, indent=2))
+        return
+    table = Table(title=f"{path}: {sum(r['kind'] != 'trajectories' for r in rows)} policies, "
+                        f"{sum(r['kind'] == 'trajectories' for r in rows)} trajectory sets")
+    for col in ("id", "kind", "layout", "checkpoint", "self-play return"):
+        table.add_column(col, justify="right" if col == "self-play return" else "left", no_wrap=col == "id")
+    for r in rows:
+        ret = "" if r["self_play_return"] is None else f"{r['self_play_return']:.1f} ± {r['self_play_return_std']:.1f}"
+        if r["kind"] == "trajectories":
+            ret = f"{r['transitions']:,} steps"
+        table.add_row(escape(r["id"]), r["kind"] or "", r["layout"] or "", r["checkpoint"] or "", ret)
+    console.print(table)
+
+
+@app.command("show")
+def show(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or trajectory-set id."),
+         zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default: the only zoo/*.h5)."),
+         json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
+    """Show one entry: architecture, encoding, provenance and statistics (or a trajectory set's arrays)."""
+    from concordctl.zoo.store import Zoo
+
+    path = resolve_zoo(zoo)
+    with Zoo(path) as z:
+        if entry_id in z:
+            rec = z.policy(entry_id)  # full check: digest, architecture, shapes
+            doc = {"id": rec.id, "type": "policy", **{k: v for k, v in rec.records().items() if k != "id"},
+                   "params": {k: list(v.shape) for k, v in rec.params.items()}}
+        elif entry_id in z.trajectory_ids():
+            ts = z.trajectories(entry_id)
+            doc = {"id": ts.id, "type": "trajectories", "provenance": ts.provenance,
+                   "arrays": {k: {"shape": list(v.shape), "dtype": str(v.dtype)} for k, v in ts.arrays.items()}}
+        else:
+            known = z.ids() + z.trajectory_ids()
+            raise ConcordError(f"{path}: no policy or trajectory set {entry_id!r}; the zoo holds {len(known)}: "
+                               f"{', '.join(known[:10])}{' ...' if len(known) > 10 else ''}")
+    if json_out:
+        print(json.dumps(doc, indent=2))
+    else:
+        console.print_json(json.dumps(doc))
+
+
+@app.command("rm")
+def rm(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or trajectory-set id."),
+       zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default: the only zoo/*.h5).")):
+    """Remove one entry from the zoo."""
+    from concordctl.zoo.store import ZooWriter
+
+    path = resolve_zoo(zoo)
+    with ZooWriter(path) as w:
+        w.remove(entry_id)
+    console.print(f"{path}: removed {escape(entry_id)}")

@@ -1,0 +1,399 @@
+"""Behaviour-cloned proxies of the 2019 human players (Carroll et al. 2019).
+
+The human-human trials (``overcooked-ai 1.1.0`` ``clean_{train,test}_trials``, loaded by
+:mod:`concordctl.envs.overcooked.human_data`) become supervised samples: every recorded state is
+encoded by the project's engine (``lossless``, 26 channels) from the point of view of each chef, and
+labelled with the action that chef took.
+
+**A "proxy per human" is a proxy per worker's games, both seats.** The data carries one
+``workerid_num`` per game and no per-seat player id: we cannot tell which of the two chefs the
+worker played (nor who the partner was). So a worker's proxy is trained on both seats of every
+train game recorded under that worker id (one game per layout in this data), i.e. on the play of
+that worker *and* of their partner in those games. The pooled proxy is trained on both seats of
+all train games of the layout.
+
+Observations of a game are encoded in one engine batch whose horizon is the game's length, so the
+lossless encoding's "episode ends soon" channel (25) marks the game's last steps exactly as the
+engine marks the last steps of an episode of that length (the recorded games cover the whole
+episode: ``time_left`` runs down to -1).
+
+Held-out statistics always use the whole *test* split of the layout (other workers' games).
+About half of the recorded actions are STAY and when a human pauses is hardly predictable from
+the state, so greedy accuracy stays near the "always STAY" baseline (sometimes below it) while the
+cross-entropy is far better than the baseline's; both are stored.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from concordctl.envs.overcooked import OvercookedVecEnv
+from concordctl.envs.overcooked import human_data as hd
+from concordctl.errors import ConcordError
+from concordctl.zoo.policies import N_ACTIONS, MLPPolicy, to_arrays
+from concordctl.zoo.store import PolicyRecord
+
+__all__ = [
+    "BUDGETS",
+    "DATA_SOURCE",
+    "HumanDataset",
+    "build_bc_proxies",
+    "evaluate",
+    "human_dataset",
+    "majority_baseline",
+    "train_bc",
+]
+
+DATA_SOURCE = "overcooked-ai 1.1.0 clean_train_trials"
+ENCODING = "lossless"
+
+#: training budgets of :func:`build_bc_proxies`. ``epochs`` is the most passes over the data;
+#: training stops after ``patience`` epochs without a better validation loss and keeps the best
+#: weights. ``chunk`` is the length (timesteps) of the contiguous blocks the validation split holds
+#: out, so near-duplicate neighbouring states do not sit on both sides of the split.
+#: ``temperature`` divides the logits of the stored policy (folded into the last layer).
+BUDGETS: dict[str, dict[str, Any]] = {
+    "quick": {"epochs": 30, "patience": 5, "hidden": (128, 128), "lr": 1e-3, "batch_size": 256,
+              "val_fraction": 0.1, "chunk": 50, "temperature": 1.0},
+    "default": {"epochs": 100, "patience": 15, "hidden": (256, 256), "lr": 1e-3, "batch_size": 256,
+                "val_fraction": 0.1, "chunk": 50, "temperature": 1.0},
+    "paper": {"epochs": 300, "patience": 40, "hidden": (256, 256), "lr": 1e-3, "batch_size": 256,
+              "val_fraction": 0.1, "chunk": 50, "temperature": 1.0},
+}
+
+_CE_FLOOR = 1e-8
+
+
+def _check_layout(layout: str) -> None:
+    if layout not in hd.HUMAN_LAYOUTS:
+        raise ConcordError(f"no human data for layout {layout!r}; allowed: {', '.join(hd.HUMAN_LAYOUTS)}")
+
+
+# --------------------------------------------------------------------------------------------
+# data
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class HumanDataset:
+    """Per-chef samples of the recorded games of one layout and split.
+
+    Sample order: game by game (file order), within a game timestep by timestep, and within a
+    timestep seat 0 then seat 1.
+    """
+
+    layout: str
+    split: str
+    obs: np.ndarray  # [n, W, H, 26] uint8, the acting chef's lossless view
+    actions: np.ndarray  # [n] int64, 0..5 (N, S, E, W, STAY, INTERACT)
+    worker: np.ndarray  # [n] int64, the game's workerid_num
+    seat: np.ndarray  # [n] int64, 0 or 1
+    game: np.ndarray  # [n] int64, index into ``games``
+    timestep: np.ndarray  # [n] int64, timestep within the game
+    games: list[tuple[int, str]]  # (worker, run) of each game
+
+    def __len__(self) -> int:
+        return int(self.actions.shape[0])
+
+    @property
+    def workers(self) -> list[int]:
+        return sorted({int(w) for w in np.unique(self.worker)})
+
+    def subset(self, mask: np.ndarray) -> HumanDataset:
+        mask = np.asarray(mask)
+        return HumanDataset(self.layout, self.split, self.obs[mask], self.actions[mask], self.worker[mask],
+                            self.seat[mask], self.game[mask], self.timestep[mask], self.games)
+
+
+def human_dataset(layout: str, split: str, cook_time_cap: int = hd.COOK_TIME, *,
+                  games: Sequence[hd.HumanGame] | None = None) -> HumanDataset:
+    """Both seats of every recorded state of ``split`` on ``layout``, encoded by the engine.
+
+    ``games`` (optional) replaces the loaded games, e.g. a slice of them.
+    """
+    _check_layout(layout)
+    if split not in hd.SPLITS:
+        raise ConcordError(f"unknown human-data split {split!r}; allowed: {', '.join(hd.SPLITS)}")
+    if games is None:
+        games = hd.load_games(split, layout, cook_time_cap)
+    games = list(games)
+    if not games:
+        raise ConcordError(f"no recorded games of layout {layout!r} in split {split!r}")
+    obs, actions, worker, seat, game_ix, tstep = [], [], [], [], [], []
+    for g_ix, g in enumerate(games):
+        if g.layout != layout:
+            raise ConcordError(f"game {g.run}/worker {g.worker} is on {g.layout!r}, not {layout!r}")
+        T = len(g)
+        # horizon = game length: the last steps get the "ends soon" channel as in a T-step episode
+        horizon = max(T, max(int(s["timestep"]) for s in g.states) + 1)
+        env = OvercookedVecEnv(layout, num_envs=T, horizon=horizon, obs=None, auto_reset=False)
+        env.set_state_dicts(g.states)
+        enc = env.encode(ENCODING)  # [T, 2, W, H, 26]
+        obs.append(enc.reshape(T * 2, *enc.shape[2:]))
+        actions.append(np.asarray(g.actions, dtype=np.int64).reshape(T * 2))
+        worker.append(np.full(T * 2, g.worker, dtype=np.int64))
+        seat.append(np.tile(np.arange(2, dtype=np.int64), T))
+        game_ix.append(np.full(T * 2, g_ix, dtype=np.int64))
+        tstep.append(np.repeat(np.arange(T, dtype=np.int64), 2))
+    return HumanDataset(layout, split, np.concatenate(obs).astype(np.uint8, copy=False), np.concatenate(actions),
+                        np.concatenate(worker), np.concatenate(seat), np.concatenate(game_ix),
+                        np.concatenate(tstep), [(int(g.worker), str(g.run)) for g in games])
+
+
+def chunk_groups(data: HumanDataset, chunk: int) -> np.ndarray:
+    """Group ids for :func:`train_bc`'s validation split: contiguous ``chunk``-step blocks of a game."""
+    n_blocks = int(data.timestep.max()) // int(chunk) + 1 if len(data) else 1
+    return data.game * n_blocks + data.timestep // int(chunk)
+
+
+# --------------------------------------------------------------------------------------------
+# training and evaluation
+# --------------------------------------------------------------------------------------------
+
+
+def _as_float(obs: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
+
+
+def _validation_mask(n: int, val_fraction: float, seed: int, groups: np.ndarray | None) -> np.ndarray:
+    rng = np.random.default_rng([seed, 0x6263])  # independent of the torch streams
+    val = np.zeros(n, dtype=bool)
+    if val_fraction <= 0 or n < 2:
+        return val
+    if groups is None:
+        k = min(n - 1, max(1, round(val_fraction * n)))
+        val[rng.permutation(n)[:k]] = True
+        return val
+    groups = np.asarray(groups)
+    if groups.shape != (n,):
+        raise ConcordError(f"groups must have one entry per sample ({n}), got shape {groups.shape}")
+    uniq = np.unique(groups)
+    if uniq.size < 2:
+        raise ConcordError("a validation split by groups needs at least two groups")
+    k = min(uniq.size - 1, max(1, round(val_fraction * uniq.size)))
+    val[np.isin(groups, rng.permutation(uniq)[:k])] = True
+    return val
+
+
+@torch.no_grad()
+def _mean_ce(net: nn.Module, x: torch.Tensor, y: torch.Tensor, batch: int = 8192) -> float:
+    total = 0.0
+    for i in range(0, x.shape[0], batch):
+        total += float(nn.functional.cross_entropy(net(x[i:i + batch]), y[i:i + batch], reduction="sum"))
+    return total / max(int(x.shape[0]), 1)
+
+
+def train_bc(obs: np.ndarray, actions: np.ndarray, *, epochs: int, hidden: Sequence[int] = (64, 64),
+             lr: float = 1e-3, batch_size: int = 256, val_fraction: float = 0.1, seed: int = 0,
+             progress: Callable[[int, float, float | None], Any] | None = None,
+             groups: np.ndarray | None = None, patience: int | None = None,
+             activation: str = "tanh") -> tuple[MLPPolicy, dict]:
+    """Behaviour cloning: cross-entropy, Adam, on ``obs`` (uint8 ``[n, W, H, C]``, used as float32).
+
+    ``val_fraction`` of the samples (or, with ``groups``, of the groups: samples sharing a group id
+    stay together) is held out, chosen by ``seed``; the weights of the epoch with the best
+    validation loss are kept. ``patience`` (optional) stops after that many epochs without
+    improvement. With ``val_fraction=0`` the last epoch's weights are kept.
+
+    Deterministic for a seed: the initial weights come from ``torch.manual_seed(seed)`` (inside a
+    forked RNG, so the caller's global torch stream is left as it was) and the minibatch order from
+    a seeded ``torch.Generator``.  ``progress(epoch, train_loss, val_loss)`` is called after each
+    epoch (``val_loss`` None without a validation split).
+
+    Returns ``(net, history)``; history holds per-epoch ``train_loss``/``val_loss`` lists,
+    ``best_epoch`` (1-based; 0 = the initial weights), ``best_val_loss``, ``steps`` (gradient steps
+    that produced the kept weights), ``steps_run`` (all gradient steps), ``epochs_run``,
+    ``train_samples``, ``val_samples`` and ``seconds``.
+    """
+    obs = np.asarray(obs)
+    actions = np.asarray(actions, dtype=np.int64).reshape(-1)
+    if obs.ndim < 2 or obs.shape[0] != actions.shape[0]:
+        raise ConcordError(f"obs {obs.shape} and actions {actions.shape} must have one row per sample")
+    if actions.size == 0:
+        raise ConcordError("no samples to train on")
+    if actions.min() < 0 or actions.max() >= N_ACTIONS:
+        raise ConcordError(f"actions must be in 0..{N_ACTIONS - 1}")
+    if int(epochs) < 0 or int(batch_size) < 1 or not (0 <= float(val_fraction) < 1):
+        raise ConcordError("need epochs >= 0, batch_size >= 1 and 0 <= val_fraction < 1")
+    t0 = time.perf_counter()
+    n = actions.shape[0]
+    val = _validation_mask(n, float(val_fraction), int(seed), groups)
+    x_all = _as_float(obs)
+    y_all = torch.from_numpy(actions)
+    tr_idx = torch.from_numpy(np.flatnonzero(~val))
+    va_idx = torch.from_numpy(np.flatnonzero(val))
+    x_tr, y_tr = x_all[tr_idx], y_all[tr_idx]
+    x_va, y_va = x_all[va_idx], y_all[va_idx]
+    del x_all
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(seed))
+        net = MLPPolicy(tuple(obs.shape[1:]), tuple(hidden), activation)
+    gen = torch.Generator().manual_seed(int(seed))
+    opt = torch.optim.Adam(net.parameters(), lr=float(lr))
+    has_val = va_idx.numel() > 0
+    history: dict[str, Any] = {"train_loss": [], "val_loss": [], "train_samples": int(tr_idx.numel()),
+                               "val_samples": int(va_idx.numel())}
+    best_state = copy.deepcopy(net.state_dict())
+    best_val = _mean_ce(net, x_va, y_va) if has_val else math.inf
+    best_epoch, best_steps, steps, since_best = 0, 0, 0, 0
+    m = int(tr_idx.numel())
+    for epoch in range(1, int(epochs) + 1):
+        net.train()
+        perm = torch.randperm(m, generator=gen)
+        total = 0.0
+        for i in range(0, m, int(batch_size)):
+            b = perm[i:i + int(batch_size)]
+            loss = nn.functional.cross_entropy(net(x_tr[b]), y_tr[b])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            steps += 1
+            total += float(loss.detach()) * b.numel()
+        net.eval()
+        train_loss = total / max(m, 1)
+        val_loss = _mean_ce(net, x_va, y_va) if has_val else None
+        history["train_loss"].append(train_loss)
+        history["val_loss"].append(val_loss)
+        if progress is not None:
+            progress(epoch, train_loss, val_loss)
+        if not has_val or val_loss < best_val:
+            best_val = val_loss if has_val else math.nan
+            best_state = copy.deepcopy(net.state_dict())
+            best_epoch, best_steps, since_best = epoch, steps, 0
+        else:
+            since_best += 1
+            if patience is not None and since_best >= int(patience):
+                break
+    net.load_state_dict(best_state)
+    net.eval()
+    history.update(best_epoch=best_epoch, best_val_loss=float(best_val), steps=best_steps, steps_run=steps,
+                   epochs_run=len(history["train_loss"]), seconds=time.perf_counter() - t0)
+    return net, history
+
+
+@torch.no_grad()
+def evaluate(net: nn.Module, obs: np.ndarray, actions: np.ndarray, batch: int = 8192) -> dict:
+    """Greedy (argmax) accuracy and mean cross-entropy (nats) of ``net`` on the samples."""
+    actions = np.asarray(actions, dtype=np.int64).reshape(-1)
+    n = int(actions.shape[0])
+    if n == 0:
+        return {"accuracy": math.nan, "cross_entropy": math.nan, "n": 0}
+    was_training = net.training
+    net.eval()
+    correct, ce = 0, 0.0
+    for i in range(0, n, batch):
+        logits = net(_as_float(obs[i:i + batch]))
+        y = torch.from_numpy(actions[i:i + batch])
+        correct += int((logits.argmax(-1) == y).sum())
+        ce += float(nn.functional.cross_entropy(logits, y, reduction="sum"))
+    net.train(was_training)
+    return {"accuracy": correct / n, "cross_entropy": ce / n, "n": n}
+
+
+def majority_baseline(train_actions: np.ndarray, test_actions: np.ndarray) -> dict:
+    """Always the train split's most frequent action; cross-entropy of its empirical distribution."""
+    train_actions = np.asarray(train_actions, dtype=np.int64).reshape(-1)
+    test_actions = np.asarray(test_actions, dtype=np.int64).reshape(-1)
+    if train_actions.size == 0:
+        raise ConcordError("majority baseline needs training actions")
+    counts = np.bincount(train_actions, minlength=N_ACTIONS).astype(np.float64)
+    p = np.maximum(counts / counts.sum(), _CE_FLOOR)
+    action = int(np.argmax(counts))
+    if test_actions.size == 0:
+        return {"action": action, "accuracy": math.nan, "cross_entropy": math.nan}
+    return {"action": action, "accuracy": float(np.mean(test_actions == action)),
+            "cross_entropy": float(-np.mean(np.log(p[test_actions])))}
+
+
+def with_temperature(net: MLPPolicy, temperature: float) -> MLPPolicy:
+    """A copy of ``net`` whose logits are divided by ``temperature`` (folded into the head)."""
+    if not temperature > 0:
+        raise ConcordError(f"temperature must be positive, got {temperature}")
+    out = copy.deepcopy(net)
+    if temperature != 1.0:
+        with torch.no_grad():
+            out.head.weight.div_(float(temperature))
+            out.head.bias.div_(float(temperature))
+    return out.eval()
+
+
+# --------------------------------------------------------------------------------------------
+# proxies
+# --------------------------------------------------------------------------------------------
+
+
+def _budget(budget: str | dict) -> tuple[str, dict]:
+    if isinstance(budget, dict):  # a custom budget (experiments); recorded as "custom"
+        cfg = {**BUDGETS["quick"], **budget}
+        return "custom", cfg
+    if not isinstance(budget, str) or budget not in BUDGETS:
+        raise ConcordError(f"unknown BC budget {budget!r}; allowed: {', '.join(BUDGETS)}")
+    return budget, dict(BUDGETS[budget])
+
+
+def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
+                     progress: Callable[[str, int, float, float | None], Any] | None = None,
+                     workers: bool = True, self_play_episodes: int = 16) -> list[PolicyRecord]:
+    """BC proxies of the human players of ``layout``: one per train worker, then a pooled one.
+
+    Ids ``{layout}/bc-w{worker}/final`` and ``{layout}/bc-pooled/final``. Each record's stats hold
+    the held-out metrics on the whole test split of the layout (with the majority baseline of the
+    proxy's own training actions) and 16 sampled self-play episodes.  ``progress(proxy_name, epoch,
+    train_loss, val_loss)`` follows the training.  ``workers=False`` builds only the pooled proxy.
+    """
+    _check_layout(layout)
+    budget_name, cfg = _budget(budget)
+    from concordctl.zoo.play import Team, self_play
+
+    train = human_dataset(layout, "train")
+    test = human_dataset(layout, "test")
+    groups = chunk_groups(train, cfg["chunk"])
+    jobs: list[tuple[str, list[int], np.ndarray]] = []
+    if workers:
+        for w in train.workers:
+            jobs.append((f"bc-w{w}", [w], train.worker == w))
+    jobs.append(("bc-pooled", train.workers, np.ones(len(train), dtype=bool)))
+
+    records = []
+    for name, job_workers, mask in jobs:
+        cb = None if progress is None else (lambda e, tl, vl, _n=name: progress(_n, e, tl, vl))
+        net, hist = train_bc(train.obs[mask], train.actions[mask], epochs=cfg["epochs"], hidden=cfg["hidden"],
+                             lr=cfg["lr"], batch_size=cfg["batch_size"], val_fraction=cfg["val_fraction"],
+                             seed=seed, progress=cb, groups=groups[mask], patience=cfg.get("patience"))
+        net = with_temperature(net, float(cfg.get("temperature", 1.0)))
+        held = evaluate(net, test.obs, test.actions)
+        base = majority_baseline(train.actions[mask], test.actions)
+        sp = self_play(layout, Team([net], [ENCODING]), 0, episodes=self_play_episodes, seed=seed).stats()
+        games = sorted({int(g) for g in np.unique(train.game[mask])})
+        provenance = {
+            "kind": "bc", "layout": layout, "seed": int(seed), "checkpoint": "final",
+            "training_steps": int(hist["steps"]),
+            "data": {"source": DATA_SOURCE, "split": "train", "workers": [int(w) for w in job_workers],
+                     "samples": int(mask.sum()), "seats": "both",
+                     "runs": [train.games[g][1] for g in games]},
+            "budget": budget_name,
+            "training": {"epochs_run": hist["epochs_run"], "best_epoch": hist["best_epoch"],
+                         "steps_run": hist["steps_run"], "val_samples": hist["val_samples"],
+                         "best_val_loss": hist["best_val_loss"], "hidden": list(cfg["hidden"]),
+                         "lr": cfg["lr"], "batch_size": cfg["batch_size"],
+                         "temperature": float(cfg.get("temperature", 1.0))},
+        }
+        stats = {"heldout": {"split": "test", "samples": held["n"], "accuracy": held["accuracy"],
+                             "cross_entropy": held["cross_entropy"], "majority_accuracy": base["accuracy"],
+                             "majority_cross_entropy": base["cross_entropy"]},
+                 **sp}
+        rec = PolicyRecord(id=f"{layout}/{name}/final", architecture=net.architecture(), encoding=ENCODING,
+                           params=to_arrays(net), provenance=provenance, stats=stats)
+        rec.validate()
+        records.append(rec)
+    return records

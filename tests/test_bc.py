@@ -1,0 +1,257 @@
+"""Behaviour-cloned proxies of the 2019 human players (concordctl.zoo.bc).
+
+Needs the human data (overcooked-ai 1.1.0 sdist) and pandas; skips without them. The fast tests
+train on slices of coordination_ring; one builds the quick proxy set of coordination_ring.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("pandas")
+if importlib.util.find_spec("overcooked_ai_py") is None:  # pragma: no cover
+    pytest.skip("overcooked-ai (the human data) is not installed", allow_module_level=True)
+
+from concordctl.envs.overcooked import OvercookedVecEnv
+from concordctl.envs.overcooked import human_data as hd
+from concordctl.errors import ConcordError
+from concordctl.zoo import bc
+from concordctl.zoo.policies import MLPPolicy, to_arrays
+
+LAYOUT = "coordination_ring"
+
+
+@pytest.fixture(scope="module")
+def train_games():
+    return hd.load_games("train", LAYOUT)
+
+
+@pytest.fixture(scope="module")
+def test_games():
+    return hd.load_games("test", LAYOUT)
+
+
+@pytest.fixture(scope="module")
+def train_data(train_games):
+    return bc.human_dataset(LAYOUT, "train", games=train_games)
+
+
+@pytest.fixture(scope="module")
+def quick_records():
+    return bc.build_bc_proxies(LAYOUT, "quick", seed=0)
+
+
+# ------------------------------------------------------------------------------------------
+# dataset
+# ------------------------------------------------------------------------------------------
+
+
+def test_dataset_shapes_and_order(train_data, train_games):
+    d = train_data
+    n = 2 * sum(len(g) for g in train_games)
+    assert len(d) == n
+    assert d.obs.shape == (n, 5, 5, 26) and d.obs.dtype == np.uint8
+    for name in ("actions", "worker", "seat", "game", "timestep"):
+        arr = getattr(d, name)
+        assert arr.shape == (n,), name
+        assert arr.dtype == np.int64, name
+    assert set(np.unique(d.seat)) == {0, 1}
+    assert d.actions.min() >= 0 and d.actions.max() <= 5
+    assert sorted(np.unique(d.game)) == list(range(len(train_games)))
+    assert d.workers == sorted({g.worker for g in train_games})
+    # both seats of every timestep, in order, with the recorded actions
+    np.testing.assert_array_equal(d.actions, np.concatenate([g.actions.reshape(-1) for g in train_games]))
+    np.testing.assert_array_equal(d.worker, np.concatenate([np.full(2 * len(g), g.worker) for g in train_games]))
+    assert [tuple(x) for x in d.games] == [(g.worker, g.run) for g in train_games]
+
+
+@pytest.mark.parametrize("which", ["start", "middle", "last"])
+def test_obs_are_the_engines_encoding_of_the_recorded_state(train_data, train_games, which):
+    d = train_data
+    g_ix = 1 if which != "last" else len(train_games) - 1
+    game = train_games[g_ix]
+    t = {"start": 0, "middle": len(game) // 2 + 3, "last": len(game) - 1}[which]
+    env = OvercookedVecEnv(LAYOUT, num_envs=1, horizon=len(game), obs=None, auto_reset=False)
+    env.set_state_dicts([game.states[t]])
+    direct = env.encode("lossless")[0]  # [2, W, H, 26]
+    for seat in (0, 1):
+        row = np.flatnonzero((d.game == g_ix) & (d.timestep == t) & (d.seat == seat))
+        assert row.size == 1
+        np.testing.assert_array_equal(d.obs[row[0]], direct[seat])
+        assert d.actions[row[0]] == game.actions[t, seat]
+    # the observing chef's position layer is its own: seat 0 and seat 1 views differ
+    assert not np.array_equal(direct[0], direct[1])
+    # the "episode ends soon" channel marks only the game's last steps
+    assert direct[..., 25].any() == (which == "last")
+
+
+def test_dataset_rejects_bad_layout_and_split():
+    with pytest.raises(ConcordError, match="coordination_ring"):
+        bc.human_dataset("many_orders", "train")
+    with pytest.raises(ConcordError, match="split"):
+        bc.human_dataset(LAYOUT, "validation")
+
+
+# ------------------------------------------------------------------------------------------
+# training and evaluation
+# ------------------------------------------------------------------------------------------
+
+
+def test_majority_baseline_by_hand():
+    train = np.array([4, 4, 4, 0, 5])
+    test = np.array([4, 0, 1])
+    b = bc.majority_baseline(train, test)
+    assert b["action"] == 4
+    assert b["accuracy"] == pytest.approx(1 / 3)
+    # p = [0.2, 0, 0, 0, 0.6, 0.2]; action 1 never seen in train -> the floor, not log(0)
+    want = -(math.log(0.6) + math.log(0.2) + math.log(1e-8)) / 3
+    assert b["cross_entropy"] == pytest.approx(want)
+    assert math.isfinite(b["cross_entropy"])
+
+
+def test_evaluate_by_hand():
+    net = MLPPolicy((1, 1, 2), (3,))
+    with torch.no_grad():
+        for p in net.parameters():
+            p.zero_()
+        net.head.bias.copy_(torch.tensor([0.0, 0, 0, 0, math.log(5.0), 0]))  # p(stay) = 0.5
+    obs = np.zeros((4, 1, 1, 2), dtype=np.uint8)
+    ev = bc.evaluate(net, obs, np.array([4, 4, 0, 5]))
+    assert ev["n"] == 4
+    assert ev["accuracy"] == pytest.approx(0.5)
+    assert ev["cross_entropy"] == pytest.approx((2 * math.log(2) + 2 * math.log(10)) / 4, rel=1e-5)
+
+
+def test_bc_on_a_slice_beats_the_majority_baseline(train_games, test_games):
+    """Three train games (both seats, ~7k samples) -> scored on three test games of other workers."""
+    tr = bc.human_dataset(LAYOUT, "train", games=train_games[:3])
+    te = bc.human_dataset(LAYOUT, "test", games=test_games[:3])
+    net, hist = bc.train_bc(tr.obs, tr.actions, epochs=25, hidden=(128, 128), seed=0,
+                            groups=bc.chunk_groups(tr, 50), patience=5)
+    ev = bc.evaluate(net, te.obs, te.actions)
+    base = bc.majority_baseline(tr.actions, te.actions)
+    assert ev["n"] == len(te)
+    # measured on this slice (seeds 0-2): CE 1.18-1.19 vs 1.49 for the majority baseline; greedy
+    # accuracy 0.47-0.50 vs 0.51. About half the human actions are STAY, and when a human pauses is
+    # not predictable from the state, so greedy accuracy hardly separates a good net from "always
+    # STAY" (on other slices it is 0.49 vs 0.49, 0.45 vs 0.42): it only gets a sanity bound here.
+    assert ev["cross_entropy"] < base["cross_entropy"] - 0.15
+    assert ev["accuracy"] > base["accuracy"] - 0.1
+    # where the human moved or interacted, the net's best non-STAY action is far better than the
+    # train split's commonest non-STAY action (measured 0.61-0.62 vs 0.22)
+    moved = te.actions != 4
+    with torch.no_grad():
+        logits = net(torch.from_numpy(te.obs[moved].astype(np.float32)))
+    logits[:, 4] = -torch.inf
+    move_acc = float((logits.argmax(-1).numpy() == te.actions[moved]).mean())
+    counts = np.bincount(tr.actions[tr.actions != 4], minlength=6)
+    base_move_acc = float((te.actions[moved] == counts.argmax()).mean())
+    assert move_acc > base_move_acc + 0.2
+    assert 1 <= hist["best_epoch"] <= hist["epochs_run"] <= 25
+
+
+def test_train_bc_is_deterministic_and_reports_progress(train_data):
+    sl = slice(0, 3000)
+    seen = []
+    kw = {"epochs": 3, "hidden": (32, 32), "batch_size": 128, "seed": 7}
+    net_a, hist_a = bc.train_bc(train_data.obs[sl], train_data.actions[sl], progress=lambda *a: seen.append(a), **kw)
+    before = torch.random.get_rng_state()
+    net_b, hist_b = bc.train_bc(train_data.obs[sl], train_data.actions[sl], **kw)
+    assert torch.equal(before, torch.random.get_rng_state())  # the caller's torch stream is left alone
+    wa, wb = to_arrays(net_a), to_arrays(net_b)
+    assert wa.keys() == wb.keys()
+    for k in wa:
+        np.testing.assert_array_equal(wa[k], wb[k])
+    assert hist_a["train_loss"] == hist_b["train_loss"] and hist_a["val_loss"] == hist_b["val_loss"]
+    assert [s[0] for s in seen] == [1, 2, 3]
+    assert all(isinstance(s[1], float) and isinstance(s[2], float) for s in seen)
+    assert hist_a["val_samples"] == 300 and hist_a["train_samples"] == 2700
+    assert hist_a["steps_run"] == 3 * math.ceil(2700 / 128)
+    net_c, _ = bc.train_bc(train_data.obs[sl], train_data.actions[sl], **{**kw, "seed": 8})
+    assert not np.array_equal(to_arrays(net_c)["head.weight"], wa["head.weight"])
+
+
+def test_train_bc_keeps_the_best_validation_weights(train_data):
+    obs, actions = train_data.obs[:2000], train_data.actions[:2000]
+    net, hist = bc.train_bc(obs, actions, epochs=8, hidden=(64,), lr=3e-2, seed=0)
+    val = bc._validation_mask(len(actions), 0.1, 0, None)
+    assert val.sum() == hist["val_samples"] == 200
+    kept = bc.evaluate(net, obs[val], actions[val])["cross_entropy"]
+    assert kept == pytest.approx(hist["best_val_loss"], rel=1e-5)
+    assert hist["best_val_loss"] == pytest.approx(min(hist["val_loss"]), rel=1e-6)
+    assert hist["best_epoch"] == int(np.argmin(hist["val_loss"])) + 1
+    assert hist["steps"] == hist["best_epoch"] * math.ceil(1800 / 256)
+
+
+def test_train_bc_rejects_bad_input(train_data):
+    with pytest.raises(ConcordError):
+        bc.train_bc(train_data.obs[:10], train_data.actions[:9], epochs=1)
+    with pytest.raises(ConcordError):
+        bc.train_bc(train_data.obs[:10], np.full(10, 6), epochs=1)
+
+
+# ------------------------------------------------------------------------------------------
+# proxies
+# ------------------------------------------------------------------------------------------
+
+
+def test_build_bc_proxies_quick(quick_records, train_games, test_games):
+    workers = sorted({g.worker for g in train_games})
+    ids = [r.id for r in quick_records]
+    assert ids == [f"{LAYOUT}/bc-w{w}/final" for w in workers] + [f"{LAYOUT}/bc-pooled/final"]
+    n_test = 2 * sum(len(g) for g in test_games)
+    for rec in quick_records:
+        rec.validate()
+        assert rec.encoding == "lossless"
+        assert rec.architecture["class"] == "mlp" and rec.architecture["obs_shape"] == [5, 5, 26]
+        assert rec.architecture["hidden"] == list(bc.BUDGETS["quick"]["hidden"])
+        p = rec.provenance
+        assert p["kind"] == "bc" and p["layout"] == LAYOUT and p["seed"] == 0 and p["checkpoint"] == "final"
+        assert p["budget"] == "quick"
+        assert isinstance(p["training_steps"], int) and p["training_steps"] > 0
+        assert p["data"]["source"] == "overcooked-ai 1.1.0 clean_train_trials"
+        assert p["data"]["split"] == "train" and p["data"]["seats"] == "both"
+        h = rec.stats["heldout"]
+        assert h["split"] == "test" and h["samples"] == n_test
+        for k in ("accuracy", "cross_entropy", "majority_accuracy", "majority_cross_entropy"):
+            assert math.isfinite(h[k])
+        assert rec.stats["sparse_return"]["episodes"] == 16
+        assert set(rec.stats["action_distribution"]) == {"north", "south", "east", "west", "stay", "interact"}
+    pooled = quick_records[-1]
+    assert pooled.stats["heldout"]["cross_entropy"] < pooled.stats["heldout"]["majority_cross_entropy"] - 0.2
+    assert pooled.provenance["data"]["workers"] == workers
+    assert pooled.provenance["data"]["samples"] == 2 * sum(len(g) for g in train_games)
+    for rec, w, g in zip(quick_records, workers, train_games):
+        assert rec.provenance["data"]["workers"] == [w]
+        assert rec.provenance["data"]["samples"] == 2 * sum(len(x) for x in train_games if x.worker == w)
+    # the pooled network plays as stored
+    net = pooled.network()
+    assert net(torch.zeros(2, 5, 5, 26)).shape == (2, 6)
+
+
+def test_build_bc_proxies_rejects_bad_layout_and_budget():
+    with pytest.raises(ConcordError) as err:
+        bc.build_bc_proxies("many_orders")
+    for name in hd.HUMAN_LAYOUTS:
+        assert name in str(err.value)
+    with pytest.raises(ConcordError, match="quick"):
+        bc.build_bc_proxies(LAYOUT, budget="huge")
+
+
+def test_budgets():
+    assert set(bc.BUDGETS) == {"quick", "default", "paper"}
+    for cfg in bc.BUDGETS.values():
+        assert cfg["epochs"] > 0 and len(cfg["hidden"]) >= 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("layout", ["coordination_ring", "cramped_room"])
+def test_default_pooled_pair_delivers(layout):
+    (rec,) = bc.build_bc_proxies(layout, "default", seed=0, workers=False)
+    assert rec.stats["sparse_return"]["mean"] > 0
+    assert rec.stats["heldout"]["cross_entropy"] < rec.stats["heldout"]["majority_cross_entropy"] - 0.2

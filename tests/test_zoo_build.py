@@ -1,0 +1,105 @@
+"""PPO / MEP builders and the `zoo` commands that run them."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from concordctl.errors import ConcordError
+from concordctl.zoo import ppo
+from concordctl.zoo.store import Zoo
+
+
+def cli(*args, cwd=None, timeout=600):
+    return subprocess.run([sys.executable, "-m", "concordctl.cli.main", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=timeout)
+
+
+def test_training_is_deterministic_for_a_seed():
+    cfg = ppo.PPOConfig(envs_per_member=4, rollout=20, total_steps=160, eval_every=1, eval_episodes=2, horizon=40,
+                        alpha=0.01)
+    a1, r1, _ = ppo.train_population("cramped_room", 2, cfg, seed=3)
+    a2, r2, _ = ppo.train_population("cramped_room", 2, cfg, seed=3)
+    for x, y in zip(a1, a2):
+        for (k, v), (k2, w) in zip(x.state_dict().items(), y.state_dict().items()):
+            assert k == k2 and np.array_equal(v.numpy(), w.numpy())
+    assert [c.sparse_return for c in r1[0].checkpoints] == [c.sparse_return for c in r2[0].checkpoints]
+    a3, _, _ = ppo.train_population("cramped_room", 2, cfg, seed=4)
+    assert not np.array_equal(a1[0].head.weight.detach().numpy(), a3[0].head.weight.detach().numpy())
+
+
+def test_mep_bonus_pushes_members_apart():
+    """With the population-entropy bonus the members' action distributions differ more than the
+    same population trained without it (same seed, same everything else)."""
+    def spread(alpha):
+        cfg = ppo.PPOConfig(envs_per_member=8, rollout=25, total_steps=2000, eval_every=100, eval_episodes=1,
+                            horizon=50, alpha=alpha, entropy_coef=0.0)
+        actors, _, _ = ppo.train_population("cramped_room", 3, cfg, seed=0)
+        import torch
+
+        obs = torch.rand(256, 5, 4, 26)
+        with torch.no_grad():
+            p = [torch.softmax(a(obs), -1) for a in actors]
+        return float(sum((p[i] - p[j]).abs().sum(-1).mean() for i in range(3) for j in range(i + 1, 3)))
+
+    assert spread(1.0) > spread(0.0)
+
+
+def test_checkpoint_choice_follows_facts():
+    """init = step 0, final = last, mid = the checkpoint whose return is closest to half the final."""
+    cps = [ppo.Checkpoint(s, {}, r, 0.0) for s, r in [(0, 0.0), (10, 20.0), (20, 55.0), (30, 90.0), (40, 100.0)]]
+    picked = ppo.pick_checkpoints(cps)
+    assert picked["init"].step == 0 and picked["final"].step == 40 and picked["mid"].step == 20
+
+
+def test_bad_budget_is_one_clear_error():
+    with pytest.raises(ConcordError, match="quick, default, paper"):
+        ppo.budget_config("enormous")
+
+
+def test_quick_build_final_beats_init(tmp_path):
+    out = tmp_path / "cramped_room.h5"
+    r = cli("zoo", "build", "--layout", "cramped_room", "--mep", "2", "--budget", "120000", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    r = cli("zoo", "list", "--zoo", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    rows = {row["id"]: row for row in json.loads(r.stdout)}
+    assert len(rows) == 6
+    for m in range(2):
+        init, mid, final = (rows[f"cramped_room/mep-{m}/{t}"] for t in ("init", "mid", "final"))
+        assert {init["kind"], final["kind"]} == {"mep"} and final["checkpoint"] == "final"
+        assert final["self_play_return"] > init["self_play_return"]
+    with Zoo(out) as z:
+        rec = z.policy("cramped_room/mep-0/final")
+        assert rec.provenance["training_steps"] > 0 and rec.provenance["alpha"] == 0.01
+        assert set(rec.stats) >= {"sparse_return", "action_distribution", "training_eval"}
+    # a second run finds everything built and changes nothing
+    before = out.read_bytes()
+    r = cli("zoo", "build", "--layout", "cramped_room", "--mep", "2", "--budget", "120000", "--out", str(out))
+    assert r.returncode == 0 and "already built" in r.stdout
+    assert out.read_bytes() == before
+
+
+def test_killed_build_leaves_the_zoo_as_it_was(tmp_path):
+    out = tmp_path / "z.h5"
+    r = cli("zoo", "build", "--layout", "cramped_room", "--mep", "1", "--budget", "6400", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    before = out.read_bytes()
+    proc = subprocess.Popen([sys.executable, "-m", "concordctl.cli.main", "zoo", "build", "--layout", "cramped_room",
+                             "--mep", "2", "--budget", "5000000", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(6)
+    assert proc.poll() is None, "the long build ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert out.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["z.h5"]
+    with Zoo(out) as z:
+        assert len(z.ids()) == 3
