@@ -103,3 +103,24 @@ def test_killed_build_leaves_the_zoo_as_it_was(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["z.h5"]
     with Zoo(out) as z:
         assert len(z.ids()) == 3
+
+
+def test_import_human_then_list_show_rm(tmp_path):
+    out = tmp_path / "cr.h5"
+    r = cli("zoo", "import-human", "--layout", "random1", "--split", "test", "--zoo", str(out))
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(cli("zoo", "list", "--zoo", str(out), "--json").stdout)
+    assert [row["id"] for row in rows] == ["human/coordination_ring/test"]
+    assert rows[0]["kind"] == "trajectories" and rows[0]["transitions"] == 9562  # the test split's size
+    doc = json.loads(cli("zoo", "show", "human/coordination_ring/test", "--zoo", str(out), "--json").stdout)
+    assert doc["arrays"]["actions"]["shape"] == [9562, 2] and doc["provenance"]["split"] == "test"
+    with Zoo(out) as z:
+        ts = z.trajectories("human/coordination_ring/test")
+        first = json.loads(ts.arrays["states"][0])
+        assert len(first["players"]) == 2 and set(ts.arrays["actions"].reshape(-1)) <= set(range(6))
+    r = cli("zoo", "show", "nope", "--zoo", str(out))
+    assert r.returncode == 2 and "no policy or trajectory set 'nope'" in r.stderr
+    assert cli("zoo", "rm", "human/coordination_ring/test", "--zoo", str(out)).returncode == 0
+    assert json.loads(cli("zoo", "list", "--zoo", str(out), "--json").stdout) == []
+    r = cli("zoo", "build", "--layout", "random1", "--out", str(out))
+    assert r.returncode == 2 and "nothing to build" in r.stderr
