@@ -66,7 +66,7 @@ def test_bad_budget_is_one_clear_error():
 
 def test_quick_build_final_beats_init(tmp_path):
     out = tmp_path / "cramped_room.h5"
-    r = cli("zoo", "build", "--layout", "cramped_room", "--mep", "2", "--budget", "120000", "--out", str(out))
+    r = cli("zoo", "build", "--layout", "cramped_room", "--mep", "2", "--budget", "quick", "--out", str(out))
     assert r.returncode == 0, r.stderr
     r = cli("zoo", "list", "--zoo", str(out), "--json")
     assert r.returncode == 0, r.stderr
@@ -82,7 +82,7 @@ def test_quick_build_final_beats_init(tmp_path):
         assert set(rec.stats) >= {"sparse_return", "action_distribution", "training_eval"}
     # a second run finds everything built and changes nothing
     before = out.read_bytes()
-    r = cli("zoo", "build", "--layout", "cramped_room", "--mep", "2", "--budget", "120000", "--out", str(out))
+    r = cli("zoo", "build", "--layout", "cramped_room", "--mep", "2", "--budget", "quick", "--out", str(out))
     assert r.returncode == 0 and "already built" in r.stdout
     assert out.read_bytes() == before
 

@@ -30,12 +30,13 @@ class PPOConfig:
     envs_per_member: int = 64
     rollout: int = 100  # steps per env between updates
     total_steps: int = 1_000_000  # env steps per member
-    lr: float = 1e-3
+    lr: float = 5e-4
+    lr_anneal: bool = True  # decay the learning rate linearly to 0 over the run (steadier final policies)
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip: float = 0.2
     epochs: int = 4
-    minibatches: int = 4
+    minibatches: int = 8
     entropy_coef: float = 0.01
     value_coef: float = 0.5
     max_grad_norm: float = 0.5
@@ -137,6 +138,10 @@ def _train(layout, members, cfg, seed, progress):
     for update in range(updates):
         frac = steps_done / max(cfg.shaping_horizon, 1)
         shaping = max(0.0, 1.0 - frac)
+        if cfg.lr_anneal:
+            for opt in opts:
+                for group in opt.param_groups:
+                    group["lr"] = cfg.lr * (1.0 - update / updates)
         t0 = time.perf_counter()
         buf_obs = np.empty((T, M, n) + tuple(obs_shape), dtype=np.uint8)
         buf_act = np.empty((T, M, n), dtype=np.int64)
@@ -249,8 +254,9 @@ def pick_checkpoints(cps: list[Checkpoint]) -> dict[str, Checkpoint]:
 
 # env steps per member (and the PPO settings) of each build budget
 BUDGETS: dict[str, dict] = {
-    "quick": {"total_steps": 96_000, "envs_per_member": 32, "shaping_horizon": 64_000, "eval_every": 5},
-    "default": {"total_steps": 3_000_000, "envs_per_member": 64, "shaping_horizon": 2_000_000, "eval_every": 25},
+    "quick": {"total_steps": 160_000, "envs_per_member": 32, "shaping_horizon": 160_000, "eval_every": 10,
+              "lr": 1e-3, "lr_anneal": False},  # learns something in a minute; for tests and the quick start
+    "default": {"total_steps": 4_000_000, "envs_per_member": 64, "shaping_horizon": 2_500_000, "eval_every": 25},
     "paper": {"total_steps": 10_000_000, "envs_per_member": 128, "shaping_horizon": 5_000_000, "eval_every": 40},
 }
 
