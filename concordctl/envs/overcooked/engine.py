@@ -463,19 +463,21 @@ class OvercookedVecEnv:
         the reference's usefulness checks applies and what it adds, and the rewards.
         """
         out = {"hand": ("keep", 0), "cell": ("keep", 0), "ev": [], "hsp": [], "use": _USE_NONE,
-               "use_ev": [], "use_hsp": [], "shaped": 0.0, "shaped_useful": 0.0, "sparse": 0.0}
+               "use_ev": [], "use_hsp": [], "shaped": 0.0, "shaped_useful": 0.0, "sparse": 0.0,
+               "counter_dishes": 0}  # change in the number of dishes lying on counters
         hk, fk = held & 7, faced & 7
         name = {ONION: "onion", TOMATO: "tomato", DISH: "dish", SOUP: "soup"}
         if terr == _COUNTER:
             if held != NONE and faced == NONE:  # drop
-                out.update(hand=("set", NONE), cell=("take", 0), ev=[f"{name[hk]}_drop"], hsp=[f"put_{name[hk]}_on_X"])
+                out.update(hand=("set", NONE), cell=("take", 0), ev=[f"{name[hk]}_drop"], hsp=[f"put_{name[hk]}_on_X"],
+                           counter_dishes=int(hk == DISH))
                 if hk in (ONION, TOMATO):
                     out.update(use=_USE_INGR_DROP, use_ev=[f"useful_{name[hk]}_drop"])
                 elif hk == DISH:
                     out.update(use=_USE_DISH_DROP, use_ev=["useful_dish_drop"])
             elif held == NONE and faced != NONE:  # pick up
                 out.update(hand=("take", 0), cell=("set", NONE), ev=[f"{name[fk]}_pickup"],
-                           hsp=[f"pickup_{name[fk]}_from_X"])
+                           hsp=[f"pickup_{name[fk]}_from_X"], counter_dishes=-int(fk == DISH))
                 if fk in (ONION, TOMATO):
                     out.update(use=_USE_INGR_PICK, use_ev=[f"useful_{name[fk]}_pickup"])
                 elif fk == DISH:
@@ -520,11 +522,12 @@ class OvercookedVecEnv:
         return out
 
     def _tabulate_rules(self) -> dict[str, np.ndarray]:
+        """:meth:`_interaction_rule` for every (terrain, held class, faced class, cooking state)."""
         K = len(TERRAIN_CODES) * _NCLASS * _NCLASS * 3
         hand_mode, cell_mode = np.zeros(K, dtype=np.int8), np.zeros(K, dtype=np.int8)
         hand_const, cell_const = np.zeros(K, dtype=np.int32), np.zeros(K, dtype=np.int32)
         bits, use_bits = np.zeros(K, dtype=np.uint64), np.zeros(K, dtype=np.uint64)
-        use = np.zeros(K, dtype=np.int8)
+        use, counter_dish = np.zeros(K, dtype=np.int8), np.zeros(K, dtype=np.int8)
         shaped, shaped_useful, sparse = np.zeros(K), np.zeros(K), np.zeros(K)
         n_ev = len(EVENT_NAMES)
         mode = {"keep": 0, "take": 1, "set": 2}
@@ -543,13 +546,7 @@ class OvercookedVecEnv:
                         bits[k] = mask(r["ev"], r["hsp"])
                         use[k], use_bits[k] = r["use"], mask(r["use_ev"], r["use_hsp"])
                         shaped[k], shaped_useful[k], sparse[k] = r["shaped"], r["shaped_useful"], r["sparse"]
-        # dishes on counters: +1 when a dish is put on a counter, -1 when one is taken from it
-        counter_dish = np.zeros(K, dtype=np.int32)
-        for t_ in (_COUNTER,):
-            for hc, held in enumerate(VALID_BYTES):
-                for fc, faced in enumerate(VALID_BYTES):
-                    base = ((t_ * _NCLASS + hc) * _NCLASS + fc) * 3
-                    counter_dish[base:base + 3] = (held == DISH and faced == NONE) - (held == NONE and faced == DISH)
+                        counter_dish[k] = r["counter_dishes"]
         table = dict(ints=np.stack([hand_mode, cell_mode, use, hand_const, cell_const, counter_dish],
                                    axis=1).astype(np.int32),
                      floats=np.stack([shaped, shaped_useful, sparse], axis=1), bits=bits, use_bits=use_bits)
