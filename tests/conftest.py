@@ -4,6 +4,11 @@ step of the reference package (the PyPI ``overcooked``) from such a state."""
 from __future__ import annotations
 
 import numpy as np
+import torch
+
+# The policies in these tests are small MLPs: one torch thread is as fast as two, and on a loaded
+# 2-core machine several threads contend badly (epochs 100x slower); results do not depend on it.
+torch.set_num_threads(1)
 
 from concordctl.envs.overcooked import EVENT_NAMES, HSP_EVENT_NAMES, OvercookedVecEnv, get_layout
 
