@@ -124,3 +124,60 @@ def test_import_human_then_list_show_rm(tmp_path):
     assert json.loads(cli("zoo", "list", "--zoo", str(out), "--json").stdout) == []
     r = cli("zoo", "build", "--layout", "random1", "--out", str(out))
     assert r.returncode == 2 and "nothing to build" in r.stderr
+
+
+def _uniform_zoo(path, layouts=("cramped_room",), per_layout=3):
+    from concordctl.zoo.policies import UniformPolicy
+    from concordctl.zoo.store import PolicyRecord, ZooWriter
+
+    with ZooWriter(path) as w:
+        for lay in layouts:
+            for i in range(per_layout):
+                net = UniformPolicy()
+                w.put(PolicyRecord(f"{lay}/scripted-{i}/final", net.architecture(), "lossless", {},
+                                   {"kind": "scripted", "layout": lay, "checkpoint": "final", "seed": i}))
+
+
+def test_crossplay_writes_matrix_and_heatmap(tmp_path):
+    zoo = tmp_path / "z.h5"
+    _uniform_zoo(zoo, ("cramped_room", "coordination_ring"))
+    out = tmp_path / "xp"
+    r = cli("zoo", "crossplay", "--zoo", str(zoo), "--ids", "cramped_room/*", "--episodes", "2",
+            "--out-dir", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["ids"] == [f"cramped_room/scripted-{i}/final" for i in range(3)]
+    mean = np.array(doc["mean"])
+    assert mean.shape == (3, 3) and (mean >= 0).all()
+    rows = (out / "crossplay.csv").read_text().strip().splitlines()
+    assert len(rows) == 4 and rows[0].split(",")[1:] == doc["ids"]
+    assert np.allclose([[float(v) for v in row.split(",")[1:]] for row in rows[1:]], mean, atol=1e-3)
+    assert (out / "crossplay.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # members of two layouts cannot play together; a pattern that matches nothing is an error
+    r = cli("zoo", "crossplay", "--zoo", str(zoo), "--out-dir", str(out))
+    assert r.returncode == 2 and "one layout" in r.stderr
+    r = cli("zoo", "crossplay", "--zoo", str(zoo), "--ids", "nope/*", "--out-dir", str(out))
+    assert r.returncode == 2 and "matches no policy" in r.stderr
+
+
+def test_diversity_separates_members_that_play_differently(tmp_path):
+    from concordctl.zoo.policies import CategoricalPolicy, to_arrays
+    from concordctl.zoo.store import PolicyRecord, ZooWriter
+
+    zoo = tmp_path / "z.h5"
+    with ZooWriter(zoo) as w:
+        for i, favourite in enumerate((0, 2, 4)):  # mostly north, mostly east, mostly stay
+            logits = np.zeros(6)
+            logits[favourite] = 2.0
+            net = CategoricalPolicy(logits=logits)
+            w.put(PolicyRecord(f"cramped_room/scripted-{i}/final", net.architecture(), "lossless", to_arrays(net),
+                               {"kind": "scripted", "layout": "cramped_room", "checkpoint": "final", "seed": 0}))
+    out = tmp_path / "div"
+    r = cli("zoo", "diversity", "--zoo", str(zoo), "--episodes", "6", "--out-dir", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["points"] == 3 * 6 * 2
+    assert doc["nearest_neighbour_same_member"] > 0.9  # three clearly different players, three clusters
+    rows = (out / "diversity.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 36 and rows[0].startswith("id,episode,chef,x,y,p_north")
+    assert (out / "diversity.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -46,7 +46,7 @@ from concordctl.zoo.store import (
 
 LAYOUT = "coordination_ring"  # 5 x 5, onions only: both encodings apply
 OBS_SHAPE = {"lossless": (5, 5, 26), "lossless20": (5, 5, 20)}
-ARCHS = ("mlp", "uniform")
+ARCHS = ("mlp", "uniform", "categorical")
 CHECKPOINT_OF = {"sp": "final", "mep": "mid", "hsp": "init", "bc": "final", "scripted": None, "imported": "final"}
 
 
@@ -83,6 +83,8 @@ def make_net(arch: str, encoding: str, seed: int) -> policies.PolicyNet:
     torch.manual_seed(seed)
     if arch == "uniform":
         return UniformPolicy()
+    if arch == "categorical":
+        return policies.CategoricalPolicy(logits=torch.randn(6))
     return MLPPolicy(OBS_SHAPE[encoding], hidden=(16, 8), activation="relu" if seed % 2 else "tanh")
 
 
@@ -206,7 +208,9 @@ def test_mlp_architecture_record_fields(built):
     arch = built["records"][policy_id("sp", "mlp")].architecture
     assert arch == {"class": "mlp", "obs_shape": [5, 5, 26], "hidden": [16, 8], "activation": "tanh", "n_actions": 6}
     assert built["records"][policy_id("sp", "uniform")].architecture == {"class": "uniform", "n_actions": 6}
-    assert policies.ARCHITECTURES == {"mlp": MLPPolicy, "uniform": UniformPolicy}
+    assert policies.ARCHITECTURES == {"mlp": MLPPolicy, "uniform": UniformPolicy,
+                                      "categorical": policies.CategoricalPolicy}
+    assert built["records"][policy_id("sp", "categorical")].architecture == {"class": "categorical", "n_actions": 6}
 
 
 def test_summary_ids_and_contains(built):
@@ -514,7 +518,7 @@ def test_wrong_shape_is_refused_even_with_a_matching_digest(zoo_copy):
 def test_build_refuses_unknown_classes():
     with pytest.raises(ConcordError) as exc:
         build({"class": "nope"})
-    assert "'nope'" in str(exc.value) and "known: mlp, uniform" in str(exc.value)
+    assert "'nope'" in str(exc.value) and "known: categorical, mlp, uniform" in str(exc.value)
     for bad in (None, [], {"n_actions": 6}, {"class": 3}):
         with pytest.raises(ConcordError):
             build(bad)

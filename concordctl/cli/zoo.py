@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Optional
 
@@ -251,3 +252,186 @@ def rm(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or traject
     with ZooWriter(path) as w:
         w.remove(entry_id)
     console.print(f"{path}: removed {escape(entry_id)}")
+
+
+def _select(z, layout: Optional[str], ids: Optional[str]) -> list[str]:
+    """Policy ids of the zoo: the comma-separated ``ids`` (fnmatch patterns), else all policies of
+    ``layout`` (or of the zoo)."""
+    import fnmatch
+
+    every = z.ids()
+    if ids:
+        picked = []
+        for pattern in ids.split(","):
+            hits = [i for i in every if fnmatch.fnmatchcase(i, pattern.strip())]
+            if not hits:
+                raise ConcordError(f"{z.path}: --ids {pattern.strip()!r} matches no policy")
+            picked += [h for h in hits if h not in picked]
+        return picked
+    picked = [i for i in every if layout is None or z.summary(i)["provenance"].get("layout") == layout]
+    if not picked:
+        raise ConcordError(f"{z.path}: no policy to play" + (f" on {layout}" if layout else ""))
+    return picked
+
+
+def _write_atomic(path: Path, write) -> None:
+    """Write through a temporary file in the same folder, then rename (nothing half-written)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+@app.command("crossplay")
+def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default: the only zoo/*.h5)."),
+              ids: Optional[str] = typer.Option(None, help="Comma-separated ids or patterns (default: every policy)."),
+              episodes: int = typer.Option(8, min=1, help="Episodes per ordered pair."),
+              seed: int = typer.Option(0),
+              out_dir: Optional[Path] = typer.Option(None, help="Folder for crossplay.csv / .png "
+                                                                "(default results/zoo/<layout>/)."),
+              json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
+    """Mean sparse return of every ordered pair of members (row: chef 1's member, column: chef 2's),
+    all pairs in one batch; writes a CSV and a seaborn heatmap."""
+    import csv
+
+    from concordctl.zoo.play import Team, play
+    from concordctl.zoo.store import Zoo
+
+    path = resolve_zoo(zoo)
+    with Zoo(path) as z:
+        chosen = _select(z, None, ids)
+        records = [z.policy(i) for i in chosen]
+    layouts = {r.layout for r in records}
+    if len(layouts) != 1:
+        raise ConcordError(f"crossplay needs members of one layout; got {', '.join(sorted(layouts))} (use --ids)")
+    layout = layouts.pop()
+    team = Team.from_records(records)
+    n = len(records)
+    first, second = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    members0 = np.repeat(first.reshape(-1), episodes)
+    members1 = np.repeat(second.reshape(-1), episodes)
+    result = play(layout, team, members0, team, members1, seed=seed)
+    returns = result.sparse_return.reshape(n, n, episodes)
+    mean, std = returns.mean(-1), returns.std(-1)
+    out = out_dir or Path("results") / "zoo" / layout
+    csv_path, png_path = out / "crossplay.csv", out / "crossplay.png"
+
+    def write_csv(tmp: Path) -> None:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["chef_1 \\ chef_2"] + chosen)
+            for i, name in enumerate(chosen):
+                w.writerow([name] + [f"{v:.3f}" for v in mean[i]])
+
+    def write_png(tmp: Path) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        import seaborn as sns
+
+        size = max(4.0, 0.6 * n + 2)
+        fig, ax = plt.subplots(figsize=(size + 1, size))
+        sns.heatmap(mean, annot=n <= 16, fmt=".0f", cmap="viridis", xticklabels=chosen, yticklabels=chosen, ax=ax,
+                    cbar_kws={"label": f"mean sparse return ({episodes} episodes)"})
+        ax.set_xlabel("chef 2")
+        ax.set_ylabel("chef 1")
+        ax.set_title(f"Cross-play on {layout}")
+        fig.tight_layout()
+        fig.savefig(tmp, format="png", dpi=100)
+        plt.close(fig)
+
+    _write_atomic(csv_path, write_csv)
+    _write_atomic(png_path, write_png)
+    if json_out:
+        print(json.dumps({"layout": layout, "ids": chosen, "episodes": episodes, "mean": mean.tolist(),
+                          "std": std.tolist(), "csv": str(csv_path), "png": str(png_path)}))
+        return
+    table = Table(title=f"Cross-play on {layout}: mean sparse return over {episodes} episodes (row: chef 1)")
+    table.add_column("")
+    for j in range(n):
+        table.add_column(str(j), justify="right")
+    for i, name in enumerate(chosen):
+        table.add_row(f"{i} {escape(name)}", *[f"{v:.0f}" for v in mean[i]])
+    console.print(table)
+    console.print(f"wrote {csv_path} and {png_path}")
+
+
+@app.command("diversity")
+def diversity(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default: the only zoo/*.h5)."),
+              ids: Optional[str] = typer.Option(None, help="Comma-separated ids or patterns (default: every policy)."),
+              episodes: int = typer.Option(8, min=2, help="Self-play episodes per member."),
+              seed: int = typer.Option(0),
+              out_dir: Optional[Path] = typer.Option(None, help="Folder for diversity.csv / .png "
+                                                                "(default results/zoo/<layout>/)."),
+              json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
+    """t-SNE of each member's per-episode action distribution in self-play (one point per episode
+    and chef, coloured by member; the paper's Fig. 11); writes the coordinates as CSV and a PNG."""
+    import csv
+
+    from sklearn.manifold import TSNE
+
+    from concordctl.envs.overcooked.engine import ACTION_NAMES
+    from concordctl.zoo.play import Team, play
+    from concordctl.zoo.store import Zoo
+
+    path = resolve_zoo(zoo)
+    with Zoo(path) as z:
+        chosen = _select(z, None, ids)
+        records = [z.policy(i) for i in chosen]
+    layouts = {r.layout for r in records}
+    if len(layouts) != 1:
+        raise ConcordError(f"diversity needs members of one layout; got {', '.join(sorted(layouts))} (use --ids)")
+    layout = layouts.pop()
+    team = Team.from_records(records)
+    members = np.repeat(np.arange(len(records)), episodes)
+    result = play(layout, team, members, team, members, seed=seed)
+    counts = result.action_counts.reshape(-1, len(ACTION_NAMES)).astype(float)  # [episodes * 2 chefs, 6]
+    dist = counts / counts.sum(1, keepdims=True)
+    who = np.repeat(members, 2)
+    n = dist.shape[0]
+    xy = TSNE(n_components=2, perplexity=float(min(30.0, max(2.0, (n - 1) / 3))), init="pca",
+              random_state=seed).fit_transform(dist)
+    out = out_dir or Path("results") / "zoo" / layout
+    csv_path, png_path = out / "diversity.csv", out / "diversity.png"
+
+    def write_csv(tmp: Path) -> None:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["id", "episode", "chef", "x", "y"] + [f"p_{a}" for a in ACTION_NAMES])
+            for k in range(n):
+                w.writerow([chosen[who[k]], (k // 2) % episodes, k % 2, f"{xy[k, 0]:.4f}", f"{xy[k, 1]:.4f}"]
+                           + [f"{v:.4f}" for v in dist[k]])
+
+    def write_png(tmp: Path) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        import seaborn as sns
+
+        fig, ax = plt.subplots(figsize=(7, 5.5))
+        sns.scatterplot(x=xy[:, 0], y=xy[:, 1], hue=[chosen[i] for i in who], ax=ax, s=40)
+        ax.set_title(f"{layout}: t-SNE of per-episode action distributions")
+        ax.legend(fontsize=7, loc="best")
+        fig.tight_layout()
+        fig.savefig(tmp, format="png", dpi=100)
+        plt.close(fig)
+
+    _write_atomic(csv_path, write_csv)
+    _write_atomic(png_path, write_png)
+    # how well members separate: share of points whose nearest other point belongs to the same member
+    d = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
+    np.fill_diagonal(d, np.inf)
+    same = float((who[d.argmin(1)] == who).mean())
+    if json_out:
+        print(json.dumps({"layout": layout, "ids": chosen, "points": n, "nearest_neighbour_same_member": same,
+                          "csv": str(csv_path), "png": str(png_path)}))
+        return
+    console.print(f"{n} points ({episodes} episodes x 2 chefs x {len(chosen)} members); nearest neighbour from "
+                  f"the same member: {same:.0%}")
+    console.print(f"wrote {csv_path} and {png_path}")

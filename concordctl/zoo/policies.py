@@ -112,6 +112,28 @@ class UniformPolicy(PolicyNet):
         return torch.zeros(obs.shape[0], self.n_actions, dtype=torch.float32)
 
 
+@register("categorical")
+class CategoricalPolicy(PolicyNet):
+    """A scripted teammate that ignores the state and picks actions with fixed probabilities
+    (``softmax(logits)``, the one stored array); e.g. a lazy partner that mostly stays."""
+
+    def __init__(self, n_actions: int = N_ACTIONS, logits: Any = None):
+        super().__init__()
+        self.n_actions = int(n_actions)
+        init = torch.zeros(self.n_actions) if logits is None else torch.as_tensor(logits, dtype=torch.float32)
+        self.logits = nn.Parameter(init.clone(), requires_grad=False)
+
+    def architecture(self) -> dict[str, Any]:
+        return {"class": "categorical", "n_actions": self.n_actions}
+
+    @classmethod
+    def from_architecture(cls, arch: dict[str, Any], where: str = "policy") -> "CategoricalPolicy":
+        return cls(_require(arch, "n_actions", int, where))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.logits.expand(obs.shape[0], self.n_actions)
+
+
 def build(arch: Any, where: str = "policy") -> PolicyNet:
     """The network an architecture record describes (a registered class, never code from a file)."""
     if not isinstance(arch, dict) or not isinstance(arch.get("class"), str):
