@@ -254,9 +254,8 @@ def rm(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or traject
     console.print(f"{path}: removed {escape(entry_id)}")
 
 
-def _select(z, layout: Optional[str], ids: Optional[str]) -> list[str]:
-    """Policy ids of the zoo: the comma-separated ``ids`` (fnmatch patterns), else all policies of
-    ``layout`` (or of the zoo)."""
+def _select(z, ids: Optional[str]) -> list[str]:
+    """Policy ids of the zoo: the comma-separated ``ids`` (fnmatch patterns), else every policy."""
     import fnmatch
 
     every = z.ids()
@@ -268,10 +267,39 @@ def _select(z, layout: Optional[str], ids: Optional[str]) -> list[str]:
                 raise ConcordError(f"{z.path}: --ids {pattern.strip()!r} matches no policy")
             picked += [h for h in hits if h not in picked]
         return picked
-    picked = [i for i in every if layout is None or z.summary(i)["provenance"].get("layout") == layout]
-    if not picked:
-        raise ConcordError(f"{z.path}: no policy to play" + (f" on {layout}" if layout else ""))
-    return picked
+    if not every:
+        raise ConcordError(f"{z.path}: no policy to play")
+    return every
+
+
+def _load_members(zoo: Optional[Path], ids: Optional[str], command: str):
+    """The chosen members, their layout (one for all) and a Team that plays them."""
+    from concordctl.zoo.play import Team
+    from concordctl.zoo.store import Zoo
+
+    with Zoo(resolve_zoo(zoo)) as z:
+        chosen = _select(z, ids)
+        records = [z.policy(i) for i in chosen]
+    layouts = {r.layout for r in records}
+    if len(layouts) != 1:
+        raise ConcordError(f"{command} needs members of one layout; got {', '.join(sorted(layouts))} (use --ids)")
+    return chosen, layouts.pop(), Team.from_records(records)
+
+
+def _save_figure(path: Path, draw, size: tuple[float, float]) -> None:
+    """Draw with ``draw(ax)`` on a new matplotlib figure (no display needed) and save it as PNG, atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=size)
+    try:
+        draw(ax)
+        fig.tight_layout()
+        _write_atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
+    finally:
+        plt.close(fig)
 
 
 def _write_atomic(path: Path, write) -> None:
@@ -298,19 +326,10 @@ def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
     all pairs in one batch; writes a CSV and a seaborn heatmap."""
     import csv
 
-    from concordctl.zoo.play import Team, play
-    from concordctl.zoo.store import Zoo
+    from concordctl.zoo.play import play
 
-    path = resolve_zoo(zoo)
-    with Zoo(path) as z:
-        chosen = _select(z, None, ids)
-        records = [z.policy(i) for i in chosen]
-    layouts = {r.layout for r in records}
-    if len(layouts) != 1:
-        raise ConcordError(f"crossplay needs members of one layout; got {', '.join(sorted(layouts))} (use --ids)")
-    layout = layouts.pop()
-    team = Team.from_records(records)
-    n = len(records)
+    chosen, layout, team = _load_members(zoo, ids, "crossplay")
+    n = len(chosen)
     first, second = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     members0 = np.repeat(first.reshape(-1), episodes)
     members1 = np.repeat(second.reshape(-1), episodes)
@@ -327,26 +346,18 @@ def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
             for i, name in enumerate(chosen):
                 w.writerow([name] + [f"{v:.3f}" for v in mean[i]])
 
-    def write_png(tmp: Path) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+    def draw(ax) -> None:
         import seaborn as sns
 
-        size = max(4.0, 0.6 * n + 2)
-        fig, ax = plt.subplots(figsize=(size + 1, size))
         sns.heatmap(mean, annot=n <= 16, fmt=".0f", cmap="viridis", xticklabels=chosen, yticklabels=chosen, ax=ax,
                     cbar_kws={"label": f"mean sparse return ({episodes} episodes)"})
         ax.set_xlabel("chef 2")
         ax.set_ylabel("chef 1")
         ax.set_title(f"Cross-play on {layout}")
-        fig.tight_layout()
-        fig.savefig(tmp, format="png", dpi=100)
-        plt.close(fig)
 
     _write_atomic(csv_path, write_csv)
-    _write_atomic(png_path, write_png)
+    size = max(4.0, 0.6 * n + 2)
+    _save_figure(png_path, draw, (size + 1, size))
     if json_out:
         print(json.dumps({"layout": layout, "ids": chosen, "episodes": episodes, "mean": mean.tolist(),
                           "std": std.tolist(), "csv": str(csv_path), "png": str(png_path)}))
@@ -376,19 +387,10 @@ def diversity(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
     from sklearn.manifold import TSNE
 
     from concordctl.envs.overcooked.engine import ACTION_NAMES
-    from concordctl.zoo.play import Team, play
-    from concordctl.zoo.store import Zoo
+    from concordctl.zoo.play import play
 
-    path = resolve_zoo(zoo)
-    with Zoo(path) as z:
-        chosen = _select(z, None, ids)
-        records = [z.policy(i) for i in chosen]
-    layouts = {r.layout for r in records}
-    if len(layouts) != 1:
-        raise ConcordError(f"diversity needs members of one layout; got {', '.join(sorted(layouts))} (use --ids)")
-    layout = layouts.pop()
-    team = Team.from_records(records)
-    members = np.repeat(np.arange(len(records)), episodes)
+    chosen, layout, team = _load_members(zoo, ids, "diversity")
+    members = np.repeat(np.arange(len(chosen)), episodes)
     result = play(layout, team, members, team, members, seed=seed)
     counts = result.action_counts.reshape(-1, len(ACTION_NAMES)).astype(float)  # [episodes * 2 chefs, 6]
     dist = counts / counts.sum(1, keepdims=True)
@@ -407,23 +409,15 @@ def diversity(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
                 w.writerow([chosen[who[k]], (k // 2) % episodes, k % 2, f"{xy[k, 0]:.4f}", f"{xy[k, 1]:.4f}"]
                            + [f"{v:.4f}" for v in dist[k]])
 
-    def write_png(tmp: Path) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+    def draw(ax) -> None:
         import seaborn as sns
 
-        fig, ax = plt.subplots(figsize=(7, 5.5))
         sns.scatterplot(x=xy[:, 0], y=xy[:, 1], hue=[chosen[i] for i in who], ax=ax, s=40)
         ax.set_title(f"{layout}: t-SNE of per-episode action distributions")
         ax.legend(fontsize=7, loc="best")
-        fig.tight_layout()
-        fig.savefig(tmp, format="png", dpi=100)
-        plt.close(fig)
 
     _write_atomic(csv_path, write_csv)
-    _write_atomic(png_path, write_png)
+    _save_figure(png_path, draw, (7, 5.5))
     # how well members separate: share of points whose nearest other point belongs to the same member
     d = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
     np.fill_diagonal(d, np.inf)

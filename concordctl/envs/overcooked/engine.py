@@ -647,7 +647,6 @@ class OvercookedVecEnv:
                                "encoding covers onion-only layouts, use 'lossless'")
         rows = self._encoding_rows(kind)
         B, N = self.num_envs, self.n_cells
-        ar = self._arange
         s = self._code  # terrain and what lies on each cell, up to date but for the pots
         pf = self._pot_flat
         self._code_f[pf] = self._w_pot9.take(self._cell_f.take(pf)) + self._pot_offset
