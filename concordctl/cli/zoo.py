@@ -1,4 +1,4 @@
-"""``concordctl zoo``: build, import, list, show and remove teammates in an HDF5 zoo."""
+"""``concordctl zoo``: build, import, list, show, remove, cross-play and compare teammates in an HDF5 zoo."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from rich.table import Table
 
 from concordctl.errors import ConcordError
 
-app = typer.Typer(help="Teammate zoo: behaviour-cloned human proxies, imported human trials; list, show, remove.",
-                  no_args_is_help=True)
+app = typer.Typer(help="Teammate zoo: build self-play / MEP populations and BC proxies of the 2019 players, import "
+                       "the human trials, list, show, remove, cross-play and diversity.", no_args_is_help=True)
 console = Console()
 ZOO_DIR = Path("zoo")
 
