@@ -300,6 +300,9 @@ def mep_records(layout: str, members: int, budget: str = "quick", seed: int = 0,
             stats = self_play(layout, Team([net], ["lossless"]), 0, episodes=16, horizon=cfg.horizon,
                               seed=seed + 1000 + m).stats()
             stats["training_eval"] = {"sparse_return": cp.sparse_return, "std": cp.sparse_std}
+            if tag == "final":  # ZSC-Eval reports the mean of the last five evaluations
+                last = [c.sparse_return for c in res.checkpoints[-5:]]
+                stats["training_eval"]["last5_mean"] = float(np.mean(last))
             records.append(PolicyRecord(
                 id=f"{layout}/{kind}-{m}/{tag}", architecture=net.architecture(), encoding="lossless",
                 params=cp.params, stats=stats,
