@@ -181,3 +181,41 @@ def test_diversity_separates_members_that_play_differently(tmp_path):
     rows = (out / "diversity.csv").read_text().strip().splitlines()
     assert len(rows) == 1 + 36 and rows[0].startswith("id,episode,chef,x,y,p_north")
     assert (out / "diversity.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_hsp_weights_selection_and_build(tmp_path):
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        w = ppo.sample_hidden_reward(rng)
+        assert set(w) == set(ppo.HSP_WEIGHT_CHOICES)
+        assert all(w[k] in v for k, v in ppo.HSP_WEIGHT_CHOICES.items())
+    # greedy L1 selection on hand-made profiles: the two identical candidates are never both chosen
+    profiles = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 0.0], [0.0, 5.0]])
+    chosen = ppo.select_diverse(profiles, 3)
+    assert len(set(chosen)) == 3 and not {1, 2} <= set(chosen)
+    out = tmp_path / "h.h5"
+    r = cli("zoo", "build", "--layout", "cramped_room", "--hsp", "2", "--hsp-candidates", "3", "--budget", "12800",
+            "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    with Zoo(out) as z:
+        assert z.ids() == sorted(f"cramped_room/hsp-{k}/{t}" for k in range(2) for t in ("init", "mid", "final"))
+        rec = z.policy("cramped_room/hsp-0/final")
+        assert rec.kind == "hsp" and set(rec.provenance["hidden_reward_weights"]) == set(ppo.HSP_WEIGHT_CHOICES)
+        assert "event_profile_with_partner" in rec.stats and rec.provenance["candidates"] == 3
+        picked = {z.policy(f"cramped_room/hsp-{k}/final").provenance["candidate"] for k in range(2)}
+        assert len(picked) == 2
+
+
+def test_hsp_biased_policy_follows_its_hidden_reward():
+    """Two pairs, one biased policy paid +10 and one -10 per onion taken from a dispenser: after a
+    short training the first takes clearly more onions (same seed for both)."""
+    from concordctl.envs.overcooked.engine import HSP_EVENT_NAMES
+    from concordctl.zoo.play import Team, play
+
+    cfg = ppo.budget_config("40000", alpha=0.0)
+    actors, _, _ = ppo.train_population("cramped_room", 0, cfg, seed=0, hidden_rewards=[
+        {"pickup_onion_from_O": 10.0}, {"pickup_onion_from_O": -10.0}])
+    team = Team(actors, ["lossless"] * 4)
+    res = play("cramped_room", team, np.repeat([0, 2], 8), team, np.repeat([1, 3], 8), seed=1)
+    onions = res.hsp_event_counts[:, 0, HSP_EVENT_NAMES.index("pickup_onion_from_O")]
+    assert onions[:8].mean() > onions[8:].mean() + 2

@@ -49,6 +49,9 @@ def _progress():
 def build(layout: str = typer.Option(..., help="Layout to build teammates for (name, alias or file)."),
           mep: int = typer.Option(0, "--mep", min=0, help="Size of an MEP population to train (init / mid / final of each)."),
           alpha: float = typer.Option(0.01, help="MEP population-entropy bonus weight."),
+          hsp: int = typer.Option(0, "--hsp", min=0, help="HSP biased policies to keep (the most diverse of the candidates)."),
+          hsp_candidates: Optional[int] = typer.Option(None, "--hsp-candidates", min=1,
+                                                       help="HSP pairs to train (default 2 x --hsp)."),
           bc_human: bool = typer.Option(False, "--bc-human",
                                         help="Behaviour-cloned proxies of the 2019 human players (one per worker, one pooled)."),
           budget: str = typer.Option("quick", help="quick, default, paper, or env steps per member for --mep."),
@@ -67,9 +70,11 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     torch.set_num_threads(threads)
     lay = get_layout(layout)
     path = out or default_zoo(lay.name)
-    if not (bc_human or mep):
-        raise ConcordError("nothing to build: choose --mep N (an MEP population) and/or --bc-human "
-                           "(behaviour-cloned proxies of the 2019 human players)")
+    if not (bc_human or mep or hsp):
+        raise ConcordError("nothing to build: choose --mep N (an MEP population), --hsp M (HSP biased policies) "
+                           "and/or --bc-human (behaviour-cloned proxies of the 2019 human players)")
+    if hsp_candidates is not None and hsp_candidates < hsp:
+        raise ConcordError(f"--hsp-candidates {hsp_candidates} is fewer than --hsp {hsp}")
     have = {}
     if path.exists():
         with Zoo(path) as z:
@@ -101,6 +106,24 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                 progress.remove_task(task)
                 console.print(f"{kind.upper()}: {timing['env_steps']:,} env steps, "
                               f"{timing['env_steps_per_s']:,.0f} env steps/s learning included")
+        if hsp:
+            from concordctl.zoo import ppo
+
+            ppo.budget_config(budget)
+            ids = [f"{lay.name}/hsp-{k}/{tag}" for k in range(hsp) for tag in ("init", "mid", "final")]
+            if missing(ids):
+                n_cand = hsp_candidates or 2 * hsp
+                task = progress.add_task(f"HSP: {n_cand} pairs on {lay.name} ({budget})", total=None)
+
+                def hsp_step(done, total, info):
+                    progress.update(task, completed=done, total=total)
+
+                recs, timing = ppo.hsp_records(lay.name, hsp, n_cand, budget, seed, progress=hsp_step)
+                records += recs
+                progress.remove_task(task)
+                console.print(f"HSP: {timing['env_steps']:,} env steps, "
+                              f"{timing['env_steps_per_s']:,.0f} env steps/s learning included; kept "
+                              f"{hsp} of {n_cand} by event-profile diversity")
         if bc_human:
             from concordctl.zoo import bc
 

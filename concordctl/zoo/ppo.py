@@ -88,25 +88,37 @@ def _obs_tensor(obs: np.ndarray) -> torch.Tensor:
 
 
 def train_population(layout: str, members: int, config: PPOConfig, seed: int = 0,
-                     progress: Callable[[int, int, dict], None] | None = None) -> tuple[list[MLPPolicy], list[MemberResult], dict]:
+                     progress: Callable[[int, int, dict], None] | None = None,
+                     hidden_rewards: list[dict] | None = None) -> tuple[list[MLPPolicy], list[MemberResult], dict]:
     """Train ``members`` policies (self-play each, MEP bonus if ``config.alpha``); returns the final
     actors, per-member checkpoints (evaluated every ``eval_every`` updates, the first at step 0)
-    and timing.  ``progress(done_steps, total_steps, info)`` is called after every update."""
+    and timing.  ``progress(done_steps, total_steps, info)`` is called after every update.
+
+    With ``hidden_rewards`` (one HSP weight dict per pair, see :func:`sample_hidden_reward`) it trains
+    HSP pairs instead: in pair k's envs chef 1 is a biased policy rewarded with
+    ``sum_e w[e] * events_e + w["sparse"] * sparse`` and chef 2 a partner rewarded with the task
+    reward; the actors come back as ``[biased_0, partner_0, biased_1, ...]``.
+    """
     cfg = config
     threads = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
     try:
-        return _train(layout, members, cfg, seed, progress)
+        return _train(layout, members, cfg, seed, progress, hidden_rewards)
     finally:
         torch.set_num_threads(threads)
 
 
-def _train(layout, members, cfg, seed, progress):
+def _train(layout, members, cfg, seed, progress, hidden_rewards=None):
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
-    E, M, T = cfg.envs_per_member, members, cfg.rollout
-    env = OvercookedVecEnv(layout, num_envs=E * M, horizon=cfg.horizon, seed=seed, obs="lossless")
+    pairs = hidden_rewards is not None
+    E, T = cfg.envs_per_member, cfg.rollout
+    blocks = len(hidden_rewards) if pairs else members  # env blocks of E envs each
+    M = 2 * blocks if pairs else members  # agents
+    if pairs and cfg.alpha > 0:
+        raise ValueError("HSP pairs are trained without the MEP bonus")
+    env = OvercookedVecEnv(layout, num_envs=E * blocks, horizon=cfg.horizon, seed=seed, obs="lossless")
     obs_shape = env.encode("lossless").shape[2:]
     actors = [MLPPolicy(obs_shape, cfg.hidden) for _ in range(M)]
     critics = [ValueHead(a) for a in actors]
@@ -114,7 +126,27 @@ def _train(layout, members, cfg, seed, progress):
     results = [MemberResult() for _ in range(M)]
     updates = max(1, cfg.total_steps // (E * T))
     obs = env.reset()
-    n = 2 * E  # samples per member per step (both chefs)
+    n = E if pairs else 2 * E  # samples per agent per step: one chef of each env of a pair, or both chefs
+
+    def per_agent(x: np.ndarray) -> np.ndarray:
+        """[blocks * E, 2, ...] per (env, chef) -> [M, n, ...] per agent (env-major, then chef)."""
+        if not pairs:
+            return x.reshape(M, E * 2, *x.shape[2:])
+        y = x.reshape(blocks, E, 2, *x.shape[2:]).swapaxes(1, 2)  # agent 2k + c plays chef c of pair k
+        return y.reshape(M, E, *x.shape[2:])
+
+    def per_env(a: np.ndarray) -> np.ndarray:
+        """The inverse of ``per_agent`` for actions: [M, n] -> [blocks * E, 2]."""
+        if not pairs:
+            return a.reshape(M * E, 2)
+        return a.reshape(blocks, 2, E).swapaxes(1, 2).reshape(blocks * E, 2)
+
+    if pairs:
+        from concordctl.envs.overcooked.engine import HSP_EVENT_NAMES
+
+        W = np.array([[w.get(e, 0.0) for e in HSP_EVENT_NAMES] for w in hidden_rewards], dtype=np.float32)
+        w_sparse = np.array([w.get("sparse", 0.0) for w in hidden_rewards], dtype=np.float32)
+        W_env = np.repeat(W, E, axis=0)  # [blocks * E, events]
     steps_done = 0
     ep_returns: list[list[float]] = [[] for _ in range(M)]
     t_rollout = t_learn = t_eval = 0.0
@@ -151,8 +183,7 @@ def _train(layout, members, cfg, seed, progress):
         buf_done = np.empty((T, M, n), dtype=np.float32)
         with torch.no_grad():
             for t in range(T):
-                # [E*M, 2, ...] -> per member [2E] (env-major, then chef)
-                o = obs.reshape(M, E * 2, *obs_shape)
+                o = per_agent(obs)
                 buf_obs[t] = o
                 acts = np.empty((M, n), dtype=np.int64)
                 probs_all = []
@@ -176,16 +207,19 @@ def _train(layout, members, cfg, seed, progress):
                 else:
                     buf_rew[t] = 0.0
                 buf_act[t] = acts
-                obs, reward, done, info = env.step(acts.reshape(M * E, 2))
-                shaped = info["shaped_reward_by_agent"].reshape(M, E * 2)
-                team = np.repeat(reward.reshape(M, E), 2, axis=1)
-                buf_rew[t] += team + shaping * shaped
-                buf_done[t] = np.repeat(done.reshape(M, E), 2, axis=1)
+                obs, reward, done, info = env.step(per_env(acts))
+                team = per_agent(np.repeat(reward[:, None], 2, axis=1))
+                buf_rew[t] += team + shaping * per_agent(info["shaped_reward_by_agent"])
+                if pairs:  # the biased chefs get their hidden reward instead
+                    hidden = per_agent((info["hsp_events"] * W_env[:, None, :]).sum(-1))
+                    buf_rew[t, 0::2] = w_sparse[:, None] * team[0::2] + hidden[0::2]
+                buf_done[t] = per_agent(np.repeat(done[:, None], 2, axis=1))
                 if "episode" in info:
                     ids = info["episode"]["env_ids"]
                     for i, r in zip(ids, info["episode"]["sparse_return"]):
-                        ep_returns[i // E].append(float(r))
-            o = obs.reshape(M, E * 2, *obs_shape)
+                        for agent in ((2 * (i // E), 2 * (i // E) + 1) if pairs else (i // E,)):
+                            ep_returns[agent].append(float(r))
+            o = per_agent(obs)
             for m in range(M):
                 buf_val[T, m] = critics[m].both(_obs_tensor(o[m]))[1].numpy()
         t_rollout += time.perf_counter() - t0
@@ -239,8 +273,8 @@ def _train(layout, members, cfg, seed, progress):
         if progress is not None:
             progress(steps_done, updates * E * T, {"train_return": [i["train_return"] for i in info_m]})
     timing = {"rollout_s": t_rollout, "learn_s": t_learn, "eval_s": t_eval,
-              "env_steps": steps_done * M,
-              "env_steps_per_s": steps_done * M / max(t_rollout + t_learn, 1e-9)}
+              "env_steps": steps_done * blocks,
+              "env_steps_per_s": steps_done * blocks / max(t_rollout + t_learn, 1e-9)}
     return actors, results, timing
 
 
@@ -310,4 +344,79 @@ def mep_records(layout: str, members: int, budget: str = "quick", seed: int = 0,
                             "checkpoint": tag, "training_steps": cp.step, "budget": budget,
                             "alpha": cfg.alpha, "ppo": cfg.to_dict(),
                             "curve": [{"step": c.step, "sparse_return": c.sparse_return} for c in res.checkpoints]}))
+    return records, timing
+
+
+# HSP hidden-reward weights for the old-format layouts (FACTS 2: random1 / unident_s); used for every layout
+HSP_WEIGHT_CHOICES = {
+    "pickup_onion_from_O": (-10.0, 0.0, 10.0),
+    "pickup_dish_from_D": (0.0, 10.0),
+    "SOUP_PICKUP": (-10.0, 0.0, 10.0),
+    "PLACEMENT_IN_POT": (-10.0, 0.0, 10.0),
+    "delivery": (-10.0, 0.0),
+    "sparse": (0.0, 1.0),
+}
+
+
+def sample_hidden_reward(rng: np.random.Generator) -> dict[str, float]:
+    """One HSP biased policy's hidden-reward weights: each drawn from its FACTS 2 choices (others 0)."""
+    return {k: float(rng.choice(v)) for k, v in HSP_WEIGHT_CHOICES.items()}
+
+
+def select_diverse(profiles: np.ndarray, k: int) -> list[int]:
+    """HSP's greedy selection: normalise each event by its maximum over the candidates, start from
+    the candidate farthest (summed L1) from all others, then repeatedly add the candidate with the
+    largest summed L1 distance to those chosen."""
+    p = np.asarray(profiles, dtype=float)
+    scale = np.abs(p).max(0)
+    p = p / np.where(scale > 0, scale, 1.0)
+    d = np.abs(p[:, None, :] - p[None, :, :]).sum(-1)
+    chosen = [int(d.sum(1).argmax())]
+    while len(chosen) < min(k, len(p)):
+        score = d[:, chosen].sum(1)
+        score[chosen] = -np.inf
+        chosen.append(int(score.argmax()))
+    return chosen
+
+
+def hsp_records(layout: str, keep: int, candidates: int | None = None, budget: str = "quick", seed: int = 0,
+                progress=None):
+    """Train ``candidates`` HSP pairs (default 2 x ``keep``), each with hidden-reward weights drawn for
+    its seed, keep the ``keep`` biased policies whose event profiles (with their partner) are most
+    diverse, and return their zoo records (init / mid / final)."""
+    from concordctl.envs.overcooked.engine import HSP_EVENT_NAMES, HSP_OLD_EVENT_NAMES
+    from concordctl.zoo.play import Team, play, self_play
+    from concordctl.zoo.policies import load_arrays
+    from concordctl.zoo.store import PolicyRecord
+
+    candidates = candidates or 2 * keep
+    rng = np.random.default_rng(seed)
+    weights = [sample_hidden_reward(rng) for _ in range(candidates)]
+    cfg = budget_config(budget, alpha=0.0)
+    actors, results, timing = train_population(layout, 0, cfg, seed=seed, progress=progress, hidden_rewards=weights)
+    # event profile of each biased policy playing with its partner (HSP's old-format events)
+    team = Team(actors, ["lossless"] * len(actors))
+    eps = 8
+    res = play(layout, team, np.repeat(np.arange(0, 2 * candidates, 2), eps), team,
+               np.repeat(np.arange(1, 2 * candidates, 2), eps), horizon=cfg.horizon, seed=seed + 7)
+    cols = [HSP_EVENT_NAMES.index(e) for e in HSP_OLD_EVENT_NAMES]
+    profiles = res.hsp_event_counts[:, 0, cols].reshape(candidates, eps, len(cols)).mean(1)
+    chosen = select_diverse(profiles, keep)
+    records = []
+    for rank, c in enumerate(chosen):
+        res_c = results[2 * c]
+        for tag, cp in pick_checkpoints(res_c.checkpoints).items():
+            net = MLPPolicy(actors[2 * c].obs_shape, actors[2 * c].hidden)
+            load_arrays(net, cp.params)
+            stats = self_play(layout, Team([net], ["lossless"]), 0, episodes=16, horizon=cfg.horizon,
+                              seed=seed + 1000 + rank).stats()
+            stats["training_eval"] = {"sparse_return": cp.sparse_return, "std": cp.sparse_std}
+            stats["event_profile_with_partner"] = dict(zip(HSP_OLD_EVENT_NAMES, profiles[c].tolist()))
+            records.append(PolicyRecord(
+                id=f"{layout}/hsp-{rank}/{tag}", architecture=net.architecture(), encoding="lossless",
+                params=cp.params, stats=stats,
+                provenance={"kind": "hsp", "layout": layout, "seed": seed, "candidate": c, "candidates": candidates,
+                            "checkpoint": tag, "training_steps": cp.step, "budget": budget,
+                            "hidden_reward_weights": weights[c], "ppo": cfg.to_dict(),
+                            "curve": [{"step": x.step, "sparse_return": x.sparse_return} for x in res_c.checkpoints]}))
     return records, timing
