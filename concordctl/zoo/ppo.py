@@ -315,35 +315,42 @@ def budget_config(budget: str, **overrides) -> PPOConfig:
     return PPOConfig(**params)
 
 
+def _checkpoint_records(layout: str, actor: MLPPolicy, res: MemberResult, cfg: PPOConfig, entry: str,
+                        provenance: dict, eval_seed: int, extra_stats: dict | None = None) -> list:
+    """The zoo records of one trained policy: its init / mid / final checkpoints (``entry/<tag>``),
+    each with 16 sampled self-play episodes, its training evaluation and the training curve."""
+    from concordctl.zoo.play import Team, self_play
+    from concordctl.zoo.policies import load_arrays
+    from concordctl.zoo.store import PolicyRecord
+
+    records = []
+    for tag, cp in pick_checkpoints(res.checkpoints).items():
+        net = load_arrays(MLPPolicy(actor.obs_shape, actor.hidden), cp.params)
+        stats = self_play(layout, Team([net], ["lossless"]), 0, episodes=16, horizon=cfg.horizon,
+                          seed=eval_seed).stats()
+        stats["training_eval"] = {"sparse_return": cp.sparse_return, "std": cp.sparse_std}
+        if tag == "final":  # ZSC-Eval reports the mean of the last five evaluations
+            stats["training_eval"]["last5_mean"] = float(np.mean([c.sparse_return for c in res.checkpoints[-5:]]))
+        stats.update(extra_stats or {})
+        records.append(PolicyRecord(
+            id=f"{entry}/{tag}", architecture=net.architecture(), encoding="lossless", params=cp.params, stats=stats,
+            provenance={**provenance, "layout": layout, "checkpoint": tag, "training_steps": cp.step,
+                        "ppo": cfg.to_dict(),
+                        "curve": [{"step": c.step, "sparse_return": c.sparse_return} for c in res.checkpoints]}))
+    return records
+
+
 def mep_records(layout: str, members: int, budget: str = "quick", seed: int = 0, alpha: float = 0.01,
                 progress=None):
     """Train an MEP population and return its zoo records: init / mid / final of each member."""
-    from concordctl.zoo.play import Team, self_play
-    from concordctl.zoo.store import PolicyRecord
-
     cfg = budget_config(budget, alpha=alpha if members > 1 else 0.0)
     actors, results, timing = train_population(layout, members, cfg, seed=seed, progress=progress)
     kind = "mep" if members > 1 else "sp"
     records = []
     for m, res in enumerate(results):
-        for tag, cp in pick_checkpoints(res.checkpoints).items():
-            net = MLPPolicy(actors[m].obs_shape, actors[m].hidden)
-            from concordctl.zoo.policies import load_arrays
-
-            load_arrays(net, cp.params)
-            stats = self_play(layout, Team([net], ["lossless"]), 0, episodes=16, horizon=cfg.horizon,
-                              seed=seed + 1000 + m).stats()
-            stats["training_eval"] = {"sparse_return": cp.sparse_return, "std": cp.sparse_std}
-            if tag == "final":  # ZSC-Eval reports the mean of the last five evaluations
-                last = [c.sparse_return for c in res.checkpoints[-5:]]
-                stats["training_eval"]["last5_mean"] = float(np.mean(last))
-            records.append(PolicyRecord(
-                id=f"{layout}/{kind}-{m}/{tag}", architecture=net.architecture(), encoding="lossless",
-                params=cp.params, stats=stats,
-                provenance={"kind": kind, "layout": layout, "seed": seed, "member": m, "population": members,
-                            "checkpoint": tag, "training_steps": cp.step, "budget": budget,
-                            "alpha": cfg.alpha, "ppo": cfg.to_dict(),
-                            "curve": [{"step": c.step, "sparse_return": c.sparse_return} for c in res.checkpoints]}))
+        records += _checkpoint_records(layout, actors[m], res, cfg, f"{layout}/{kind}-{m}",
+                                       {"kind": kind, "seed": seed, "member": m, "population": members,
+                                        "budget": budget, "alpha": cfg.alpha}, seed + 1000 + m)
     return records, timing
 
 
@@ -385,9 +392,7 @@ def hsp_records(layout: str, keep: int, candidates: int | None = None, budget: s
     its seed, keep the ``keep`` biased policies whose event profiles (with their partner) are most
     diverse, and return their zoo records (init / mid / final)."""
     from concordctl.envs.overcooked.engine import HSP_EVENT_NAMES, HSP_OLD_EVENT_NAMES
-    from concordctl.zoo.play import Team, play, self_play
-    from concordctl.zoo.policies import load_arrays
-    from concordctl.zoo.store import PolicyRecord
+    from concordctl.zoo.play import Team, play
 
     candidates = candidates or 2 * keep
     rng = np.random.default_rng(seed)
@@ -404,19 +409,9 @@ def hsp_records(layout: str, keep: int, candidates: int | None = None, budget: s
     chosen = select_diverse(profiles, keep)
     records = []
     for rank, c in enumerate(chosen):
-        res_c = results[2 * c]
-        for tag, cp in pick_checkpoints(res_c.checkpoints).items():
-            net = MLPPolicy(actors[2 * c].obs_shape, actors[2 * c].hidden)
-            load_arrays(net, cp.params)
-            stats = self_play(layout, Team([net], ["lossless"]), 0, episodes=16, horizon=cfg.horizon,
-                              seed=seed + 1000 + rank).stats()
-            stats["training_eval"] = {"sparse_return": cp.sparse_return, "std": cp.sparse_std}
-            stats["event_profile_with_partner"] = dict(zip(HSP_OLD_EVENT_NAMES, profiles[c].tolist()))
-            records.append(PolicyRecord(
-                id=f"{layout}/hsp-{rank}/{tag}", architecture=net.architecture(), encoding="lossless",
-                params=cp.params, stats=stats,
-                provenance={"kind": "hsp", "layout": layout, "seed": seed, "candidate": c, "candidates": candidates,
-                            "checkpoint": tag, "training_steps": cp.step, "budget": budget,
-                            "hidden_reward_weights": weights[c], "ppo": cfg.to_dict(),
-                            "curve": [{"step": x.step, "sparse_return": x.sparse_return} for x in res_c.checkpoints]}))
+        records += _checkpoint_records(
+            layout, actors[2 * c], results[2 * c], cfg, f"{layout}/hsp-{rank}",
+            {"kind": "hsp", "seed": seed, "candidate": c, "candidates": candidates, "budget": budget,
+             "hidden_reward_weights": weights[c]}, seed + 1000 + rank,
+            {"event_profile_with_partner": dict(zip(HSP_OLD_EVENT_NAMES, profiles[c].tolist()))})
     return records, timing
