@@ -1,0 +1,14 @@
+# A small stream for the quick start: 3 behaviourally distinct teammates on cramped_room.
+# `--mep 1` stores its single member as self-play (kind sp, cramped_room/sp-0/...), `--mep 2` or
+# more as kind mep; the first selector takes either.
+name: quickstart
+description: >-
+  Quick-start stream on cramped_room: one self-play/MEP final and two HSP finals, 150k env steps
+  each. Build the zoo with `concordctl zoo build --layout cramped_room --mep 1 --hsp 2 --budget quick`.
+env: {family: overcooked, layout: cramped_room, horizon: 400}
+zoo: zoo/cramped_room.h5
+teammates:
+  - select: {kind: [mep, sp], checkpoint: final, count: 1}
+  - select: {kind: hsp, checkpoint: final, count: 2}
+steps_per_teammate: 150k
+eval: {test_episodes: 16, recognition_episodes: 2}
