@@ -10,6 +10,7 @@ from rich.markup import escape
 
 from concordctl import __version__
 from concordctl.cli import env as env_cli
+from concordctl.cli import report as report_cli
 from concordctl.cli import zoo as zoo_cli
 from concordctl.errors import ConcordError
 
@@ -22,6 +23,7 @@ app = typer.Typer(
 )
 app.add_typer(env_cli.app, name="env")
 app.add_typer(zoo_cli.app, name="zoo")
+app.command("report")(report_cli.report)
 
 
 def _version(value: bool) -> None:

@@ -1,0 +1,225 @@
+"""``build_report``: run folders in, tables, figures and ``report.md`` out (docs/report.md)."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from concordctl.errors import ConcordError
+from concordctl.report import tables
+from concordctl.report.io import write_text
+from concordctl.report.runs import Run, find_runs, read_curves, read_embeddings
+from concordctl.report.tables import METRICS, Summary, algo_name
+
+
+@dataclass
+class Report:
+    """What ``build_report`` found and wrote (paths are inside ``out``)."""
+
+    out: Path
+    patterns: list[str]
+    reference: str
+    runs: list[Run]
+    ignored: list[Path]
+    groups: dict[tuple[str, str], list[Run]]
+    summary: Summary
+    files: dict[str, list[Path]] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def report_md(self) -> Path:
+        return self.out / "report.md"
+
+    @property
+    def incomplete(self) -> list[Run]:
+        return [r for r in self.runs if not r.complete]
+
+    def to_json(self) -> dict:
+        """One JSON-able object: groups with per-seed metrics and their summary, incomplete runs, paths."""
+        groups = []
+        for (stream, algo), runs in sorted(self.groups.items()):
+            groups.append({
+                "stream": stream, "algo": algo, "seeds": [r.seed for r in runs],
+                "runs": [str(r.path) for r in runs],
+                "per_seed": [{"seed": r.seed, "run": str(r.path), **r.metrics,
+                              "max_forgetting_per_teammate": _nan_none(r.max_forgetting)} for r in runs],
+                "metrics": {m: self.summary.get(stream, algo, m).as_dict() for m in METRICS}})
+        return {"report": str(self.report_md), "out": str(self.out), "reference": self.reference,
+                "patterns": self.patterns, "groups": groups,
+                "incomplete": [{"run": r.name, "path": str(r.path), "stream": r.stream, "algo": r.algo,
+                                "seed": r.seed, "reason": r.reason} for r in self.incomplete],
+                "ignored": [str(p) for p in self.ignored], "notes": self.notes,
+                "files": {k: [str(p) for p in v] for k, v in self.files.items()}}
+
+
+def _nan_none(a: Optional[np.ndarray]) -> Optional[list]:
+    return None if a is None else [None if not np.isfinite(v) else float(v) for v in a]
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-") or "x"
+
+
+def group_runs(runs: Sequence[Run]) -> dict[tuple[str, str], list[Run]]:
+    """Complete runs by (stream, algo), seeds ascending; the seeds of a group must share teammates and
+    checkpoints (ConcordError naming the file and field otherwise)."""
+    groups: dict[tuple[str, str], list[Run]] = {}
+    for r in sorted((r for r in runs if r.complete), key=lambda r: (r.stream, r.algo, r.seed)):
+        groups.setdefault((r.stream, r.algo), []).append(r)
+    for key, members in groups.items():
+        first = members[0]
+        for r in members[1:]:
+            for fld in ("teammates", "checkpoints"):
+                if getattr(r, fld) != getattr(first, fld):
+                    raise ConcordError(f"{r.matrix_path}: field '{fld}' differs from {first.matrix_path} "
+                                       f"(same stream {key[0]!r} and algo {key[1]!r})")
+    return groups
+
+
+def build_report(patterns: Sequence[str], out: Path = Path("results/report"), reference: str = "concord") -> Report:
+    """Read the runs matched by ``patterns`` and write the tables, figures and ``report.md`` into ``out``."""
+    runs, ignored = find_runs(patterns, exclude=out)
+    groups = group_runs(runs)
+    summary = tables.summarise(groups, reference)
+    rep = Report(out=out, patterns=list(patterns), reference=reference, runs=runs, ignored=ignored, groups=groups,
+                 summary=summary)
+    if not groups:
+        rep.notes.append("No complete run: nothing to tabulate or plot.")
+    else:
+        if reference not in summary.algos:
+            rep.notes.append(f"The reference algorithm {reference!r} has no complete run: no significance marks.")
+        _write_tables(rep)
+        _write_figures(rep)
+    write_text(rep.report_md, _markdown(rep))
+    rep.files["report"] = [rep.report_md]
+    return rep
+
+
+def _write_tables(rep: Report) -> None:
+    s, out = rep.summary, rep.out
+    rep.files["tables"] = [
+        write_text(out / "table4.md", tables.table4_markdown(s)),
+        write_text(out / "table4.tex", tables.table4_latex(s)),
+        write_text(out / "table4.csv", tables.table_csv(s, ("average",))),
+        write_text(out / "table3.md", tables.table3_markdown(s)),
+        write_text(out / "table3.tex", tables.table3_latex(s)),
+        write_text(out / "table3.csv", tables.table_csv(s, ("forgetting", "forward_transfer"))),
+        write_text(out / "per_seed.csv", tables.per_seed_csv(rep.groups)),
+    ]
+
+
+def _write_figures(rep: Report) -> None:
+    from concordctl.report import figures
+
+    fig_dir = rep.out / "figures"
+    heat, bars, curves, tsne = [], [], [], []
+    for stream in rep.summary.streams:
+        algos = [a for a in rep.summary.algos if (stream, a) in rep.groups]
+        slug = _slug(stream)
+        metric = rep.groups[(stream, algos[0])][0].metric
+        panels = [(algo_name(a), np.mean([r.P for r in rep.groups[(stream, a)]], axis=0),
+                   rep.groups[(stream, a)][0].checkpoints, len(rep.groups[(stream, a)])) for a in algos]
+        heat.append(figures.p_heatmaps(stream, panels, metric, fig_dir / f"heatmaps_{slug}.png"))
+
+        square = [(algo_name(a), np.stack([r.max_forgetting for r in rep.groups[(stream, a)]])) for a in algos
+                  if all(np.isfinite(r.max_forgetting).all() for r in rep.groups[(stream, a)])]
+        if square:
+            bars.append(figures.forgetting_bars(stream, square, metric, fig_dir / f"forgetting_{slug}.png"))
+        else:
+            rep.notes.append(f"{stream}: no square P matrix, no forgetting bar chart.")
+
+        curve_panels, no_curves = [], []
+        for a in algos:
+            have = []
+            for r in rep.groups[(stream, a)]:
+                path = r.path / "curves.jsonl"
+                rows = read_curves(path) if path.exists() else []
+                (have.append((r.seed, rows)) if rows else no_curves.append(r.name))
+            if have:
+                curve_panels.append((algo_name(a), have))
+        if no_curves:
+            rep.notes.append(f"{stream}: no training curve (curves.jsonl missing or empty) in "
+                             + ", ".join(f"`{n}`" for n in no_curves) + ".")
+        if curve_panels:
+            curves.append(figures.learning_curves(stream, curve_panels, fig_dir / f"curves_{slug}.png"))
+
+        for a in algos:
+            with_emb = [r for r in rep.groups[(stream, a)] if (r.path / "eval" / "embeddings.json").exists()]
+            if not with_emb:
+                continue
+            r = with_emb[0]  # one seed: embedding spaces of different seeds are not comparable
+            emb = read_embeddings(r.path / "eval" / "embeddings.json")
+            path = figures.tsne_embeddings(f"{stream}: {algo_name(a)}, seed {r.seed}", emb["teammates"],
+                                           emb["learned"], emb["predicted"], emb["predicted_teammate"],
+                                           fig_dir / f"tsne_{slug}_{_slug(a)}.png")
+            if path is None:
+                rep.notes.append(f"{r.name}: too few embeddings for a t-SNE.")
+            else:
+                tsne.append(path)
+    rep.files.update({"heatmaps": heat, "forgetting": bars, "curves": curves, "tsne": tsne})
+
+
+def _rel(rep: Report, path: Path) -> str:
+    return path.relative_to(rep.out).as_posix()
+
+
+def _markdown(rep: Report) -> str:
+    s = rep.summary
+    lines = ["# concordctl report", "",
+             f"Runs: {', '.join(f'`{p}`' for p in rep.patterns)}; reference algorithm: {algo_name(rep.reference)}. "
+             f"{sum(len(v) for v in rep.groups.values())} complete runs in {len(rep.groups)} groups "
+             f"(stream × algorithm), {len(rep.incomplete)} incomplete.", "",
+             "## Runs", "", "| run | stream | algorithm | seed | status |", "|---|---|---|---:|---|"]
+    for r in sorted(rep.runs, key=lambda r: (r.stream, r.algo, r.seed if r.seed is not None else -1, r.name)):
+        status = "complete" if r.complete else f"**incomplete**: {r.reason}"
+        lines.append(f"| `{r.name}` | {r.stream} | {algo_name(r.algo)} | {'' if r.seed is None else r.seed} | {status} |")
+    lines.append("")
+    if rep.incomplete:
+        lines += ["## Incomplete runs (excluded from the statistics)", ""]
+        lines += [f"- `{r.path}`: {r.reason}" for r in rep.incomplete]
+        lines.append("")
+    if rep.groups:
+        marks = (f"Mean ± std (sample, ddof 1) over seeds; `+`, `-`, `~`: significantly better than, worse than, not "
+                 f"different from {algo_name(rep.reference)} in the same stream (two-sided Wilcoxon rank-sum test, "
+                 f"`scipy.stats.ranksums`, level {tables.LEVEL}); the reference itself has no mark.")
+        lines += ["## Table 4 analogue: average coordination performance", "",
+                  "Average over teammates of the final checkpoint, `1/N Σ_i P_i(N)`. " + marks, "",
+                  tables.table4_markdown(s), "Files: [table4.md](table4.md), [table4.tex](table4.tex), "
+                  "[table4.csv](table4.csv) (with every seed's value), [per_seed.csv](per_seed.csv).", "",
+                  "## Table 3 analogue: forgetting and forward transfer", "",
+                  "Forg. `1/(N-1) Σ_{i<N} (P_i(N) - P_i(i))` (negative = forgot), F. Transfer "
+                  "`1/(N-1) Σ_{i≥2} P_i(i-1)`; higher is better for both. " + marks, "",
+                  tables.table3_markdown(s), "Files: [table3.md](table3.md), [table3.tex](table3.tex), "
+                  "[table3.csv](table3.csv).", ""]
+        lines += ["## P matrices (the paper's Fig. 12-15)", "",
+                  "Row i = teammate, column t = checkpoint after training on task t; mean over seeds.", ""]
+        for stream, path in zip(s.streams, rep.files.get("heatmaps", [])):
+            first = next(rep.groups[(stream, a)][0] for a in s.algos if (stream, a) in rep.groups)
+            lines += [f"### {stream}", "", "Teammates: " + "; ".join(f"{i + 1}. `{t}`"
+                                                                     for i, t in enumerate(first.teammates)), "",
+                      f"![P matrices, {stream}]({_rel(rep, path)})", ""]
+        lines += ["## Forgetting per teammate (the paper's Fig. 4b)", "",
+                  "Per teammate, the highest test score from the checkpoint after its task on, minus the final "
+                  "one (`max_{t≥i} P_i(t) - P_i(N)`); mean over seeds, error bar: std.", ""]
+        lines += [f"![forgetting]({_rel(rep, p)})" for p in rep.files.get("forgetting", [])] + [""]
+        lines += ["## Learning curves", "", "`train_return` against `total_steps` from `curves.jsonl`, one line per "
+                  "seed and task, coloured by task (Oracle: task 0, all teammates).", ""]
+        lines += [f"![learning curves]({_rel(rep, p)})" for p in rep.files.get("curves", [])] + [""]
+        lines += ["## Teammate embeddings (the paper's Fig. 3)", ""]
+        if rep.files.get("tsne"):
+            lines += ["t-SNE (scikit-learn, `random_state=0`) of the learned embeddings (stars) and the recogniser's "
+                      "per-episode predictions (dots) from `eval/embeddings.json`, coloured by teammate; the lowest "
+                      "seed of each algorithm that has them.", ""]
+            lines += [f"![t-SNE]({_rel(rep, p)})" for p in rep.files["tsne"]] + [""]
+        else:
+            lines += ["Skipped: no complete run has `eval/embeddings.json`.", ""]
+    if rep.ignored:
+        lines += ["## Ignored", "", "Matched by `--runs` but not run folders: "
+                  + ", ".join(f"`{p}`" for p in rep.ignored) + ".", ""]
+    if rep.notes:
+        lines += ["## Notes", ""] + [f"- {n}" for n in rep.notes] + [""]
+    return "\n".join(lines)

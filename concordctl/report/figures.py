@@ -1,0 +1,121 @@
+"""The report's figures (seaborn / matplotlib on the Agg backend, no display needed): P-matrix
+heatmaps (the paper's Fig. 12-15), the t-SNE of learned and recognised embeddings (Fig. 3), learning
+curves and the forgetting bars (Fig. 4b)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from concordctl.report.io import save_figure  # noqa: E402
+
+
+def _palette(n: int) -> list:
+    import seaborn as sns
+
+    return sns.color_palette("tab10" if n <= 10 else "tab20" if n <= 20 else "husl", n)
+
+
+def p_heatmaps(stream: str, panels: Sequence[tuple[str, np.ndarray, list[int], int]], metric: str,
+               path: Path) -> Path:
+    """Side-by-side heatmaps of mean P matrices, one panel per algorithm ``(name, P [N, T], checkpoints,
+    seeds)``, on one colour scale; row = teammate, column = checkpoint after training on that task."""
+    import seaborn as sns
+
+    finite = np.concatenate([p[np.isfinite(p)] for _, p, _, _ in panels])
+    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    n = max(p.shape[0] for _, p, _, _ in panels)
+    widths = [p.shape[1] for _, p, _, _ in panels]
+    fig, axes = plt.subplots(1, len(panels), squeeze=False, gridspec_kw={"width_ratios": widths},
+                             figsize=(0.6 * sum(widths) + 2.2 * len(panels) + 1, 0.5 * n + 2))
+    fmt = ".2f" if metric == "win_rate" or vmax <= 1 else ".0f"
+    for k, (ax, (name, P, checkpoints, seeds)) in enumerate(zip(axes[0], panels)):
+        last = k == len(panels) - 1
+        sns.heatmap(P, ax=ax, annot=P.shape[0] <= 16, fmt=fmt, cmap="viridis", vmin=vmin, vmax=vmax, square=False,
+                    xticklabels=checkpoints, yticklabels=list(range(1, P.shape[0] + 1)), cbar=last,
+                    cbar_kws={"label": f"mean {metric}"} if last else None, mask=~np.isfinite(P))
+        ax.set_title(f"{name} ({seeds} seed{'s' if seeds != 1 else ''})")
+        ax.set_xlabel("after training on task")
+        ax.set_ylabel("teammate" if k == 0 else "")
+    fig.suptitle(f"{stream}: P_i(t), mean over seeds")
+    return save_figure(fig, path)
+
+
+def tsne_embeddings(title: str, teammates: list[str], learned: np.ndarray, predicted: np.ndarray,
+                    predicted_teammate: np.ndarray, path: Path, random_state: int = 0) -> Optional[Path]:
+    """t-SNE of the learned embeddings (stars) together with the recogniser's per-episode predictions
+    (dots), coloured by teammate (the paper's Fig. 3); None when there are fewer than 2 points."""
+    from sklearn.manifold import TSNE
+
+    X = np.concatenate([learned, predicted], axis=0)
+    n = X.shape[0]
+    if n < 2:
+        return None
+    perplexity = float(min(30.0, max(1.0, (n - 1) / 3)))  # scikit-learn needs perplexity < number of points
+    xy = TSNE(n_components=2, perplexity=perplexity, init="pca" if X.shape[1] >= 2 else "random",
+              random_state=random_state).fit_transform(X)
+    colours = _palette(len(teammates))
+    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    k = len(learned)
+    for i, name in enumerate(teammates):
+        pts = xy[k:][predicted_teammate == i]
+        if len(pts):
+            ax.scatter(pts[:, 0], pts[:, 1], s=22, color=colours[i], alpha=0.7)
+        ax.scatter(xy[i, 0], xy[i, 1], s=220, marker="*", color=colours[i], edgecolor="black", linewidth=0.8,
+                   label=f"{i + 1}: {name}")
+        ax.annotate(str(i + 1), xy[i], textcoords="offset points", xytext=(6, 6), fontsize=8)
+    ax.set_title(f"{title}\nstars: learned embeddings, dots: recogniser predictions (perplexity {perplexity:.1f})",
+                 fontsize=10)
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), title="teammate", title_fontsize=8)
+    return save_figure(fig, path)
+
+
+def learning_curves(stream: str, panels: Sequence[tuple[str, list[tuple[int, list[dict]]]]], path: Path) -> Path:
+    """Training return against total env steps, one panel per algorithm ``(name, [(seed, curve rows)])``,
+    one line per seed and task, coloured by task (the teammate trained on)."""
+    labels: dict[int, str] = {}
+    for _, runs in panels:
+        for _, rows in runs:
+            for row in rows:
+                labels.setdefault(row["task"], row["teammate"])
+    tasks = sorted(labels)
+    colours = dict(zip(tasks, _palette(len(tasks))))
+    fig, axes = plt.subplots(1, len(panels), squeeze=False, sharey=True, figsize=(5 * len(panels) + 2.5, 4))
+    for ax, (name, runs) in zip(axes[0], panels):
+        for _, rows in runs:
+            for task in tasks:
+                pts = [(r["total_steps"], r["train_return"]) for r in rows if r["task"] == task]
+                if pts:
+                    x, y = zip(*pts)
+                    ax.plot(x, y, color=colours[task], linewidth=1, alpha=0.8)
+        ax.set_title(f"{name} ({len(runs)} seed{'s' if len(runs) != 1 else ''})")
+        ax.set_xlabel("total env steps")
+    axes[0][0].set_ylabel("train return")
+    handles = [plt.Line2D([], [], color=colours[t], label="0: all teammates" if t == 0 else f"{t}: {labels[t]}") for t in tasks]
+    axes[0][-1].legend(handles=handles, fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), title="task")
+    fig.suptitle(f"{stream}: learning curves by task")
+    return save_figure(fig, path)
+
+
+def forgetting_bars(stream: str, bars: Sequence[tuple[str, np.ndarray]], metric: str, path: Path) -> Path:
+    """Per teammate, the highest test score from its task on minus the final one, mean over seeds with the
+    std as error bar, one bar colour per algorithm ``(name, values [seeds, N])`` (the paper's Fig. 4b)."""
+    import pandas as pd
+    import seaborn as sns
+
+    rows = [{"teammate": i + 1, "algorithm": name, "value": float(v)}
+            for name, values in bars for seed_values in values for i, v in enumerate(seed_values) if np.isfinite(v)]
+    n = max(values.shape[1] for _, values in bars)
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.45 * n * len(bars) + 2.5), 4.5))
+    sns.barplot(data=pd.DataFrame(rows, columns=["teammate", "algorithm", "value"]), x="teammate", y="value",
+                hue="algorithm", errorbar="sd", ax=ax)
+    ax.set_ylabel(f"best {metric} from its task on - final", fontsize=9)
+    ax.set_xlabel("teammate")
+    ax.set_title(f"{stream}: forgetting per teammate\n(mean over seeds, error bar: std)", fontsize=10)
+    return save_figure(fig, path)

@@ -1,0 +1,252 @@
+"""Reading run folders (docs/run-format.md) for the report: the evaluation matrix, progress, curves
+and embeddings, each checked with errors that name the file and the field."""
+
+from __future__ import annotations
+
+import glob
+import json
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from concordctl.errors import ConcordError
+from concordctl.evaluation.metrics import all_metrics, max_forgetting_per_teammate
+
+MATRIX_FORMAT = "concordctl-eval-matrix"
+MATRIX_VERSION = 1
+_RUN_NAME = re.compile(r"^(?P<stream>.+?)__(?P<algo>.+)__s(?P<seed>\d+)$")
+
+
+@dataclass
+class Run:
+    """One run folder: where it is, what it is, and (when complete) its matrix and metrics."""
+
+    path: Path
+    name: str
+    stream: str
+    algo: str
+    seed: Optional[int]
+    complete: bool
+    reason: str = ""                     # why it is incomplete
+    teammates: list[str] = field(default_factory=list)
+    checkpoints: list[int] = field(default_factory=list)
+    P: Optional[np.ndarray] = None       # [teammates, checkpoints], NaN where missing
+    metric: str = "sparse_return"
+    metrics: dict[str, Optional[float]] = field(default_factory=dict)
+    max_forgetting: Optional[np.ndarray] = None
+
+    @property
+    def matrix_path(self) -> Path:
+        return self.path / "eval" / "matrix.json"
+
+
+def read_json(path: Path) -> Any:
+    """A JSON file's content; ConcordError naming the file (and line) when it is not valid JSON."""
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ConcordError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    except OSError as exc:
+        raise ConcordError(f"{path}: cannot be read ({exc.strerror})") from None
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def parse_matrix(path: Path, data: Any) -> dict:
+    """Check a matrix.json object; returns the fields the report uses (P as a float array, NaN for null)."""
+    def bad(fld: str, why: str) -> ConcordError:
+        return ConcordError(f"{path}: field '{fld}' {why}")
+
+    if not isinstance(data, dict):
+        raise ConcordError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    if data.get("format") != MATRIX_FORMAT:
+        raise bad("format", f"is {data.get('format')!r}, expected {MATRIX_FORMAT!r}")
+    version = data.get("version")
+    if not isinstance(version, int) or isinstance(version, bool) or version > MATRIX_VERSION:
+        raise bad("version", f"is {version!r}; this concordctl reads version {MATRIX_VERSION}")
+    for key in ("stream", "algo"):
+        if not isinstance(data.get(key), str) or not data[key]:
+            raise bad(key, "is missing or not a non-empty string")
+    seed = data.get("seed")
+    if not isinstance(seed, int) or isinstance(seed, bool):
+        raise bad("seed", f"is {seed!r}, expected an integer")
+    teammates, checkpoints = data.get("teammates"), data.get("checkpoints")
+    if not isinstance(teammates, list) or not teammates or not all(isinstance(t, str) for t in teammates):
+        raise bad("teammates", "is missing or not a non-empty list of strings")
+    if (not isinstance(checkpoints, list) or not checkpoints
+            or not all(isinstance(c, int) and not isinstance(c, bool) for c in checkpoints)):
+        raise bad("checkpoints", "is missing or not a non-empty list of integers")
+    if not isinstance(data.get("complete"), bool):
+        raise bad("complete", f"is {data.get('complete')!r}, expected true or false")
+    rows = data.get("P")
+    if not isinstance(rows, list) or len(rows) != len(teammates):
+        n = len(rows) if isinstance(rows, list) else type(rows).__name__
+        raise bad("P", f"has {n} rows, expected {len(teammates)} (one per teammate)")
+    P = np.full((len(teammates), len(checkpoints)), np.nan)
+    for i, row in enumerate(rows):
+        if not isinstance(row, list) or len(row) != len(checkpoints):
+            n = len(row) if isinstance(row, list) else type(row).__name__
+            raise bad(f"P[{i}]", f"has {n} values, expected {len(checkpoints)} (one per checkpoint)")
+        for t, v in enumerate(row):
+            if v is None:
+                if data["complete"]:
+                    raise bad(f"P[{i}][{t}]", "is null but 'complete' is true")
+            elif _number(v):
+                P[i, t] = float(v)
+            else:
+                raise bad(f"P[{i}][{t}]", f"is {v!r}, expected a finite number or null")
+    metric = data.get("metric", "sparse_return")
+    if not isinstance(metric, str):
+        raise bad("metric", f"is {metric!r}, expected a string")
+    missing = data.get("missing_checkpoints", [])
+    return {"stream": data["stream"], "algo": data["algo"], "seed": seed, "teammates": teammates,
+            "checkpoints": checkpoints, "P": P, "complete": data["complete"], "metric": metric,
+            "missing": missing if isinstance(missing, list) else []}
+
+
+def _name_parts(path: Path) -> tuple[str, str, Optional[int]]:
+    m = _RUN_NAME.match(path.name)
+    if m is None:
+        return path.name, "?", None
+    return m["stream"], m["algo"], int(m["seed"])
+
+
+def is_run_folder(path: Path) -> bool:
+    """A folder that ``concordctl train`` / ``eval`` wrote (any of its files is there)."""
+    return path.is_dir() and any((path / f).exists() for f in ("config.json", "state.json", "eval", "checkpoints"))
+
+
+def load_run(path: Path) -> Run:
+    """One run: complete when ``eval/matrix.json`` exists with ``complete: true`` (and ``state.json``,
+    if present, says training finished); otherwise an incomplete Run with the reason."""
+    stream, algo, seed = _name_parts(path)
+    state_path = path / "state.json"
+    state_reason = ""
+    if state_path.exists():
+        state = read_json(state_path)
+        if not isinstance(state, dict) or not isinstance(state.get("complete"), bool):
+            raise ConcordError(f"{state_path}: field 'complete' is missing or not true/false")
+        if not state["complete"]:
+            state_reason = (f"training stopped after {state.get('finished_tasks', '?')} of "
+                            f"{state.get('total_tasks', '?')} tasks (state.json)")
+    run = Run(path=path, name=path.name, stream=stream, algo=algo, seed=seed, complete=False)
+    if not run.matrix_path.exists():
+        run.reason = state_reason or "no eval/matrix.json (run `concordctl eval matrix`)"
+        return run
+    m = parse_matrix(run.matrix_path, read_json(run.matrix_path))
+    run.stream, run.algo, run.seed = m["stream"], m["algo"], m["seed"]
+    run.teammates, run.checkpoints, run.P, run.metric = m["teammates"], m["checkpoints"], m["P"], m["metric"]
+    if not m["complete"]:
+        gone = ", ".join(str(c) for c in m["missing"]) or "?"
+        run.reason = f"matrix.json is incomplete (missing checkpoints: {gone})"
+        return run
+    if state_reason:
+        run.reason = state_reason
+        return run
+    run.complete = True
+    run.metrics = all_metrics(run.P)
+    run.max_forgetting = max_forgetting_per_teammate(run.P)
+    return run
+
+
+def find_runs(patterns: Sequence[str], exclude: Optional[Path] = None) -> tuple[list[Run], list[Path]]:
+    """Runs matched by the glob ``patterns`` (sorted, each folder once) and the matched folders that are
+    not run folders.  ConcordError naming a pattern that matches nothing, or if no run is found."""
+    runs, ignored, seen = [], [], set()
+    exclude_abs = exclude.resolve() if exclude is not None else None
+    for pattern in patterns:
+        hits = sorted(Path(p) for p in glob.glob(os.path.expanduser(pattern)))
+        if not hits:
+            raise ConcordError(f"--runs {pattern!r} matches no file or folder")
+        for hit in hits:
+            key = hit.resolve()
+            if key in seen or key == exclude_abs:
+                continue
+            seen.add(key)
+            if is_run_folder(hit):
+                runs.append(load_run(hit))
+            else:
+                ignored.append(hit)
+    if not runs:
+        raise ConcordError(f"--runs {', '.join(repr(p) for p in patterns)} matches no run folder "
+                           "(results/<stream>__<algo>__s<seed>/ with config.json, state.json or eval/)")
+    done: dict[tuple, Path] = {}
+    for r in runs:
+        if r.complete:
+            key = (r.stream, r.algo, r.seed)
+            if key in done:
+                raise ConcordError(f"{r.matrix_path}: stream {r.stream!r}, algo {r.algo!r}, seed {r.seed} is also "
+                                   f"in {done[key] / 'eval' / 'matrix.json'}")
+            done[key] = r.path
+    return runs, ignored
+
+
+def read_curves(path: Path) -> list[dict]:
+    """``curves.jsonl`` rows with ``task``, ``teammate``, ``total_steps`` and ``train_return`` (rows whose
+    return is null are skipped); ConcordError naming the file, line and field otherwise."""
+    rows = []
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise ConcordError(f"{path}: line {lineno} is not valid JSON ({exc.msg})") from None
+        if not isinstance(row, dict):
+            raise ConcordError(f"{path}: line {lineno} is not a JSON object")
+        for key in ("task", "total_steps"):
+            if not _number(row.get(key)):
+                raise ConcordError(f"{path}: line {lineno}, field '{key}' is {row.get(key)!r}, expected a number")
+        ret = row.get("train_return")
+        if ret is None:
+            continue
+        if not _number(ret):
+            raise ConcordError(f"{path}: line {lineno}, field 'train_return' is {ret!r}, expected a number or null")
+        rows.append({"task": int(row["task"]), "teammate": str(row.get("teammate", row["task"])),
+                     "total_steps": float(row["total_steps"]), "train_return": float(ret)})
+    return rows
+
+
+def read_embeddings(path: Path) -> dict:
+    """``eval/embeddings.json`` as ``{"teammates", "learned" [N, d], "predicted" [M, d], "predicted_teammate" [M]}``;
+    ConcordError naming the file and field when malformed."""
+    data = read_json(path)
+
+    def bad(fld: str, why: str) -> ConcordError:
+        return ConcordError(f"{path}: field '{fld}' {why}")
+
+    if not isinstance(data, dict):
+        raise ConcordError(f"{path}: expected a JSON object")
+    teammates = data.get("teammates")
+    if not isinstance(teammates, list) or not all(isinstance(t, str) for t in teammates):
+        raise bad("teammates", "is missing or not a list of strings")
+    learned = data.get("learned")
+    if (not isinstance(learned, list) or len(learned) != len(teammates)
+            or not all(isinstance(z, list) and z and all(_number(v) for v in z) for z in learned)):
+        raise bad("learned", f"must hold {len(teammates)} lists of numbers (one embedding per teammate)")
+    dim = len(learned[0]) if learned else 0
+    if any(len(z) != dim for z in learned):
+        raise bad("learned", "has embeddings of different lengths")
+    predicted = data.get("predicted", [])
+    if not isinstance(predicted, list):
+        raise bad("predicted", "is not a list")
+    zs, who = [], []
+    for k, p in enumerate(predicted):
+        if not isinstance(p, dict):
+            raise bad(f"predicted[{k}]", "is not an object")
+        tm, z = p.get("teammate"), p.get("z")
+        if not isinstance(tm, int) or isinstance(tm, bool) or not 0 <= tm < len(teammates):
+            raise bad(f"predicted[{k}].teammate", f"is {tm!r}, expected an index below {len(teammates)}")
+        if not isinstance(z, list) or len(z) != dim or not all(_number(v) for v in z):
+            raise bad(f"predicted[{k}].z", f"must be {dim} numbers")
+        zs.append(z)
+        who.append(tm)
+    return {"teammates": teammates, "learned": np.asarray(learned, dtype=float).reshape(len(teammates), dim),
+            "predicted": np.asarray(zs, dtype=float).reshape(len(zs), dim), "predicted_teammate": np.asarray(who, int)}

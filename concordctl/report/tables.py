@@ -1,0 +1,209 @@
+"""The paper's Table 4 (average performance) and Table 3 (forgetting, forward transfer) analogues:
+mean ± std over seeds with Wilcoxon rank-sum marks against a reference algorithm, as Markdown,
+LaTeX and CSV."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from concordctl.evaluation.metrics import wilcoxon_test
+from concordctl.report.runs import Run
+
+METRICS = ("average", "forgetting", "forward_transfer")
+METRIC_NAMES = {"average": "Average", "forgetting": "Forg.", "forward_transfer": "F. Transfer"}
+# the paper's column order (Table 4), then any other algorithm alphabetically
+ALGO_ORDER = ("oracle", "ewc", "clear", "vanilla", "concord-id", "concord")
+ALGO_NAMES = {"oracle": "Oracle", "ewc": "EWC", "clear": "CLEAR", "vanilla": "Vanilla", "concord-id": "Concord (ID)",
+              "concord": "Concord"}
+LEVEL = 0.05
+
+
+def algo_name(algo: str) -> str:
+    """Display name of an algorithm (the paper's spelling where it has one)."""
+    return ALGO_NAMES.get(algo, algo)
+
+
+def order_algos(algos) -> list[str]:
+    """Algorithms in the paper's column order, unknown ones after them alphabetically."""
+    algos = set(algos)
+    return [a for a in ALGO_ORDER if a in algos] + sorted(algos - set(ALGO_ORDER))
+
+
+@dataclass
+class Cell:
+    """One metric of one (stream, algorithm) group over its seeds."""
+
+    seeds: list[int] = field(default_factory=list)
+    values: list[float] = field(default_factory=list)
+    mark: str = ""                     # "+", "-", "~" against the reference; "" for the reference or no test
+    p_value: Optional[float] = None
+
+    @property
+    def mean(self) -> Optional[float]:
+        return float(np.mean(self.values)) if self.values else None
+
+    @property
+    def std(self) -> Optional[float]:
+        """Sample standard deviation over seeds (ddof 1); None with fewer than two seeds."""
+        return float(np.std(self.values, ddof=1)) if len(self.values) >= 2 else None
+
+    def as_dict(self) -> dict:
+        return {"seeds": self.seeds, "values": self.values, "mean": self.mean, "std": self.std, "mark": self.mark,
+                "p_value": self.p_value}
+
+
+@dataclass
+class Summary:
+    """Every group's cells: ``cells[(stream, algo)][metric]``."""
+
+    streams: list[str]
+    algos: list[str]
+    reference: str
+    cells: dict[tuple[str, str], dict[str, Cell]]
+
+    def get(self, stream: str, algo: str, metric: str) -> Optional[Cell]:
+        return self.cells.get((stream, algo), {}).get(metric)
+
+
+def summarise(groups: dict[tuple[str, str], list[Run]], reference: str, level: float = LEVEL) -> Summary:
+    """Mean, std and the rank-sum mark against ``reference`` (same stream, same metric) for every group
+    of complete runs.  The reference's own cells, and streams without the reference, get no mark."""
+    cells: dict[tuple[str, str], dict[str, Cell]] = {}
+    for key, runs in groups.items():
+        cells[key] = {}
+        for metric in METRICS:
+            have = [(r.seed, r.metrics[metric]) for r in runs if r.metrics.get(metric) is not None]
+            cells[key][metric] = Cell(seeds=[s for s, _ in have], values=[float(v) for _, v in have])
+    for (stream, algo), by_metric in cells.items():
+        ref = cells.get((stream, reference))
+        if algo == reference or ref is None:
+            continue
+        for metric, cell in by_metric.items():
+            if cell.values and ref[metric].values:
+                cell.mark, cell.p_value = wilcoxon_test(cell.values, ref[metric].values, True, level)
+    streams = sorted({s for s, _ in cells})
+    return Summary(streams=streams, algos=order_algos(a for _, a in cells), reference=reference, cells=cells)
+
+
+def _num(v: float) -> str:
+    return f"{v:.2f}"
+
+
+def format_cell(cell: Optional[Cell], latex: bool = False) -> str:
+    """``mean ± std mark`` (``mean`` alone for one seed, a dash when there is no value)."""
+    if cell is None or not cell.values:
+        return "--" if latex else "—"
+    std = cell.std
+    if latex:
+        text = f"${_num(cell.mean)} \\pm {_num(std)}$" if std is not None else f"${_num(cell.mean)}$"
+        return text + (" $" + {"+": "+", "-": "-", "~": "\\sim"}[cell.mark] + "$" if cell.mark else "")
+    text = f"{_num(cell.mean)} ± {_num(std)}" if std is not None else _num(cell.mean)
+    return text + (f" {cell.mark}" if cell.mark else "")
+
+
+def mark_counts(summary: Summary, algo: str, metrics=("average",)) -> str:
+    """``+/-/~`` counts of an algorithm's marks over streams (the last row of the paper's Table 4)."""
+    marks = [c.mark for s in summary.streams for m in metrics if (c := summary.get(s, algo, m)) is not None]
+    return "/".join(str(marks.count(k)) for k in "+-~")
+
+
+def _md(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def table4_rows(summary: Summary) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of Table 4: one row per stream, one column per algorithm, and the mark counts."""
+    header = ["Stream"] + [algo_name(a) for a in summary.algos]
+    rows = [[s] + [format_cell(summary.get(s, a, "average")) for a in summary.algos] for s in summary.streams]
+    rows.append(["+/-/~"] + ["" if a == summary.reference else mark_counts(summary, a) for a in summary.algos])
+    return header, rows
+
+
+def table4_markdown(summary: Summary) -> str:
+    return _md(*table4_rows(summary))
+
+
+def table3_markdown(summary: Summary) -> str:
+    """Table 3: one row per algorithm, forgetting and forward transfer per stream."""
+    header = ["Algorithm"] + [f"{s} {METRIC_NAMES[m]}" for s in summary.streams for m in METRICS[1:]]
+    rows = [[algo_name(a)] + [format_cell(summary.get(s, a, m)) for s in summary.streams for m in METRICS[1:]]
+            for a in summary.algos]
+    return _md(header, rows)
+
+
+_TEX = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "_": r"\_", "#": r"\#", "$": r"\$", "{": r"\{",
+        "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
+
+
+def _tex_escape(text: str) -> str:
+    return re.sub(r"[\\&%_#${}~^]", lambda m: _TEX[m.group()], text)
+
+
+def _tex_table(caption: str, colspec: str, head: list[str], rows: list[list[str]]) -> str:
+    lines = ["% written by `concordctl report`; needs \\usepackage{booktabs}", "\\begin{table}[t]", "\\centering",
+             f"\\caption{{{caption}}}", f"\\begin{{tabular}}{{{colspec}}}", "\\toprule", *head, "\\midrule"]
+    lines += [" & ".join(r) + " \\\\" for r in rows]
+    lines += ["\\bottomrule", "\\end{tabular}", "\\end{table}"]
+    return "\n".join(lines) + "\n"
+
+
+def table4_latex(summary: Summary) -> str:
+    head = [" & ".join(["Stream"] + [_tex_escape(algo_name(a)) for a in summary.algos]) + " \\\\"]
+    rows = [[_tex_escape(s)] + [format_cell(summary.get(s, a, "average"), latex=True) for a in summary.algos]
+            for s in summary.streams]
+    rows.append(["$+/-/\\sim$"] + ["" if a == summary.reference else mark_counts(summary, a)
+                                        for a in summary.algos])
+    caption = (f"Average coordination performance (mean $\\pm$ std over seeds). $+$, $-$, $\\sim$: significantly "
+               f"better, worse, not different from {_tex_escape(algo_name(summary.reference))} (Wilcoxon rank-sum, "
+               f"{LEVEL}).")
+    return _tex_table(caption, "l" + "r" * len(summary.algos), head, rows)
+
+
+def table3_latex(summary: Summary) -> str:
+    top = " & ".join([""] + [f"\\multicolumn{{2}}{{c}}{{{_tex_escape(s)}}}" for s in summary.streams]) + " \\\\"
+    sub = " & ".join(["Algorithm"] + ["Forg.", "F. Transfer"] * len(summary.streams)) + " \\\\"
+    rows = [[_tex_escape(algo_name(a))] + [format_cell(summary.get(s, a, m), latex=True)
+                                           for s in summary.streams for m in METRICS[1:]] for a in summary.algos]
+    caption = (f"Forgetting and forward transfer (mean $\\pm$ std over seeds), marks against "
+               f"{_tex_escape(algo_name(summary.reference))} (Wilcoxon rank-sum, {LEVEL}).")
+    return _tex_table(caption, "l" + "rr" * len(summary.streams), [top, sub], rows)
+
+
+def table_csv(summary: Summary, metrics) -> str:
+    """Long CSV: one row per (stream, algo, metric) with mean, std, mark, p-value and every seed's value."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["stream", "algo", "metric", "n_seeds", "mean", "std", "mark", "p_value", "seeds", "values"])
+    for s in summary.streams:
+        for a in summary.algos:
+            for m in metrics:
+                c = summary.get(s, a, m)
+                if c is None:
+                    continue
+                w.writerow([s, a, m, len(c.values), _opt(c.mean), _opt(c.std), c.mark, _opt(c.p_value, 6),
+                            ";".join(map(str, c.seeds)), ";".join(f"{v:.6g}" for v in c.values)])
+    return buf.getvalue()
+
+
+def per_seed_csv(groups: dict[tuple[str, str], list[Run]]) -> str:
+    """One row per complete run: stream, algo, seed, run folder and its three metrics."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["stream", "algo", "seed", "run", *METRICS])
+    for (s, a) in sorted(groups):
+        for r in groups[(s, a)]:
+            w.writerow([s, a, r.seed, r.name, *(_opt(r.metrics.get(m), 6) for m in METRICS)])
+    return buf.getvalue()
+
+
+def _opt(v: Optional[float], digits: int = 4) -> str:
+    return "" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"

@@ -1,0 +1,204 @@
+"""``concordctl report`` on tiny synthetic run folders written here (docs/run-format.md)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from concordctl.errors import ConcordError
+from concordctl.report import build_report
+
+TEAMMATES = ["toy/mep-0/final", "toy/mep-1/final", "toy/hsp-0/final"]
+SEEDS = (0, 1, 2)
+
+
+def concord_P(s: int) -> list:
+    # average 100 + s; forgetting 0; forward transfer (80 + 80) / 2 = 80
+    return [[100 + s, 100 + s, 100 + s], [80, 100 + s, 100 + s], [70, 80, 100 + s]]
+
+
+def vanilla_P(s: int) -> list:
+    # average (40 + 60 + 100 + 3s) / 3 = 66.67 + s; forgetting ((40 + s - 100) + (60 + s - 100)) / 2 = -50 + s;
+    # forward transfer (50 + 50) / 2 = 50
+    return [[100, 60, 40 + s], [50, 100, 60 + s], [40, 50, 100 + s]]
+
+
+def write_run(root: Path, algo: str, seed: int, P: list | None, complete: bool = True, state_complete: bool = True,
+              embeddings: bool = False, stream: str = "toy") -> Path:
+    run = root / f"{stream}__{algo}__s{seed}"
+    (run / "eval").mkdir(parents=True)
+    n = len(TEAMMATES)
+    (run / "config.json").write_text(json.dumps({"algo": algo, "seed": seed}))
+    (run / "state.json").write_text(json.dumps({"finished_tasks": n if state_complete else 1, "total_tasks": n,
+                                                "complete": state_complete}))
+    rows = []
+    for task in ([0] if algo == "oracle" else range(1, n + 1)):
+        for it in range(4):
+            rows.append({"task": task, "teammate": TEAMMATES[task - 1] if task else "+".join(TEAMMATES),
+                         "task_steps": 100 * it, "total_steps": 400 * max(task - 1, 0) + 100 * it,
+                         "train_return": 10.0 * it + seed, "shaped_return": 0.0, "steps_per_s": 1e3,
+                         "loss_critic": 0.1, "loss_actor": 0.1, "epsilon": 0.5})
+    rows.insert(1, {**rows[0], "train_return": None})     # an iteration without finished episodes
+    (run / "curves.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    if P is not None:
+        checkpoints = list(range(1, len(P[0]) + 1))
+        matrix = {"format": "concordctl-eval-matrix", "version": 1, "run": run.name, "stream": stream, "algo": algo,
+                  "seed": seed, "metric": "sparse_return", "teammates": TEAMMATES, "checkpoints": checkpoints, "P": P,
+                  "episodes": [[[v, v] if v is not None else [] for v in row] for row in P], "complete": complete,
+                  "missing_checkpoints": [] if complete else [len(checkpoints)],
+                  "settings": {"episodes": 2, "recognition_episodes": 2, "zero_shot": False}}
+        (run / "eval" / "matrix.json").write_text(json.dumps(matrix))
+    if embeddings:
+        rng = np.random.default_rng(seed)
+        learned = rng.normal(size=(n, 4)) * 3
+        predicted = [{"teammate": i, "checkpoint": n, "episode": e, "z": (learned[i] + 0.1 * rng.normal(size=4)).tolist()}
+                     for i in range(n) for e in range(2)]
+        (run / "eval" / "embeddings.json").write_text(json.dumps({"teammates": TEAMMATES, "learned": learned.tolist(),
+                                                                  "predicted": predicted}))
+    return run
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("results")
+    for s in SEEDS:
+        write_run(root, "concord", s, concord_P(s), embeddings=True)
+        write_run(root, "vanilla", s, vanilla_P(s))
+        write_run(root, "oracle", s, [[110.0 + s]] * 3)   # one multi-task checkpoint
+    # incomplete: the last checkpoint is missing (far below the others: it would change the numbers)
+    write_run(root, "vanilla", 3, [[0, 0, None], [0, 0, None], [0, 0, None]], complete=False)
+    write_run(root, "concord", 4, None, state_complete=False)             # training did not finish
+    return root
+
+
+@pytest.fixture(scope="module")
+def report(runs):
+    return build_report([str(runs / "toy__*")], out=runs / "report")
+
+
+def test_every_table_and_figure_is_written(report, runs):
+    out = runs / "report"
+    for name in ("report.md", "table4.md", "table4.tex", "table4.csv", "table3.md", "table3.tex", "table3.csv",
+                 "per_seed.csv", "figures/heatmaps_toy.png", "figures/forgetting_toy.png", "figures/curves_toy.png",
+                 "figures/tsne_toy_concord.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert not list(out.rglob(".*tmp*"))
+    md = (out / "report.md").read_text()
+    for link in ("table4.csv", "table3.tex", "figures/heatmaps_toy.png", "figures/forgetting_toy.png",
+                 "figures/curves_toy.png", "figures/tsne_toy_concord.png"):
+        assert f"({link})" in md, link
+    assert (out / "figures" / "heatmaps_toy.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_table4_mean_std_and_marks(report, runs):
+    md = (runs / "report" / "table4.md").read_text()
+    header, sep, row, counts = md.strip().splitlines()
+    assert header == "| Stream | Oracle | Vanilla | Concord |"
+    # Oracle 110, 111, 112: mean 111, sd 1, all above Concord's 100..102 -> "+" (p = 0.0495)
+    # Vanilla 66.67 + s: mean 67.67, sd 1, all below -> "-"; Concord 101 ± 1, the reference: no mark
+    assert row == "| toy | 111.00 ± 1.00 + | 67.67 ± 1.00 - | 101.00 ± 1.00 |"
+    assert counts == "| +/-/~ | 1/0/0 | 0/1/0 |  |"
+    assert row in (runs / "report" / "report.md").read_text()
+    tex = (runs / "report" / "table4.tex").read_text()
+    assert r"$67.67 \pm 1.00$ $-$" in tex and r"\toprule" in tex
+
+
+def test_table3_forgetting_and_forward_transfer(report, runs):
+    md = (runs / "report" / "table3.md").read_text().strip().splitlines()
+    assert md[0] == "| Algorithm | toy Forg. | toy F. Transfer |"
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in md[2:]}
+    assert rows["Oracle"] == "| Oracle | — | — |"
+    # Vanilla forgetting -50, -49, -48; forward transfer 50 each; Concord 0 and 80 each
+    assert rows["Vanilla"] == "| Vanilla | -49.00 ± 1.00 - | 50.00 ± 0.00 - |"
+    assert rows["Concord"] == "| Concord | 0.00 ± 0.00 | 80.00 ± 0.00 |"
+
+
+def test_csv_holds_every_seed(report, runs):
+    with open(runs / "report" / "table4.csv") as fh:
+        rows = {r["algo"]: r for r in csv.DictReader(fh)}
+    assert rows["vanilla"]["seeds"] == "0;1;2" and rows["vanilla"]["mark"] == "-"
+    assert [float(v) for v in rows["vanilla"]["values"].split(";")] == pytest.approx([200 / 3 + s for s in SEEDS],
+                                                                                  abs=1e-3)
+    assert float(rows["vanilla"]["p_value"]) == pytest.approx(0.0495, abs=1e-4)
+    with open(runs / "report" / "per_seed.csv") as fh:
+        per_seed = list(csv.DictReader(fh))
+    assert len(per_seed) == 9
+    assert {r["run"] for r in per_seed if r["algo"] == "concord"} == {f"toy__concord__s{s}" for s in SEEDS}
+
+
+def test_incomplete_runs_are_reported_not_dropped(report, runs):
+    assert {r.name for r in report.incomplete} == {"toy__vanilla__s3", "toy__concord__s4"}
+    md = (runs / "report" / "report.md").read_text()
+    assert "## Incomplete runs (excluded from the statistics)" in md
+    assert "toy__vanilla__s3" in md and "missing checkpoints: 3" in md
+    assert "toy__concord__s4" in md and "training stopped after 1 of 3 tasks" in md
+    assert report.summary.get("toy", "vanilla", "average").seeds == [0, 1, 2]
+
+
+def test_cli_json_and_table(runs, tmp_path):
+    from concordctl.cli.main import app
+
+    out = tmp_path / "rep"
+    r = CliRunner().invoke(app, ["report", "--runs", str(runs / "toy__vanilla__*"), "--runs",
+                                 str(runs / "toy__concord__*"), "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.stdout)
+    assert data["report"] == str(out / "report.md") and (out / "report.md").exists()
+    groups = {g["algo"]: g for g in data["groups"]}
+    assert set(groups) == {"concord", "vanilla"}
+    assert groups["vanilla"]["seeds"] == [0, 1, 2]
+    assert groups["vanilla"]["per_seed"][0]["forgetting"] == pytest.approx(-50.0)
+    assert groups["vanilla"]["metrics"]["forgetting"]["mark"] == "-"
+    assert groups["concord"]["metrics"]["average"]["mark"] == ""
+    assert {i["run"] for i in data["incomplete"]} == {"toy__vanilla__s3", "toy__concord__s4"}
+    assert data["files"]["tsne"] == [str(out / "figures" / "tsne_toy_concord.png")]
+
+
+def test_no_embeddings_skips_tsne_with_a_note(tmp_path):
+    for s in SEEDS:
+        write_run(tmp_path, "vanilla", s, vanilla_P(s))
+    rep = build_report([str(tmp_path / "toy__*")], out=tmp_path / "report", reference="vanilla")
+    assert rep.files["tsne"] == []
+    assert "Skipped: no complete run has `eval/embeddings.json`." in rep.report_md.read_text()
+    assert "| toy | 67.67 ± 1.00 |" in (tmp_path / "report" / "table4.md").read_text()
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "concordctl.cli.main", *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_pattern_matching_nothing_is_a_clear_error(tmp_path):
+    pattern = str(tmp_path / "nothing__*")
+    r = cli("report", "--runs", pattern, "--out", str(tmp_path / "rep"))
+    assert r.returncode == 2
+    assert "error:" in r.stderr and pattern in r.stderr.replace("\n", "")
+    assert not (tmp_path / "rep").exists()
+
+
+def test_malformed_matrix_names_file_and_field(tmp_path):
+    run = write_run(tmp_path, "concord", 0, concord_P(0))
+    path = run / "eval" / "matrix.json"
+    data = json.loads(path.read_text())
+    data["P"][1] = [1.0, 2.0]
+    path.write_text(json.dumps(data))
+    with pytest.raises(ConcordError, match=r"matrix\.json: field 'P\[1\]' has 2 values, expected 3"):
+        build_report([str(run)], out=tmp_path / "rep")
+    data["P"][1] = [1.0, "x", 3.0]
+    path.write_text(json.dumps(data))
+    with pytest.raises(ConcordError, match=r"field 'P\[1\]\[1\]'"):
+        build_report([str(run)], out=tmp_path / "rep")
+    del data["teammates"]
+    path.write_text(json.dumps(data))
+    with pytest.raises(ConcordError, match=r"field 'teammates'"):
+        build_report([str(run)], out=tmp_path / "rep")
+    path.write_text("{not json")
+    with pytest.raises(ConcordError, match=r"matrix\.json: not valid JSON"):
+        build_report([str(run)], out=tmp_path / "rep")
