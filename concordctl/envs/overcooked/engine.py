@@ -646,6 +646,19 @@ class OvercookedVecEnv:
             raise ConcordError(f"layout {self.layout.name!r} has tomatoes; the 20-channel old-format "
                                "encoding covers onion-only layouts, use 'lossless'")
         rows = self._encoding_rows(kind)
+        out = np.take(rows, self.codes(), axis=0, mode="clip")  # codes are in range by construction
+        if kind == "lossless":
+            if self.timestep.max() > self.horizon - 40:
+                out[self.timestep > self.horizon - 40, :, :, 25] = 1
+        return out.reshape(self.num_envs, 2, self.width, self.height, rows.shape[1])
+
+    def codes(self) -> np.ndarray:
+        """Every cell's integer code from both chefs' points of view, ``[B, 2, N]`` (int32).
+
+        The observation is a pure function of these codes and the timestep (see
+        :meth:`decode`), so buffers can store the codes (a few bytes per cell) instead of the
+        observation (one byte per cell and channel).
+        """
         B, N = self.num_envs, self.n_cells
         s = self._code  # terrain and what lies on each cell, up to date but for the pots
         pf = self._pot_flat
@@ -660,11 +673,27 @@ class OvercookedVecEnv:
         flat = code.reshape(-1)
         flat[at] = held + (1, 5)
         flat[at + N] = held + (5, 1)
-        out = np.take(rows, code, axis=0, mode="clip")  # codes are in range by construction
+        return code
+
+    @property
+    def num_codes(self) -> int:
+        """How many distinct cell codes there are (every code is below this)."""
+        return int(self._encoding_rows("lossless").shape[0])
+
+    def decode(self, codes: np.ndarray, timestep: np.ndarray | int, kind: str = "lossless") -> np.ndarray:
+        """Observations ``[..., W, H, C]`` from codes ``[..., N]`` (any leading axes) and the
+        timestep of each (its axes are the leading ones of ``codes``; it broadcasts over the rest); equals :meth:`encode` for the same state."""
+        if kind not in ENCODINGS:
+            raise ConcordError(f"unknown encoding {kind!r}; allowed: {', '.join(ENCODINGS)}")
+        rows = self._encoding_rows(kind)
+        codes = np.asarray(codes)
+        out = np.take(rows, codes, axis=0, mode="clip")
         if kind == "lossless":
-            if self.timestep.max() > self.horizon - 40:
-                out[self.timestep > self.horizon - 40, :, :, 25] = 1
-        return out.reshape(B, 2, self.width, self.height, rows.shape[1])
+            late = np.asarray(timestep) > self.horizon - 40
+            late = np.broadcast_to(late.reshape(late.shape + (1,) * (codes.ndim - 1 - late.ndim)), codes.shape[:-1])
+            if late.any():
+                out[late, :, 25] = 1
+        return out.reshape(*codes.shape[:-1], self.width, self.height, rows.shape[1])
 
     def _encoding_rows(self, kind: str) -> np.ndarray:
         """Channel rows of every cell code ``(terrain * S + content) * 9 + chef``, built once per kind.

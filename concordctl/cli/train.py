@@ -1,0 +1,98 @@
+"""``concordctl train``: a continual learner against a stream of teammates."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+
+from concordctl.errors import ConcordError
+
+console = Console(stderr=True)
+
+
+def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, or a built-in name (coord_ring, quickstart, ...)."),
+          algo: str = typer.Option("concord", "--algo", help="concord, concord-id, vanilla, ewc, clear or oracle."),
+          seed: int = typer.Option(0, "--seed"),
+          steps_per_teammate: Optional[str] = typer.Option(None, "--steps-per-teammate",
+                                                           help="Override the spec's budget (e.g. 200000, 200k, 1.5M)."),
+          out: Optional[Path] = typer.Option(None, "--out", help="Run folder (default results/<stream>__<algo>__s<seed>)."),
+          resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run from its last finished teammate."),
+          force: bool = typer.Option(False, "--force", help="Delete an existing run in the folder and start over."),
+          no_human_critic: bool = typer.Option(False, "--no-human-critic",
+                                               help="Ablation: the critic has no individual Q for the teammates."),
+          zoo: Optional[Path] = typer.Option(None, "--zoo", help="Use this zoo file instead of the spec's."),
+          set_: list[str] = typer.Option([], "--set", help="Learner setting key=value (repeatable), e.g. --set beta_reg=1.0."),
+          threads: Optional[int] = typer.Option(None, "--threads", min=1, help="Torch threads (default: the learner's 1)."),
+          quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+          ) -> None:
+    """Train ALGO on the stream's teammates one after another; a checkpoint after each teammate.
+
+    Writes results/<stream>__<algo>__s<seed>/: config.json, curves.jsonl, checkpoints/task-XX/,
+    state.json (see docs/run-format.md)."""
+    from concordctl.learners.budget import parse_steps
+    from concordctl.learners.config import parse_set
+    from concordctl.learners.run import prepare_run, train as run_train
+    from concordctl.streams import load_stream
+
+    spec = load_stream(stream, zoo_override=zoo)
+    if zoo is not None:
+        spec = dataclasses.replace(spec, zoo=zoo)
+    if steps_per_teammate is not None:
+        try:
+            n = parse_steps(steps_per_teammate)
+        except ValueError as exc:
+            raise ConcordError(f"--steps-per-teammate: {exc}") from None
+        if n <= 0:
+            raise ConcordError(f"--steps-per-teammate must be positive, got {steps_per_teammate}")
+        spec = dataclasses.replace(spec, steps_per_teammate=n)
+    overrides = parse_set(set_)
+    label = algo
+    if no_human_critic:
+        overrides["human_critic"] = False
+        label = f"{algo}-nohc"
+    if threads is not None:
+        overrides["threads"] = threads
+    run_dir, config = prepare_run(spec, algo, seed, overrides, out, resume, force, label)
+    console.print(f"[bold]{label}[/] on stream [bold]{spec.name}[/] ({len(spec.tasks)} teammates, "
+                  f"{spec.steps_per_teammate:,} steps each), seed {seed} -> {run_dir}")
+    rows: list[dict] = []
+    if quiet:
+        state = run_train(run_dir, config, progress=lambda r: rows.append(r) if "event" not in r else None)
+    else:
+        state = _with_progress(run_dir, config, rows, run_train)
+    _summary(rows, state, run_dir)
+
+
+def _with_progress(run_dir, config, rows, run_train):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=False) as bar:
+        bars: dict[int, int] = {}
+
+        def show(r: dict) -> None:
+            stage = r["stage"]
+            if "event" in r:
+                return
+            rows.append(r)
+            if stage not in bars:
+                bars[stage] = bar.add_task(f"teammate {stage}/{r['tasks']} {r['teammate']}",
+                                           total=r["steps_per_teammate"], info="")
+            bar.update(bars[stage], completed=min(r["task_steps"], r["steps_per_teammate"]),
+                       info=f"return {r['train_return']:6.1f}  {r['steps_per_s']:,.0f} steps/s  eps {r['epsilon']:.2f}")
+
+        return run_train(run_dir, config, progress=show)
+
+
+def _summary(rows: list[dict], state: dict, run_dir: Path) -> None:
+    if rows:
+        sps = [r["steps_per_s"] for r in rows[1:]] or [rows[0]["steps_per_s"]]
+        mean = sum(sps) / len(sps)
+        console.print(f"throughput: {mean:,.0f} env steps/s, learning included (mean over {len(sps)} iterations"
+                      f"{' after the first' if len(rows) > 1 else ''})")
+    console.print(f"finished {state.get('finished_tasks', 0)}/{state.get('total_tasks', '?')} teammates; run folder: "
+                  f"{run_dir}")

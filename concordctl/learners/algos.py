@@ -1,0 +1,271 @@
+"""The continual strategies on top of the DOP core: Vanilla, online EWC, CLEAR, Oracle, Concord
+and Concord (ID).  Each overrides a few hooks of :class:`concordctl.learners.core.Learner`."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from concordctl.learners.core import Batch, EpisodeBuffer, Learner
+from concordctl.learners.nets import ActorParams, HyperActor, Recogniser
+
+
+class Vanilla(Learner):
+    """DOP trained on the teammates one after another, nothing against forgetting."""
+
+    algo = "vanilla"
+
+
+class OnlineEWC(Learner):
+    """Online EWC on the actor: after each teammate, ``F = gamma F_old + F_task`` with ``F_task``
+    the mean squared gradient of the policy's log-likelihood of its actions over replayed batches;
+    later teammates pay ``lambda / 2 * sum F (theta - theta*)^2``."""
+
+    algo = "ewc"
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.fisher: dict[str, torch.Tensor] = {}
+        self.star: dict[str, torch.Tensor] = {}
+
+    def extra_actor_loss(self, batch_stats: dict) -> torch.Tensor | None:
+        if not self.fisher:
+            return None
+        loss = torch.zeros(())
+        for name, p in self.actor.named_parameters():
+            loss = loss + (self.fisher[name] * (p - self.star[name]) ** 2).sum()
+        return 0.5 * self.cfg.ewc_lambda * loss
+
+    def after_task(self, task: int, buffer: EpisodeBuffer, env_factory) -> dict:
+        env = env_factory(self.cfg.batch_episodes)
+        fisher = {n: torch.zeros_like(p) for n, p in self.actor.named_parameters()}
+        n_batches = self.cfg.ewc_batches
+        for _ in range(n_batches):
+            b = buffer.sample(min(self.cfg.batch_episodes, buffer.size), self.rng)
+            T = b.reward.shape[0]
+            obs, _ = env.decode(b.records, np.arange(T)[:, None])
+            a = torch.from_numpy(b.ai_actions)
+            pi = self._policy(obs, a, b.members, 0.0, self.actor_params(task))
+            ll = torch.log(pi.gather(-1, a.unsqueeze(-1)).clamp_min(1e-8)).mean()
+            self.actor.zero_grad()
+            ll.backward()
+            for n, p in self.actor.named_parameters():
+                fisher[n] += p.grad.detach() ** 2 / n_batches
+        for n, p in self.actor.named_parameters():
+            old = self.fisher.get(n)
+            self.fisher[n] = fisher[n] if old is None else self.cfg.ewc_gamma * old + fisher[n]
+            self.star[n] = p.detach().clone()
+        return {"ewc_fisher_mean": float(torch.cat([f.reshape(-1) for f in self.fisher.values()]).mean())}
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = super().arrays()
+        for n in self.fisher:
+            out[f"ewc.fisher.{n}"] = self.fisher[n].numpy().copy()
+            out[f"ewc.star.{n}"] = self.star[n].numpy().copy()
+        return out
+
+    def load_arrays(self, arrays: dict[str, np.ndarray], where: str) -> None:
+        super().load_arrays(arrays, where)
+        self.fisher = {k[len("ewc.fisher."):]: torch.from_numpy(np.array(v)) for k, v in arrays.items()
+                       if k.startswith("ewc.fisher.")}
+        self.star = {k[len("ewc.star."):]: torch.from_numpy(np.array(v)) for k, v in arrays.items()
+                     if k.startswith("ewc.star.")}
+
+
+class Clear(Learner):
+    """CLEAR: keeps a few episodes of every earlier teammate; the critic's replayed batches are half
+    new, half old (the critic learns the old teammates' values from them with tree-backup), and on old
+    episodes the actor is cloned towards the actions it took then (cross-entropy, as the paper does;
+    like the paper, no constraint is put on the critic)."""
+
+    algo = "clear"
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.replay: Batch | None = None
+
+    def replay_batch(self, n: int) -> Batch | None:
+        if self.replay is None or n <= 0:
+            return None
+        return self.replay.take(self.rng.integers(self.replay.episodes, size=n))
+
+    def extra_actor_loss(self, batch_stats: dict) -> torch.Tensor | None:
+        if self.replay is None:
+            return None
+        env = batch_stats["env"]
+        n = max(1, int(round(self.cfg.batch_episodes * self.cfg.clear_replay_fraction)))
+        idx = self.rng.integers(self.replay.episodes, size=n)
+        b = self.replay.take(idx)
+        T = b.reward.shape[0]
+        obs, state = env.decode(b.records, np.arange(T)[:, None])
+        a = torch.from_numpy(b.ai_actions)
+        pi = self._policy(obs, a, b.members, 0.0, self.actor_params(self.task))
+        clone = -torch.log(pi.gather(-1, a.unsqueeze(-1)).clamp_min(1e-8)).mean()
+        return self.cfg.clear_clone_weight * clone
+
+    def after_task(self, task: int, buffer: EpisodeBuffer, env_factory) -> dict:
+        keep = buffer.sample(min(self.cfg.clear_replay_episodes, buffer.size), self.rng)
+        self.replay = keep if self.replay is None else Batch.cat([self.replay, keep])
+        return {"clear_replay_episodes": self.replay.episodes}
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = super().arrays()
+        if self.replay is not None:
+            for f in ("records", "ai_actions", "tm_actions", "reward", "sparse", "members"):
+                out[f"clear.{f}"] = getattr(self.replay, f)
+        return out
+
+    def load_arrays(self, arrays: dict[str, np.ndarray], where: str) -> None:
+        super().load_arrays(arrays, where)
+        if "clear.records" in arrays:
+            self.replay = Batch(*(np.array(arrays[f"clear.{f}"]) for f in
+                                  ("records", "ai_actions", "tm_actions", "reward", "sparse", "members")))
+
+
+class Oracle(Learner):
+    """Multi-task DOP: every batch plays all teammates at once, and the actor is told the teammate
+    (a one-hot input) in training and at test."""
+
+    algo = "oracle"
+    told_identity = True
+    multitask = True
+
+    def extra_dim(self) -> int:
+        return self.n_tasks
+
+    def actor_extra(self, members: np.ndarray) -> torch.Tensor | None:
+        return F.one_hot(torch.as_tensor(np.asarray(members), dtype=torch.long), self.n_tasks).float()
+
+
+class Concord(Learner):
+    """Concord: a hyper-network generates the actor from a learned embedding of the teammate; a
+    regulariser keeps the actors it generates for earlier teammates; a recogniser, trained after
+    each teammate on a small buffer of every teammate met so far, recognises the teammate at test
+    from a few episodes."""
+
+    algo = "concord"
+
+    def build_actor(self) -> None:
+        cfg = self.cfg
+        self.hyper = HyperActor(self.actor_in, cfg.actor_hidden, self.n_actions, cfg.emb_dim, cfg.hyper_hidden, self.gen)
+        self.embeddings = torch.nn.Parameter(torch.randn(self.n_tasks, cfg.emb_dim, generator=self.gen))
+        self.recogniser = Recogniser(self.obs_dim + self.n_actions, cfg.recogniser_hidden, cfg.emb_dim,
+                                     cfg.recogniser_dropout)
+        self.reg_targets: torch.Tensor | None = None  # generated parameters of earlier teammates' actors
+        self.rec_buffer: dict[str, np.ndarray] = {}
+        self.recogniser_trained = False
+
+    def actor_modules(self) -> list[torch.nn.Module]:
+        return [self.hyper]
+
+    def modules(self) -> dict[str, torch.nn.Module]:
+        holder = torch.nn.Module()
+        holder.register_parameter("z", self.embeddings)
+        return {"hyper": self.hyper, "embeddings": holder, "recogniser": self.recogniser, "critic": self.critic}
+
+    def make_actor_optimizer(self) -> torch.optim.Optimizer:
+        return torch.optim.Adam([{"params": list(self.hyper.parameters())}, {"params": [self.embeddings]}],
+                                lr=self.cfg.lr_hyper)
+
+    def actor_params(self, task: int | None = None) -> ActorParams:
+        t = self.task if task is None else task
+        return self.hyper.params(self.embeddings[t])
+
+    def params_for(self, z: torch.Tensor) -> ActorParams:
+        return self.hyper.params(z)
+
+    def before_task(self, task: int) -> None:
+        super().before_task(task)
+        with torch.no_grad():
+            self.reg_targets = self.hyper.flat(self.embeddings[:task]).clone() if task > 0 else None
+
+    def extra_actor_loss(self, batch_stats: dict) -> torch.Tensor | None:
+        # only the current teammate's embedding gets gradients (from the actor loss); earlier ones are
+        # fixed, as the recogniser's targets
+        if self.reg_targets is None or self.cfg.beta_reg == 0:
+            return None
+        gen = self.hyper.flat(self.embeddings[:self.task].detach())
+        return self.cfg.beta_reg * ((gen - self.reg_targets) ** 2).sum(-1).sum()
+
+    # ------------------------------------------------------------------ recogniser
+    def recogniser_inputs(self, env, records: np.ndarray, tm_actions: np.ndarray) -> torch.Tensor:
+        """Inputs ``[T, E, D + A]``: the teammate's observation and action at every step."""
+        T = records.shape[0]
+        obs, _ = env.decode(records, np.arange(T)[:, None], who="teammates")
+        tm_obs = obs[..., 0, :]
+        a = F.one_hot(torch.from_numpy(tm_actions[..., 0].astype(np.int64)), self.n_actions).float()
+        return torch.cat([tm_obs, a], -1)
+
+    def after_task(self, task: int, buffer: EpisodeBuffer, env_factory) -> dict:
+        cfg = self.cfg
+        n = cfg.recogniser_train_episodes + cfg.recogniser_val_episodes
+        env = env_factory(n)
+        batch, _ = self.rollout(env, np.full(n, task), eps=0.0, params={k: v.detach() for k, v in
+                                                                         self.actor_params(task).items()})
+        self.rec_buffer[f"records.{task}"] = batch.records
+        self.rec_buffer[f"tm_actions.{task}"] = batch.tm_actions.astype(np.int8)
+        return self.train_recogniser(env, task)
+
+    def train_recogniser(self, env, task: int) -> dict:
+        cfg = self.cfg
+        ntr = cfg.recogniser_train_episodes
+        opt = torch.optim.Adam(self.recogniser.parameters(), lr=cfg.recogniser_lr)
+        z = self.embeddings.detach()
+        inputs = [self.recogniser_inputs(env, self.rec_buffer[f"records.{i}"], self.rec_buffer[f"tm_actions.{i}"])
+                  for i in range(task + 1)]
+        x_tr = torch.cat([x[:, :ntr] for x in inputs], 1)
+        x_va = torch.cat([x[:, ntr:] for x in inputs], 1)
+        z_tr = torch.cat([z[i].expand(ntr, -1) for i in range(task + 1)])
+        z_va = torch.cat([z[i].expand(x.shape[1] - ntr, -1) for i, x in enumerate(inputs)])
+        T = x_tr.shape[0]
+        w = cfg.recogniser_lambda ** torch.arange(T - 1, -1, -1, dtype=torch.float32)  # lambda^(T-1-t)
+        w = w / w.sum()
+
+        def loss_of(x, zz):
+            pred = self.recogniser(x)
+            return (w[:, None] * ((pred - zz.unsqueeze(0)) ** 2).sum(-1)).sum(0).mean()
+
+        best, best_state = float("inf"), None
+        for _ in range(cfg.recogniser_epochs):
+            self.recogniser.train()
+            loss = loss_of(x_tr, z_tr)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            self.recogniser.eval()
+            with torch.no_grad():
+                val = float(loss_of(x_va, z_va)) if x_va.shape[1] else float(loss)
+            if val < best:
+                best, best_state = val, {k: v.clone() for k, v in self.recogniser.state_dict().items()}
+        if best_state is not None:
+            self.recogniser.load_state_dict(best_state)
+        self.recogniser.eval()
+        self.recogniser_trained = True
+        return {"recogniser_train_loss": loss.item(), "recogniser_val_loss": best}
+
+    @torch.no_grad()
+    def recognise(self, env, records: np.ndarray, tm_actions: np.ndarray) -> torch.Tensor:
+        """The recogniser's last-step prediction from each episode ``[E, emb]``."""
+        self.recogniser.eval()
+        pred = self.recogniser(self.recogniser_inputs(env, records, tm_actions))
+        return pred[-1]
+
+    def recogniser_buffer(self) -> dict[str, np.ndarray]:
+        out = dict(self.rec_buffer)
+        out["embeddings"] = self.embeddings.detach().numpy().copy()
+        return out
+
+    def load_recogniser_buffer(self, arrays: dict[str, np.ndarray]) -> None:
+        self.rec_buffer = {k: np.array(v) for k, v in arrays.items() if k != "embeddings"}
+        self.recogniser_trained = bool(self.rec_buffer)
+
+
+class ConcordID(Concord):
+    """Concord told the teammate at test: the learned embedding instead of the recognised one."""
+
+    algo = "concord-id"
+    told_identity = True
+
+
+LEARNERS: dict[str, type[Learner]] = {cls.algo: cls for cls in (Vanilla, OnlineEWC, Clear, Oracle, Concord, ConcordID)}

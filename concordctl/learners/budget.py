@@ -1,0 +1,20 @@
+"""Step counts written as ``200000``, ``200k``, ``1.5M``."""
+
+from __future__ import annotations
+
+import re
+
+_STEPS = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*([kKmM]?)\s*$")
+
+
+def parse_steps(text: str | int) -> int:
+    """``"5M"`` -> 5_000_000; ``"200k"`` -> 200_000; raises ValueError on anything else."""
+    if isinstance(text, int) and not isinstance(text, bool):
+        return text
+    m = _STEPS.match(str(text))
+    if not m:
+        raise ValueError(f"not a step count: {text!r} (write e.g. 200000, 200k or 1.5M)")
+    value = float(m.group(1)) * {"": 1, "k": 1e3, "m": 1e6}[m.group(2).lower()]
+    if not value.is_integer():
+        raise ValueError(f"not a whole number of steps: {text!r}")
+    return int(value)

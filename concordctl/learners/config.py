@@ -1,0 +1,134 @@
+"""Hyper-parameters of the learners: the paper's Table 1 where it gives them, DOP's otherwise.
+
+Overrides come from a stream spec's ``learner:`` mapping and from ``--set key=value`` on the
+command line; an unknown key or a value of the wrong type is an error naming where it came from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from concordctl.errors import ConcordError
+
+
+@dataclass
+class LearnerConfig:
+    # DOP core (Table 1 and DOP's defaults)
+    gamma: float = 0.99
+    lr_actor: float = 5e-4  # RMSprop
+    lr_critic: float = 1e-4  # RMSprop
+    rms_alpha: float = 0.99
+    rms_eps: float = 1e-5
+    grad_clip: float = 20.0
+    batch_episodes: int = 32  # envs rolled out together; one batch of episodes per iteration
+    updates_per_batch: int = 1  # critic + actor updates on each batch (DOP learns about once per episode)
+    buffer_episodes: int = 5000  # off-policy buffer (cleared when the teammate changes)
+    off_policy: bool = True  # tree-backup critic updates on replayed episodes
+    epsilon_start: float = 0.5
+    epsilon_end: float = 0.05
+    epsilon_steps: int = 500_000  # linear decay, restarted for every teammate
+    td_lambda: float = 0.8
+    tb_lambda: float = 0.93
+    tb_steps: int = 5
+    target_update_episodes: int = 600  # PyMARL counts the target interval in episodes
+    actor_hidden: int = 64
+    critic_hidden: int = 256
+    human_critic: bool = True  # individual Q's for the teammates in the decomposed critic
+    shaped_weight: float = 1.0  # training reward = sparse + shaped_weight * the AI agents' shaped reward
+    # Concord
+    emb_dim: int = 32
+    hyper_hidden: int = 20
+    lr_hyper: float = 1e-3  # Adam, hyper-network and embeddings
+    beta_reg: float = 2.0
+    recogniser_hidden: int = 64
+    recogniser_dropout: float = 0.3
+    recogniser_lambda: float = 0.994
+    recogniser_lr: float = 1e-3
+    recogniser_train_episodes: int = 32
+    recogniser_val_episodes: int = 4
+    recogniser_epochs: int = 100
+    # online EWC
+    ewc_lambda: float = 1000.0
+    ewc_gamma: float = 0.99
+    ewc_batches: int = 4
+    # CLEAR
+    clear_replay_episodes: int = 64  # kept per teammate
+    clear_replay_fraction: float = 0.5
+    clear_clone_weight: float = 1.0
+    # machinery
+    threads: int = 1
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_overrides(cls, overrides: dict[str, Any], where: str) -> "LearnerConfig":
+        cfg = cls()
+        cfg.update(overrides, where)
+        return cfg
+
+    def update(self, overrides: dict[str, Any], where: str) -> None:
+        known = {f.name: f for f in fields(self)}
+        for key, value in overrides.items():
+            if key not in known:
+                raise ConcordError(f"{where}: unknown learner setting {key!r}; allowed: {', '.join(sorted(known))}")
+            setattr(self, key, _coerce(value, type(getattr(self, key)), f"{where}: learner setting {key!r}"))
+        self.validate(where)
+
+    def validate(self, where: str) -> None:
+        positive = ("batch_episodes", "updates_per_batch", "buffer_episodes", "tb_steps", "target_update_episodes",
+                    "actor_hidden", "critic_hidden", "emb_dim", "hyper_hidden", "recogniser_hidden",
+                    "recogniser_train_episodes", "recogniser_epochs", "threads", "clear_replay_episodes")
+        for key in positive:
+            if getattr(self, key) <= 0:
+                raise ConcordError(f"{where}: learner setting {key!r} must be positive, got {getattr(self, key)}")
+        for key in ("gamma", "td_lambda", "tb_lambda", "recogniser_lambda", "ewc_gamma", "clear_replay_fraction",
+                    "epsilon_start", "epsilon_end", "recogniser_dropout"):
+            if not 0.0 <= getattr(self, key) <= 1.0:
+                raise ConcordError(f"{where}: learner setting {key!r} must lie in [0, 1], got {getattr(self, key)}")
+
+
+def _coerce(value: Any, kind: type, where: str) -> Any:
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0", "yes", "no"):
+            return value.lower() in ("true", "1", "yes")
+        raise ConcordError(f"{where} must be true or false, got {value!r}")
+    if kind is int:
+        if isinstance(value, bool):
+            raise ConcordError(f"{where} must be an integer, got {value!r}")
+        if isinstance(value, int):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        if isinstance(value, str):
+            from concordctl.learners.budget import parse_steps
+
+            try:
+                return parse_steps(value)
+            except ValueError:
+                pass
+        raise ConcordError(f"{where} must be an integer, got {value!r}")
+    if kind is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+        raise ConcordError(f"{where} must be a number, got {value!r}")
+    return value
+
+
+def parse_set(items: list[str]) -> dict[str, str]:
+    """``--set key=value`` pairs from the command line."""
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ConcordError(f"--set {item!r}: write key=value, e.g. --set beta_reg=1.0")
+        k, v = item.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out

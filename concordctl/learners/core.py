@@ -1,0 +1,367 @@
+"""The DOP core shared by every learner, and the episode batches it learns from.
+
+One iteration rolls out ``batch_episodes`` whole episodes in parallel on the batched engine, adds
+them to the off-policy buffer, and makes ``updates_per_batch`` updates:
+
+* critic: on-policy TD(lambda) targets on the new batch plus off-policy tree-backup targets on a
+  batch replayed from the buffer, both from the target critic, for the decomposed
+  ``Q_tot = sum_a k_a(s) Q_a(s, a_a) + b(s)``;
+* actor: DOP's ``-mean(k_i * A_i * log pi_i(a_i))`` with ``A_i = Q_i(a_i) - sum_a pi_i(a) Q_i(a)``,
+  where ``pi`` is the epsilon-mixed policy, plus whatever the continual strategy adds.
+
+Strategies (:mod:`concordctl.learners.algos`) override named hooks: ``actor_params``,
+``actor_extra``, ``before_task``, ``after_task``, ``extra_actor_loss``, ``replay_batch``,
+``arrays`` / ``load_arrays``.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from concordctl.learners.config import LearnerConfig
+from concordctl.learners.nets import Actor, ActorParams, DecomposedCritic, actor_sequence, actor_step
+
+
+@dataclass
+class Batch:
+    """Whole episodes, time first: ``records [T, B, ...]`` (compact states), the AI agents' and the
+    teammates' actions ``[T, B, n]``, the training reward and the sparse reward ``[T, B]``, and
+    which task's teammate played env b (``members [B]``)."""
+
+    records: np.ndarray
+    ai_actions: np.ndarray
+    tm_actions: np.ndarray
+    reward: np.ndarray
+    sparse: np.ndarray
+    members: np.ndarray
+
+    @property
+    def episodes(self) -> int:
+        return self.records.shape[1]
+
+    def take(self, idx: np.ndarray) -> "Batch":
+        return Batch(self.records[:, idx], self.ai_actions[:, idx], self.tm_actions[:, idx], self.reward[:, idx],
+                     self.sparse[:, idx], self.members[idx])
+
+    @staticmethod
+    def cat(batches: list["Batch"]) -> "Batch":
+        return Batch(*(np.concatenate([getattr(b, f) for b in batches], axis=1) for f in
+                       ("records", "ai_actions", "tm_actions", "reward", "sparse")),
+                     np.concatenate([b.members for b in batches]))
+
+
+class EpisodeBuffer:
+    """A ring of whole episodes stored compactly (cell codes, small integer actions)."""
+
+    def __init__(self, capacity: int, horizon: int, record_shape: tuple, record_dtype, n_ai: int, n_tm: int):
+        self.capacity, self.size, self.next = capacity, 0, 0
+        self.records = np.empty((capacity, horizon) + tuple(record_shape), dtype=record_dtype)
+        self.ai_actions = np.empty((capacity, horizon, n_ai), dtype=np.int8)
+        self.tm_actions = np.empty((capacity, horizon, n_tm), dtype=np.int8)
+        self.reward = np.empty((capacity, horizon), dtype=np.float32)
+        self.sparse = np.empty((capacity, horizon), dtype=np.float32)
+        self.members = np.empty(capacity, dtype=np.int64)
+
+    def clear(self) -> None:
+        self.size = self.next = 0
+
+    def add(self, b: Batch) -> None:
+        for e in range(b.episodes):
+            i = self.next
+            self.records[i] = b.records[:, e]
+            self.ai_actions[i] = b.ai_actions[:, e]
+            self.tm_actions[i] = b.tm_actions[:, e]
+            self.reward[i] = b.reward[:, e]
+            self.sparse[i] = b.sparse[:, e]
+            self.members[i] = b.members[e]
+            self.next = (i + 1) % self.capacity
+            self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, n: int, rng: np.random.Generator) -> Batch:
+        idx = rng.integers(self.size, size=n)
+        return Batch(self.records[idx].swapaxes(0, 1), self.ai_actions[idx].swapaxes(0, 1).astype(np.int64),
+                     self.tm_actions[idx].swapaxes(0, 1).astype(np.int64), self.reward[idx].T, self.sparse[idx].T,
+                     self.members[idx])
+
+
+def epsilon_at(cfg: LearnerConfig, steps: int) -> float:
+    frac = min(1.0, steps / max(cfg.epsilon_steps, 1))
+    return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
+
+
+def mixed_probs(logits: torch.Tensor, eps: float) -> torch.Tensor:
+    return (1 - eps) * torch.softmax(logits, -1) + eps / logits.shape[-1]
+
+
+def td_lambda_targets(reward: torch.Tensor, q_next: torch.Tensor, gamma: float, lam: float) -> torch.Tensor:
+    """On-policy TD(lambda) returns ``[T, B]``; ``q_next[t]`` is the target ``Q_tot`` at step t
+    (the episode ends after the last step)."""
+    T = reward.shape[0]
+    y = torch.empty_like(reward)
+    y[T - 1] = reward[T - 1]
+    for t in range(T - 2, -1, -1):
+        y[t] = reward[t] + gamma * ((1 - lam) * q_next[t + 1] + lam * y[t + 1])
+    return y
+
+
+def tree_backup_targets(reward: torch.Tensor, q_taken: torch.Tensor, v: torch.Tensor, c: torch.Tensor,
+                        gamma: float, steps: int) -> torch.Tensor:
+    """n-step tree-backup targets ``[T, B]``: ``Q'(s_t, a_t) + sum_k gamma^(k-t) (prod_{j=t+1..k} c_j) delta_k``
+    with ``delta_k = r_k + gamma V'(s_{k+1}) - Q'(s_k, a_k)`` and the traces ``c_j = lambda pi(a_j | s_j)``."""
+    T = reward.shape[0]
+    v_next = torch.cat([v[1:], torch.zeros_like(v[:1])])
+    delta = reward + gamma * v_next - q_taken
+    y = q_taken + delta
+    coef = torch.ones_like(delta)
+    for m in range(1, steps):
+        if m >= T:
+            break
+        coef = coef[:-1] * gamma * c[m:]  # coef[t] = prod_{j=1..m} gamma c_{t+j}
+        y[:-m] = y[:-m] + coef * delta[m:]
+    return y
+
+
+class Learner:
+    """DOP with a GRU actor and the human-aware decomposed critic; continual strategies subclass it.
+
+    ``algo`` names the learner; ``told_identity`` says whether it is told the teammate at test
+    (Oracle, Concord (ID)); ``multitask`` whether it trains on all teammates at once (Oracle).
+    """
+
+    algo = "vanilla"
+    told_identity = False
+    multitask = False
+
+    def __init__(self, cfg: LearnerConfig, env_info: dict, n_tasks: int, seed: int):
+        self.cfg, self.n_tasks, self.seed = cfg, n_tasks, seed
+        self.obs_dim, self.state_dim = env_info["obs_dim"], env_info["state_dim"]
+        self.n_ai, self.n_tm, self.n_actions = env_info["n_ai"], env_info["n_teammates"], env_info["n_actions"]
+        self.n_critic = self.n_ai + (self.n_tm if cfg.human_critic else 0)
+        torch.manual_seed(seed)
+        self.gen = torch.Generator().manual_seed(seed)
+        self.actor_in = self.obs_dim + self.n_actions + self.n_ai + self.extra_dim()
+        self.build_actor()
+        self.critic = DecomposedCritic(self.state_dim, self.n_critic, self.n_actions, cfg.critic_hidden)
+        self.target = copy.deepcopy(self.critic)
+        self.task = 0  # 0-based index of the task being learned
+        self.task_steps = 0
+        self.episodes_since_target = 0
+        self.rng = np.random.default_rng(seed)
+
+    # ------------------------------------------------------------------ hooks a strategy overrides
+    def extra_dim(self) -> int:
+        """Width of extra actor input (Oracle: a one-hot of the teammate)."""
+        return 0
+
+    def build_actor(self) -> None:
+        self.actor = Actor(self.actor_in, self.cfg.actor_hidden, self.n_actions, self.gen)
+
+    def actor_modules(self) -> list[torch.nn.Module]:
+        return [self.actor]
+
+    def actor_params(self, task: int | None = None) -> ActorParams:
+        """The actor played during training and when told the teammate ``task``."""
+        return self.actor.params()
+
+    def actor_extra(self, members: np.ndarray) -> torch.Tensor | None:
+        """Extra actor input per env ``[B, extra_dim]`` (None when there is none)."""
+        return None
+
+    def make_actor_optimizer(self) -> torch.optim.Optimizer:
+        return torch.optim.RMSprop([p for m in self.actor_modules() for p in m.parameters()], lr=self.cfg.lr_actor,
+                                   alpha=self.cfg.rms_alpha, eps=self.cfg.rms_eps)
+
+    def extra_actor_loss(self, batch_stats: dict) -> torch.Tensor | None:
+        return None
+
+    def replay_batch(self, n: int) -> Batch | None:
+        """Episodes of earlier teammates mixed into the critic's off-policy batch (CLEAR)."""
+        return None
+
+    def before_task(self, task: int) -> None:
+        """Start learning task ``task``: fresh optimisers, the target critic synchronised, the
+        exploration schedule restarted.  Everything here depends only on the saved state and
+        (seed, task), so a resumed run continues exactly as an uninterrupted one."""
+        self.task = task
+        self.task_steps = 0
+        self.episodes_since_target = 0
+        s = self.seed * 1000 + task
+        torch.manual_seed(s)
+        self.gen.manual_seed(s)
+        self.rng = np.random.default_rng(s)
+        self.target.load_state_dict(self.critic.state_dict())
+        self.opt_critic = torch.optim.RMSprop(self.critic.parameters(), lr=self.cfg.lr_critic, alpha=self.cfg.rms_alpha,
+                                              eps=self.cfg.rms_eps)
+        self.opt_actor = self.make_actor_optimizer()
+
+    def after_task(self, task: int, buffer: EpisodeBuffer, env_factory) -> dict:
+        """Called when training on ``task`` ends, before the checkpoint; returns stats to log."""
+        return {}
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Everything learned, as arrays (module state dicts under prefixes)."""
+        out = {}
+        for prefix, mod in self.modules().items():
+            for k, v in mod.state_dict().items():
+                out[f"{prefix}.{k}"] = v.detach().cpu().numpy().copy()
+        return out
+
+    def modules(self) -> dict[str, torch.nn.Module]:
+        return {"actor": self.actor, "critic": self.critic}
+
+    def load_arrays(self, arrays: dict[str, np.ndarray], where: str) -> None:
+        from concordctl.errors import ConcordError
+
+        for prefix, mod in self.modules().items():
+            want = mod.state_dict()
+            got = {}
+            for k, v in want.items():
+                key = f"{prefix}.{k}"
+                if key not in arrays:
+                    raise ConcordError(f"{where}: checkpoint lacks array {key!r}")
+                a = arrays[key]
+                if tuple(a.shape) != tuple(v.shape):
+                    raise ConcordError(f"{where}: array {key!r} has shape {tuple(a.shape)}, expected {tuple(v.shape)}")
+                got[k] = torch.from_numpy(np.array(a))
+            mod.load_state_dict(got)
+
+    # ------------------------------------------------------------------ acting
+    def actor_inputs(self, obs_ai: torch.Tensor, prev: torch.Tensor, extra: torch.Tensor | None) -> torch.Tensor:
+        """Actor inputs ``[..., B * n_ai, in]`` from AI observations ``[..., B, n_ai, D]``, the previous
+        actions ``[..., B, n_ai]`` (-1 before the first) and the extra input ``[B, k]``."""
+        lead = obs_ai.shape[:-2]
+        onehot = F.one_hot(prev.clamp(min=0), self.n_actions).float() * (prev >= 0).unsqueeze(-1)
+        ids = torch.eye(self.n_ai).expand(*lead, self.n_ai, self.n_ai)
+        parts = [obs_ai, onehot, ids]
+        if extra is not None:
+            parts.append(extra.unsqueeze(-2).expand(*lead, self.n_ai, extra.shape[-1]))
+        x = torch.cat(parts, -1)
+        return x.reshape(*lead[:-1], lead[-1] * self.n_ai, x.shape[-1])
+
+    @torch.no_grad()
+    def rollout(self, env, members: np.ndarray, eps: float, params: ActorParams | None = None,
+                extra: torch.Tensor | None = None, greedy: bool = False) -> tuple[Batch, dict]:
+        """One whole episode in each of ``env``'s envs; env b plays task ``members[b]``'s teammate.
+
+        ``params`` may hold one actor per env (a leading batch axis), as after test-time
+        recognition.  Returns the batch and the episode statistics of the engine."""
+        B, T, n = env.num_envs, env.horizon, self.n_ai
+        env.reset(members)
+        if params is None:
+            params = self.actor_params(self.task)
+        if extra is None:
+            extra = self.actor_extra(members)
+        if params["fc1.bias"].dim() == 2 and n > 1:
+            params = {k: v.repeat_interleave(n, 0) for k, v in params.items()}
+        records = np.empty((T, B) + tuple(env.record_shape), dtype=env.code_dtype)
+        ai_act = np.empty((T, B, n), dtype=np.int64)
+        tm_act = np.empty((T, B, env.n_teammates), dtype=np.int64)
+        reward = np.empty((T, B), dtype=np.float32)
+        sparse = np.empty((T, B), dtype=np.float32)
+        h = torch.zeros(B * n, self.cfg.actor_hidden)
+        prev = torch.full((B, n), -1, dtype=torch.long)
+        info = {}
+        for t in range(T):
+            rec = env.record()
+            records[t] = rec
+            obs, _ = env.decode(rec, t)  # the AI agents' views
+            logits, h = actor_step(params, self.actor_inputs(obs[:, :n], prev, extra), h)
+            if greedy:
+                a = logits.argmax(-1)
+            else:
+                a = torch.multinomial(mixed_probs(logits, eps), 1, generator=self.gen).squeeze(-1)
+            a_np = a.view(B, n).numpy()
+            ai_act[t] = a_np
+            tm, sp, sh, done, info = env.step(a_np)
+            tm_act[t] = tm
+            sparse[t] = sp
+            reward[t] = sp + self.cfg.shaped_weight * sh
+            prev = a.view(B, n)
+        return Batch(records, ai_act, tm_act, reward, sparse, np.asarray(members)), info.get("episode", {})
+
+    # ------------------------------------------------------------------ learning
+    def _critic_terms(self, net: DecomposedCritic, state: torch.Tensor, actions: torch.Tensor):
+        q, k, b = net(state)
+        q_taken = q.gather(-1, actions[..., :self.n_critic].unsqueeze(-1)).squeeze(-1)
+        return q, k, b, (k * q_taken).sum(-1) + b
+
+    def _policy(self, obs: torch.Tensor, ai_actions: torch.Tensor, members: np.ndarray, eps: float,
+                params: ActorParams) -> torch.Tensor:
+        """Epsilon-mixed policy ``[T, B, n_ai, A]`` of the actor over whole episodes."""
+        T, B = obs.shape[:2]
+        prev = torch.cat([torch.full_like(ai_actions[:1], -1), ai_actions[:-1]])
+        x = self.actor_inputs(obs[..., :self.n_ai, :], prev, self.actor_extra(members))
+        logits = actor_sequence(params, x)
+        return mixed_probs(logits.view(T, B, self.n_ai, -1), eps)
+
+    def learn(self, env, batch: Batch, buffer: EpisodeBuffer, eps: float) -> dict:
+        """The updates of one iteration on a new batch (already in the buffer)."""
+        cfg = self.cfg
+        T, B = batch.reward.shape
+        obs, state = env.decode(batch.records, np.arange(T)[:, None])
+        actions = torch.from_numpy(np.concatenate([batch.ai_actions, batch.tm_actions], -1))
+        reward = torch.from_numpy(batch.reward)
+        with torch.no_grad():
+            _, _, _, tq = self._critic_terms(self.target, state, actions)
+            y_on = td_lambda_targets(reward, tq, cfg.gamma, cfg.td_lambda)
+        stats: dict[str, float] = {}
+        for _ in range(cfg.updates_per_batch):
+            # ---- critic
+            q, k, b, q_tot = self._critic_terms(self.critic, state, actions)
+            loss_on = F.mse_loss(q_tot, y_on)
+            loss_off = torch.zeros(())
+            if cfg.off_policy and buffer.size >= B:
+                loss_off = self._off_policy_loss(env, buffer, B, eps)
+            loss_c = loss_on + loss_off
+            self.opt_critic.zero_grad()
+            loss_c.backward()
+            torch.nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
+            self.opt_critic.step()
+            # ---- actor (with the critic's values before this step's update, detached)
+            params = self.actor_params(self.task)
+            pi = self._policy(obs, actions[..., :self.n_ai], batch.members, eps, params)
+            q_ai, k_ai = q[..., :self.n_ai, :].detach(), k[..., :self.n_ai].detach()
+            a_ai = actions[..., :self.n_ai].unsqueeze(-1)
+            log_pi = torch.log(pi.gather(-1, a_ai).squeeze(-1))
+            adv = q_ai.gather(-1, a_ai).squeeze(-1) - (pi.detach() * q_ai).sum(-1)
+            loss_a = -(k_ai * adv * log_pi).mean()
+            extra = self.extra_actor_loss({"env": env, "obs": obs, "pi": pi})
+            total = loss_a if extra is None else loss_a + extra
+            self.opt_actor.zero_grad()
+            total.backward()
+            torch.nn.utils.clip_grad_norm_([p for m in self.actor_modules() for p in m.parameters()], cfg.grad_clip)
+            self.opt_actor.step()
+            stats = {"loss_critic": loss_on.item(), "loss_critic_off": loss_off.item(), "loss_actor": loss_a.item()}
+            if extra is not None:
+                stats["loss_extra"] = extra.item()
+        self.episodes_since_target += B
+        if self.episodes_since_target >= cfg.target_update_episodes:
+            self.target.load_state_dict(self.critic.state_dict())
+            self.episodes_since_target = 0
+        return stats
+
+    def _off_policy_loss(self, env, buffer: EpisodeBuffer, n: int, eps: float) -> torch.Tensor:
+        cfg = self.cfg
+        replay = self.replay_batch(int(round(n * cfg.clear_replay_fraction)))
+        if replay is not None:
+            sample = Batch.cat([buffer.sample(n - replay.episodes, self.rng), replay])
+        else:
+            sample = buffer.sample(n, self.rng)
+        T = sample.reward.shape[0]
+        obs, state = env.decode(sample.records, np.arange(T)[:, None])
+        actions = torch.from_numpy(np.concatenate([sample.ai_actions, sample.tm_actions], -1))
+        with torch.no_grad():
+            pi = self._policy(obs, actions[..., :self.n_ai], sample.members, eps, self.actor_params(self.task))
+            tq, tk, tb, tq_tot = self._critic_terms(self.target, state, actions)
+            tq_taken = tq.gather(-1, actions[..., :self.n_critic].unsqueeze(-1)).squeeze(-1)
+            v_ai = (pi * tq[..., :self.n_ai, :]).sum(-1)  # expected AI values under the current policy
+            v = (tk[..., :self.n_ai] * v_ai).sum(-1) + (tk[..., self.n_ai:] * tq_taken[..., self.n_ai:]).sum(-1) + tb
+            c = cfg.tb_lambda * pi.gather(-1, actions[..., :self.n_ai].unsqueeze(-1)).squeeze(-1).prod(-1)
+            y = tree_backup_targets(torch.from_numpy(sample.reward), tq_tot, v, c, cfg.gamma, cfg.tb_steps)
+        _, _, _, q_tot = self._critic_terms(self.critic, state, actions)
+        return F.mse_loss(q_tot, y)

@@ -1,0 +1,90 @@
+"""The learners' view of Overcooked: a batch of envs in which the AI agent plays one chef and a zoo
+teammate the other.
+
+Every env may have a different teammate (Oracle trains on all of them at once; evaluation plays
+every teammate in one batch).  A step's record for the buffers is the engine's cell codes
+(:meth:`OvercookedVecEnv.codes`), a few bytes per cell, from which observations are decoded when a
+batch is learned from.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from concordctl.envs.overcooked import OvercookedVecEnv
+from concordctl.zoo.play import Team
+
+
+class OvercookedTeamEnv:
+    """``num_envs`` games: the AI agent in seat ``ai_seat``, the teammate of env b, ``team`` member
+    ``members[b]``, in the other seat.
+
+    Agents are ordered AI agents first, then teammates (here one of each).  The observation of
+    agent a is the lossless encoding from its own chef's point of view, flattened; the state
+    given to the critic's mixer is the AI agent's observation (Overcooked is fully observed).
+    """
+
+    n_ai = 1
+    n_teammates = 1
+    n_actions = 6
+    metric = "sparse_return"
+
+    def __init__(self, layout: str, num_envs: int, horizon: int, team: Team, seed: int = 0, ai_seat: int = 0,
+                 shaping: dict[str, float] | None = None):
+        self.env = OvercookedVecEnv(layout, num_envs=num_envs, horizon=horizon, seed=seed, obs=None,
+                                    auto_reset=False, shaping=shaping)
+        self.num_envs, self.horizon, self.team = num_envs, horizon, team
+        self.ai_seat, self.tm_seat = ai_seat, 1 - ai_seat
+        e = self.env
+        self.obs_dim = e.width * e.height * 26
+        self.state_dim = self.obs_dim
+        self.code_dtype = np.int16 if e.num_codes < 2**15 else np.int32
+        self.record_shape = (2, e.n_cells)
+        self.members = np.zeros(num_envs, dtype=np.int64)
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def reset(self, members: Sequence[int] | np.ndarray) -> None:
+        self.members = np.asarray(members, dtype=np.int64)
+        assert self.members.shape == (self.num_envs,)
+        self.env.reset()
+
+    @property
+    def t(self) -> int:
+        return int(self.env.timestep[0])
+
+    def record(self) -> np.ndarray:
+        """This step's compact record ``[B, 2, N]``: the cell codes from both chefs' views."""
+        self._codes = self.env.codes()
+        return self._codes.astype(self.code_dtype)
+
+    def _encode(self, kind: str) -> np.ndarray:
+        """The teammates' observations of the state just recorded (no second pass over the state)."""
+        return self.env.decode(self._codes, self.env.timestep, kind)
+
+    def decode(self, records: np.ndarray, timestep: np.ndarray | int,
+               who: str = "ai") -> tuple[torch.Tensor, torch.Tensor]:
+        """Observations and states from records ``[..., 2, N]``.
+
+        ``who="ai"``: the AI agents' observations ``[..., n_ai, obs_dim]`` and the states
+        ``[..., state_dim]`` (here the same numbers: Overcooked is fully observed);
+        ``who="teammates"``: the teammates' observations ``[..., n_teammates, obs_dim]`` (twice)."""
+        seat = self.ai_seat if who == "ai" else self.tm_seat
+        obs = self.env.decode(records[..., seat, :], timestep)  # [..., W, H, C]
+        t = torch.from_numpy(obs.reshape(*obs.shape[:-3], 1, -1)).float()
+        return t, t[..., 0, :]
+
+    def step(self, ai_actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Teammates act, then the env steps with the AI agents' ``ai_actions [B, n_ai]``.
+
+        Returns the teammates' actions ``[B, n_teammates]``, the sparse team reward ``[B]``, the AI
+        agents' shaped reward ``[B]``, ``done [B]`` and the engine's info."""
+        tm = self.team.act(self._encode, self.tm_seat, self.members, self.gen)
+        joint = np.empty((self.num_envs, 2), dtype=np.int64)
+        joint[:, self.ai_seat] = ai_actions[:, 0]
+        joint[:, self.tm_seat] = tm
+        _, sparse, done, info = self.env.step(joint)
+        shaped = info["shaped_reward_by_agent"][:, self.ai_seat]
+        return tm[:, None], sparse, shaped, done, info
