@@ -156,6 +156,67 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     console.print(table)
 
 
+@app.command("import")
+def import_policies(files: list[Path] = typer.Argument(..., metavar="FILE...", help="Actor checkpoints (state dicts)."),
+                    fmt: str = typer.Option(..., "--format", help="Checkpoint format: hsp-ractor (HSP's CNN R_Actor)."),
+                    layout: str = typer.Option(..., help="Layout the policies were trained on (name, alias or file)."),
+                    name: Optional[str] = typer.Option(None, "--name", help="Ids <layout>/NAME-<n>/final in the "
+                                                       "order given (default <layout>/<file stem>/final)."),
+                    encoding: Optional[str] = typer.Option(None, help="lossless or lossless20 (default: lossless20 "
+                                                           "for onion-only layouts, else lossless)."),
+                    episodes: int = typer.Option(16, min=1, help="Self-play episodes measured for the stats."),
+                    seed: int = typer.Option(0),
+                    force: bool = typer.Option(False, help="Replace entries of these ids that hold other weights."),
+                    threads: int = typer.Option(1, min=1, help="Torch threads for the self-play games."),
+                    zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default zoo/<layout>.h5).")):
+    """Import actor checkpoints trained elsewhere as zoo policies (kind ``imported``, the file's
+    name and sha256 in the provenance), with their self-play stats measured in our engine.
+    Checkpoints are read with ``torch.load(weights_only=True)``: plain state dicts only."""
+    from concordctl.envs.overcooked import get_layout
+    from concordctl.zoo.hsp_import import check_format, entry_ids, import_records, sha256_file
+    from concordctl.zoo.store import Zoo, ZooWriter
+
+    import torch
+
+    torch.set_num_threads(threads)
+    check_format(fmt)
+    lay = get_layout(layout)
+    path = zoo or default_zoo(lay.name)
+    for f in files:
+        if not f.is_file():
+            raise ConcordError(f"{f}: checkpoint file not found")
+    ids = entry_ids(lay.name, files, name)
+    todo = list(range(len(files)))
+    if path.exists():
+        with Zoo(path) as z:
+            have = {i: z.summary(i)["provenance"] for i in ids if i in z}
+        for k, (f, i) in enumerate(zip(files, ids)):
+            if i in have and not force:
+                if have[i].get("source_sha256") != sha256_file(f):
+                    raise ConcordError(f"{path}: {i} already holds other weights "
+                                       f"({have[i].get('source_file', 'not imported')}); --force replaces it, "
+                                       "--name PREFIX imports under other ids")
+                todo.remove(k)
+                console.print(f"{path}: {escape(i)} already holds {f.name}; kept")
+    if not todo:
+        return
+    with _progress() as progress:
+        task = progress.add_task(f"importing {len(todo)} checkpoints, {episodes} self-play episodes each", total=None)
+        records = import_records(lay.name, [files[k] for k in todo], fmt=fmt, encoding=encoding,
+                                 episodes=episodes, seed=seed, ids=[ids[k] for k in todo])
+        progress.remove_task(task)
+    with ZooWriter(path) as w:
+        for rec in records:
+            w.put(rec)
+    table = Table(title=f"{path}: {len(records)} policies imported ({fmt}, encoding {records[0].encoding})")
+    for col in ("id", "source", "self-play return"):
+        table.add_column(col, justify="right" if col == "self-play return" else "left", no_wrap=col != "source")
+    for rec in records:
+        sp = rec.stats["sparse_return"]
+        table.add_row(escape(rec.id), escape(rec.provenance["source_file"]), f"{sp['mean']:.1f} ± {sp['std']:.1f}")
+    console.print(table)
+
+
 @app.command("import-human")
 def import_human(layout: str = typer.Option(..., help="One of the five layouts of the 2019 data."),
                  split: str = typer.Option("both", help="train, test or both."),

@@ -134,6 +134,59 @@ class CategoricalPolicy(PolicyNet):
         return self.logits.expand(obs.shape[0], self.n_actions)
 
 
+@register("hsp-cnn")
+class HSPCNNPolicy(PolicyNet):
+    """HSP's non-recurrent CNN actor (``R_Actor`` with ``CNNBase``), with HSP's state-dict names, so an
+    HSP actor checkpoint loads without renaming.
+
+    The observation ``[n, W, H, C]`` (raw encoding values: HSP's wrapper multiplies by 255 and the
+    network divides by 255) is permuted to ``[n, C, W, H]``; then ``base.cnn``: a 3x3 / stride 1 /
+    pad 1 convolution and a ReLU per entry of ``conv_channels`` (indices 0, 2, 4), Flatten,
+    Linear(``conv_channels[-1] * W * H`` -> ``hidden``), ReLU, LayerNorm, and ``layer_n`` times
+    Linear(``hidden`` -> ``hidden``), ReLU, LayerNorm; and the head ``act.action_out.linear``.
+    """
+
+    def __init__(self, obs_shape: tuple[int, ...], conv_channels: tuple[int, ...] = (32, 64, 32), hidden: int = 64,
+                 layer_n: int = 2, n_actions: int = N_ACTIONS):
+        super().__init__()
+        if len(obs_shape) != 3:
+            raise ConcordError(f"hsp-cnn: obs_shape must be [W, H, C], got {list(obs_shape)}")
+        self.obs_shape = tuple(int(d) for d in obs_shape)
+        self.conv_channels = tuple(int(c) for c in conv_channels)
+        self.hidden, self.layer_n, self.n_actions = int(hidden), int(layer_n), int(n_actions)
+        W, H, width = self.obs_shape
+        layers: list[nn.Module] = []
+        for ch in self.conv_channels:
+            layers += [nn.Conv2d(width, ch, kernel_size=3, stride=1, padding=1), nn.ReLU()]
+            width = ch
+        layers += [nn.Flatten(), nn.Linear(width * W * H, self.hidden), nn.ReLU(), nn.LayerNorm(self.hidden)]
+        for _ in range(self.layer_n):
+            layers += [nn.Linear(self.hidden, self.hidden), nn.ReLU(), nn.LayerNorm(self.hidden)]
+        self.base = nn.ModuleDict({"cnn": nn.Sequential(*layers)})
+        self.act = nn.ModuleDict({"action_out": nn.ModuleDict({"linear": nn.Linear(self.hidden, self.n_actions)})})
+
+    def architecture(self) -> dict[str, Any]:
+        return {"class": "hsp-cnn", "obs_shape": list(self.obs_shape), "conv_channels": list(self.conv_channels),
+                "hidden": self.hidden, "layer_n": self.layer_n, "n_actions": self.n_actions}
+
+    @classmethod
+    def from_architecture(cls, arch: dict[str, Any], where: str = "policy") -> "HSPCNNPolicy":
+        obs_shape = _require(arch, "obs_shape", list, where)
+        channels = _require(arch, "conv_channels", list, where)
+        hidden, layer_n = _require(arch, "hidden", int, where), _require(arch, "layer_n", int, where)
+        if len(obs_shape) != 3 or not channels or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0
+                                                          for v in obs_shape + channels + [hidden]):
+            raise ConcordError(f"{where}: 'obs_shape' must be [W, H, C] and 'conv_channels', 'hidden' positive "
+                               "integers")
+        if layer_n < 0:
+            raise ConcordError(f"{where}: 'layer_n' must be 0 or more")
+        return cls(tuple(obs_shape), tuple(channels), hidden, layer_n, _require(arch, "n_actions", int, where))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = self.base["cnn"](obs.permute(0, 3, 1, 2))
+        return self.act["action_out"]["linear"](x)
+
+
 def build(arch: Any, where: str = "policy") -> PolicyNet:
     """The network an architecture record describes (a registered class, never code from a file)."""
     if not isinstance(arch, dict) or not isinstance(arch.get("class"), str):
