@@ -209,7 +209,7 @@ def test_mlp_architecture_record_fields(built):
     assert arch == {"class": "mlp", "obs_shape": [5, 5, 26], "hidden": [16, 8], "activation": "tanh", "n_actions": 6}
     assert built["records"][policy_id("sp", "uniform")].architecture == {"class": "uniform", "n_actions": 6}
     assert policies.ARCHITECTURES == {"mlp": MLPPolicy, "uniform": UniformPolicy,
-                                      "categorical": policies.CategoricalPolicy}
+                                      "categorical": policies.CategoricalPolicy, "hsp-cnn": policies.HSPCNNPolicy}
     assert built["records"][policy_id("sp", "categorical")].architecture == {"class": "categorical", "n_actions": 6}
 
 

@@ -22,7 +22,9 @@ class LearnerConfig:
     rms_eps: float = 1e-5
     grad_clip: float = 20.0
     batch_episodes: int = 32  # envs rolled out together; one batch of episodes per iteration
-    updates_per_batch: int = 1  # critic + actor updates on each batch (DOP learns about once per episode)
+    minibatches: int = 4  # each batch's episodes are learned from in this many critic + actor steps
+    updates_per_batch: int = 1  # passes over the batch's minibatches
+    entropy_coef: float = 0.0  # optional entropy bonus for the actor (DOP has none)
     buffer_episodes: int = 5000  # off-policy buffer (cleared when the teammate changes)
     off_policy: bool = True  # tree-backup critic updates on replayed episodes
     epsilon_start: float = 0.5
@@ -35,6 +37,7 @@ class LearnerConfig:
     actor_hidden: int = 64
     critic_hidden: int = 256
     human_critic: bool = True  # individual Q's for the teammates in the decomposed critic
+    reward_scale: float = 0.1  # the critic learns values of reward * reward_scale (a soup is 20 points)
     shaped_weight: float = 1.0  # training reward = sparse + shaped_weight * the AI agents' shaped reward
     # Concord
     emb_dim: int = 32
@@ -77,7 +80,7 @@ class LearnerConfig:
         self.validate(where)
 
     def validate(self, where: str) -> None:
-        positive = ("batch_episodes", "updates_per_batch", "buffer_episodes", "tb_steps", "target_update_episodes",
+        positive = ("batch_episodes", "minibatches", "updates_per_batch", "buffer_episodes", "tb_steps", "target_update_episodes",
                     "actor_hidden", "critic_hidden", "emb_dim", "hyper_hidden", "recogniser_hidden",
                     "recogniser_train_episodes", "recogniser_epochs", "threads", "clear_replay_episodes")
         for key in positive:

@@ -305,44 +305,56 @@ class Learner:
         T, B = batch.reward.shape
         obs, state = env.decode(batch.records, np.arange(T)[:, None])
         actions = torch.from_numpy(np.concatenate([batch.ai_actions, batch.tm_actions], -1))
-        reward = torch.from_numpy(batch.reward)
+        reward = torch.from_numpy(batch.reward) * cfg.reward_scale
         with torch.no_grad():
             _, _, _, tq = self._critic_terms(self.target, state, actions)
             y_on = td_lambda_targets(reward, tq, cfg.gamma, cfg.td_lambda)
         stats: dict[str, float] = {}
+        n_mb = min(cfg.minibatches, B)
         for _ in range(cfg.updates_per_batch):
-            # ---- critic
-            q, k, b, q_tot = self._critic_terms(self.critic, state, actions)
-            loss_on = F.mse_loss(q_tot, y_on)
-            loss_off = torch.zeros(())
-            if cfg.off_policy and buffer.size >= B:
-                loss_off = self._off_policy_loss(env, buffer, B, eps)
-            loss_c = loss_on + loss_off
-            self.opt_critic.zero_grad()
-            loss_c.backward()
-            torch.nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
-            self.opt_critic.step()
-            # ---- actor (with the critic's values before this step's update, detached)
-            params = self.actor_params(self.task)
-            pi = self._policy(obs, actions[..., :self.n_ai], batch.members, eps, params)
-            q_ai, k_ai = q[..., :self.n_ai, :].detach(), k[..., :self.n_ai].detach()
-            a_ai = actions[..., :self.n_ai].unsqueeze(-1)
-            log_pi = torch.log(pi.gather(-1, a_ai).squeeze(-1))
-            adv = q_ai.gather(-1, a_ai).squeeze(-1) - (pi.detach() * q_ai).sum(-1)
-            loss_a = -(k_ai * adv * log_pi).mean()
-            extra = self.extra_actor_loss({"env": env, "obs": obs, "pi": pi})
-            total = loss_a if extra is None else loss_a + extra
-            self.opt_actor.zero_grad()
-            total.backward()
-            torch.nn.utils.clip_grad_norm_([p for m in self.actor_modules() for p in m.parameters()], cfg.grad_clip)
-            self.opt_actor.step()
-            stats = {"loss_critic": loss_on.item(), "loss_critic_off": loss_off.item(), "loss_actor": loss_a.item()}
-            if extra is not None:
-                stats["loss_extra"] = extra.item()
+            for mb in np.array_split(self.rng.permutation(B), n_mb):
+                stats = self._update(env, buffer, eps, batch.members[mb], obs[:, mb], state[:, mb], actions[:, mb],
+                                     y_on[:, mb])
         self.episodes_since_target += B
         if self.episodes_since_target >= cfg.target_update_episodes:
             self.target.load_state_dict(self.critic.state_dict())
             self.episodes_since_target = 0
+        return stats
+
+    def _update(self, env, buffer: EpisodeBuffer, eps: float, members, obs, state, actions, y_on) -> dict:
+        """One critic and one actor step on a minibatch of the new episodes (plus as many replayed)."""
+        cfg = self.cfg
+        # ---- critic
+        q, k, b, q_tot = self._critic_terms(self.critic, state, actions)
+        loss_on = F.mse_loss(q_tot, y_on)
+        loss_off = torch.zeros(())
+        n = len(members)
+        if cfg.off_policy and buffer.size >= n:
+            loss_off = self._off_policy_loss(env, buffer, n, eps)
+        self.opt_critic.zero_grad()
+        (loss_on + loss_off).backward()
+        torch.nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
+        self.opt_critic.step()
+        # ---- actor, with the critic's values from before this step's update (detached)
+        pi = self._policy(obs, actions[..., :self.n_ai], members, eps, self.actor_params(self.task))
+        q_ai, k_ai = q[..., :self.n_ai, :].detach(), k[..., :self.n_ai].detach()
+        a_ai = actions[..., :self.n_ai].unsqueeze(-1)
+        log_pi = torch.log(pi.gather(-1, a_ai).squeeze(-1))
+        adv = q_ai.gather(-1, a_ai).squeeze(-1) - (pi.detach() * q_ai).sum(-1)
+        loss_a = -(k_ai * adv * log_pi).mean()
+        total = loss_a
+        if cfg.entropy_coef:
+            total = total + cfg.entropy_coef * (pi * torch.log(pi)).sum(-1).mean()
+        extra = self.extra_actor_loss({"env": env, "obs": obs, "pi": pi})
+        if extra is not None:
+            total = total + extra
+        self.opt_actor.zero_grad()
+        total.backward()
+        torch.nn.utils.clip_grad_norm_([p for m in self.actor_modules() for p in m.parameters()], cfg.grad_clip)
+        self.opt_actor.step()
+        stats = {"loss_critic": loss_on.item(), "loss_critic_off": loss_off.item(), "loss_actor": loss_a.item()}
+        if extra is not None:
+            stats["loss_extra"] = extra.item()
         return stats
 
     def _off_policy_loss(self, env, buffer: EpisodeBuffer, n: int, eps: float) -> torch.Tensor:
@@ -362,6 +374,6 @@ class Learner:
             v_ai = (pi * tq[..., :self.n_ai, :]).sum(-1)  # expected AI values under the current policy
             v = (tk[..., :self.n_ai] * v_ai).sum(-1) + (tk[..., self.n_ai:] * tq_taken[..., self.n_ai:]).sum(-1) + tb
             c = cfg.tb_lambda * pi.gather(-1, actions[..., :self.n_ai].unsqueeze(-1)).squeeze(-1).prod(-1)
-            y = tree_backup_targets(torch.from_numpy(sample.reward), tq_tot, v, c, cfg.gamma, cfg.tb_steps)
+            y = tree_backup_targets(torch.from_numpy(sample.reward) * cfg.reward_scale, tq_tot, v, c, cfg.gamma, cfg.tb_steps)
         _, _, _, q_tot = self._critic_terms(self.critic, state, actions)
         return F.mse_loss(q_tot, y)

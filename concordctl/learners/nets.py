@@ -170,6 +170,9 @@ class DecomposedCritic(nn.Module):
         self.advantage = nn.Linear(hidden, n_agents * n_actions)
         self.k = nn.Linear(hidden, n_agents)
         self.b = nn.Linear(hidden, 1)
+        with torch.no_grad():  # k starts near 1, so that every individual Q gets its share of the gradient
+            self.k.weight.mul_(0.1)
+            self.k.bias.fill_(1.0)
 
     def forward(self, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``Q [..., n_agents, n_actions]``, ``k [..., n_agents]`` (non-negative) and ``b [...]``."""

@@ -1,0 +1,65 @@
+"""``concordctl eval``: evaluation matrices P_i(t) of trained runs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+app = typer.Typer(help="Evaluate trained runs: the matrix P_i(t) of returns with every teammate after every teammate.",
+                  no_args_is_help=True)
+console = Console()
+
+
+@app.command("matrix")
+def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by `concordctl train`."),
+           episodes: Optional[int] = typer.Option(None, "--episodes", min=1,
+                                                  help="Test episodes per teammate and checkpoint (default: the stream's)."),
+           recognition_episodes: Optional[int] = typer.Option(None, "--recognition-episodes", min=1,
+                                                              help="Concord: episodes played to recognise the teammate."),
+           zero_shot: bool = typer.Option(False, "--zero-shot", help="Concord: recognise within the test episode instead."),
+           extra: list[str] = typer.Option([], "--extra", help="A zoo policy outside the stream to evaluate with too (repeatable)."),
+           seed: int = typer.Option(12345, "--seed", help="Seed of the evaluation episodes."),
+           as_json: bool = typer.Option(False, "--json", help="Print the matrix record as one JSON object."),
+           ) -> None:
+    """P_i(t) for every checkpoint t and teammate i; writes RUN/eval/matrix.json, matrix.csv (and
+    embeddings.json for Concord)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from concordctl.errors import ConcordError
+    from concordctl.evaluation.matrix import evaluate_run
+
+    if not (run / "config.json").exists():
+        raise ConcordError(f"{run}: not a run folder (no config.json); train one with `concordctl train`")
+    with Progress(TextColumn("evaluating checkpoints"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=Console(stderr=True), transient=True, disable=as_json) as bar:
+        task = bar.add_task("eval", total=None)
+
+        def show(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        result = evaluate_run(run, episodes, recognition_episodes, zero_shot, extra, seed, progress=show)
+    if as_json:
+        print(json.dumps(result))
+        return
+    table = Table(title=f"{result['run']}: P_i(t), mean {result['metric']} ({result['settings']['episodes']} episodes)")
+    table.add_column("teammate i \\ after t")
+    for t in range(1, len(result["teammates"]) + 1):
+        table.add_column(str(t), justify="right")
+    rows = list(zip(result["teammates"], result["P"]))
+    if "extra" in result:
+        rows += [(f"{n} (outside)", p) for n, p in zip(result["extra"]["teammates"], result["extra"]["P"])]
+    for name, row in rows:
+        table.add_row(name, *("-" if v is None else f"{v:.1f}" for v in row))
+    console.print(table)
+    m = result["metrics"]
+    fmt = lambda v: "n/a" if v is None else f"{v:.2f}"
+    console.print(f"average {fmt(m['average'])}   forgetting {fmt(m['forgetting'])}   forward transfer "
+                  f"{fmt(m['forward_transfer'])}")
+    if result["missing_checkpoints"]:
+        console.print(f"[yellow]incomplete: no checkpoint after teammate(s) {result['missing_checkpoints']}[/]")
+    console.print(f"wrote {run / 'eval' / 'matrix.json'}")

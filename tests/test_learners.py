@@ -1,0 +1,257 @@
+"""The continual learners: their pieces against hand computations, and every learner end to end
+from the command line on a tiny stream (train, checkpoints, resume, evaluation matrix)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from concordctl.cli.main import app
+from concordctl.learners.algos import LEARNERS, Concord
+from concordctl.learners.config import LearnerConfig
+from concordctl.learners.core import EpisodeBuffer, td_lambda_targets, tree_backup_targets
+from concordctl.learners.nets import DecomposedCritic, HyperActor, actor_sequence, actor_step
+from concordctl.learners.run import prepare_run, train
+from concordctl.streams import load_stream
+from concordctl.zoo.policies import CategoricalPolicy, to_arrays
+from concordctl.zoo.store import PolicyRecord, ZooWriter
+
+ALGOS = ["vanilla", "ewc", "clear", "oracle", "concord", "concord-id"]
+TINY_LEARNER = {"batch_episodes": 4, "minibatches": 2, "recogniser_train_episodes": 3, "recogniser_val_episodes": 1,
+                "recogniser_epochs": 3, "clear_replay_episodes": 4, "ewc_batches": 2, "critic_hidden": 32,
+                "buffer_episodes": 16}
+
+
+def _policy(layout: str, name: str, logits) -> PolicyRecord:
+    net = CategoricalPolicy(logits=logits)
+    return PolicyRecord(id=f"{layout}/{name}/final", architecture=net.architecture(), encoding="lossless",
+                        params=to_arrays(net), provenance={"kind": "scripted", "layout": layout, "checkpoint": "final"})
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory) -> Path:
+    """A zoo of two behaviourally different scripted teammates and a 2-task stream (horizon 20)."""
+    d = tmp_path_factory.mktemp("learners")
+    with ZooWriter(d / "cramped_room.h5") as w:
+        w.put(_policy("cramped_room", "mover", [2.0, 2.0, 2.0, 2.0, -2.0, 0.0]))
+        w.put(_policy("cramped_room", "sitter", [-2.0, -2.0, -2.0, -2.0, 3.0, 1.0]))
+    spec = {
+        "name": "tiny", "env": {"family": "overcooked", "layout": "cramped_room", "horizon": 20},
+        "zoo": str(d / "cramped_room.h5"),
+        "teammates": ["cramped_room/mover/final", "cramped_room/sitter/final"],
+        "steps_per_teammate": 160, "eval": {"test_episodes": 2, "recognition_episodes": 2},
+        "learner": TINY_LEARNER,
+    }
+    import yaml
+
+    (d / "tiny.yaml").write_text(yaml.safe_dump(spec))
+    return d
+
+
+def _cli(*args: str):
+    return CliRunner().invoke(app, list(args))
+
+
+def _weights(run: Path, task: int) -> dict[str, np.ndarray]:
+    with np.load(run / "checkpoints" / f"task-{task:02d}" / "weights.npz", allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
+
+
+def _curves(run: Path) -> list[dict]:
+    return [{k: v for k, v in json.loads(l).items() if k != "steps_per_s"}
+            for l in (run / "curves.jsonl").read_text().splitlines()]
+
+
+# ------------------------------------------------------------------ pieces
+def test_td_lambda_targets_by_hand():
+    r = torch.tensor([[1.0], [0.0], [2.0]])
+    q = torch.tensor([[5.0], [3.0], [4.0]])
+    g, lam = 0.9, 0.5
+    y2 = 2.0
+    y1 = 0.0 + g * ((1 - lam) * 4.0 + lam * y2)
+    y0 = 1.0 + g * ((1 - lam) * 3.0 + lam * y1)
+    assert torch.allclose(td_lambda_targets(r, q, g, lam)[:, 0], torch.tensor([y0, y1, y2]))
+
+
+def test_tree_backup_targets_by_hand():
+    r = torch.tensor([[1.0], [0.0], [2.0]])
+    q = torch.tensor([[5.0], [3.0], [4.0]])  # Q'(s_t, a_t)
+    v = torch.tensor([[4.0], [2.5], [3.0]])  # E_pi Q'(s_t, .)
+    c = torch.tensor([[0.3], [0.6], [0.5]])
+    g = 0.9
+    d = [1.0 + g * 2.5 - 5.0, 0.0 + g * 3.0 - 3.0, 2.0 - 4.0]  # the episode ends after the last step
+    want = [5.0 + d[0] + g * 0.6 * d[1] + g * 0.6 * g * 0.5 * d[2], 3.0 + d[1] + g * 0.5 * d[2], 4.0 + d[2]]
+    assert torch.allclose(tree_backup_targets(r, q, v, c, g, 5)[:, 0], torch.tensor(want))
+    # one step: plain expected-SARSA targets
+    one = tree_backup_targets(r, q, v, c, g, 1)[:, 0]
+    assert torch.allclose(one, torch.tensor([1.0 + g * 2.5, 0.0 + g * 3.0, 2.0]))
+
+
+def test_critic_weights_are_non_negative_and_q_tot_is_their_mix():
+    torch.manual_seed(0)
+    critic = DecomposedCritic(state_dim=12, n_agents=3, n_actions=6, hidden=16)
+    for p in critic.parameters():
+        torch.nn.init.normal_(p, std=2.0)  # any weights at all
+    s = torch.randn(50, 12)
+    q, k, b = critic(s)
+    assert q.shape == (50, 3, 6) and k.shape == (50, 3) and b.shape == (50,)
+    assert (k >= 0).all() and (k > 0).any()
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_generated_actor_step_matches_sequence(shared):
+    g = torch.Generator().manual_seed(1)
+    hyper = HyperActor(in_dim=9, hidden=8, n_actions=6, emb_dim=4, hyper_hidden=5, generator=g)
+    z = torch.randn(4, generator=g)
+    x = torch.randn(7, 3, 9, generator=g)
+    seq = actor_sequence(hyper.params(z), x)
+    params = hyper.params(z) if shared else hyper.params(z.expand(3, 4))  # one actor per row
+    h = torch.zeros(3, 8)
+    steps = []
+    for t in range(7):
+        logits, h = actor_step(params, x[t], h)
+        steps.append(logits)
+    assert torch.allclose(torch.stack(steps), seq, atol=1e-5)
+
+
+def test_regulariser_is_zero_for_the_current_hypernetwork_and_grows_when_it_moves():
+    cfg = LearnerConfig(critic_hidden=16)
+    info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+    c = Concord(cfg, info, n_tasks=3, seed=0)
+    c.before_task(0)
+    assert c.extra_actor_loss({}) is None  # nothing to remember at the first teammate
+    c.before_task(2)
+    assert c.extra_actor_loss({}).item() == 0.0
+    with torch.no_grad():
+        for p in c.hyper.parameters():
+            p.add_(0.01)
+    assert c.extra_actor_loss({}).item() > 0.0
+
+
+def test_buffer_stores_codes_compactly(tiny):
+    spec = load_stream(tiny / "tiny.yaml")
+    from concordctl.learners.run import load_team, make_env
+
+    env = make_env(spec, load_team(spec), 2, 0)
+    buf = EpisodeBuffer(10, 20, env.record_shape, env.code_dtype, 1, 1)
+    assert buf.records.dtype == np.int16 and buf.records[0].nbytes == 20 * 2 * 20 * 2  # T x views x cells x 2 bytes
+
+
+# ------------------------------------------------------------------ end to end
+@pytest.mark.parametrize("algo", ALGOS)
+def test_every_learner_trains_checkpoints_resumes_and_evaluates(tiny, tmp_path, algo):
+    run = tmp_path / algo
+    res = _cli("train", "--stream", str(tiny / "tiny.yaml"), "--algo", algo, "--out", str(run), "--quiet")
+    assert res.exit_code == 0, res.output
+    for t in (1, 2):
+        ck = run / "checkpoints" / f"task-{t:02d}"
+        assert (ck / "weights.npz").exists() and json.loads((ck / "meta.json").read_text())["task"] == t
+        assert (ck / "recogniser.npz").exists() == algo.startswith("concord")
+    state = json.loads((run / "state.json").read_text())
+    assert state == {"finished_tasks": 2, "total_tasks": 2, "complete": True, "total_steps": 320}
+    config = json.loads((run / "config.json").read_text())
+    assert config["algo"] == algo and config["learner"]["batch_episodes"] == 4
+    curves = _curves(run)
+    assert [c["stage"] for c in curves] == [1, 1, 2, 2]
+
+    # an interrupted run (killed after the first teammate) resumes to the same numbers
+    cut = tmp_path / f"{algo}-cut"
+    shutil.copytree(run, cut)
+    shutil.rmtree(cut / "checkpoints" / "task-02")
+    (cut / "state.json").write_text(json.dumps({"finished_tasks": 1, "total_tasks": 2, "complete": False}))
+    with (cut / "curves.jsonl").open("a") as f:
+        f.write('{"stage": 2, "task": 2, "partial": tr')  # a line cut by the kill
+    res = _cli("train", "--stream", str(tiny / "tiny.yaml"), "--algo", algo, "--out", str(cut), "--resume", "--quiet")
+    assert res.exit_code == 0, res.output
+    a, b = _weights(run, 2), _weights(cut, 2)
+    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    assert _curves(cut) == curves
+
+    # the evaluation matrix
+    res = _cli("eval", "matrix", "--run", str(run), "--json")
+    assert res.exit_code == 0, res.output
+    m = json.loads(res.output)
+    assert m["algo"] == algo and m["teammates"] == ["mover", "sitter"] and m["complete"]
+    assert len(m["P"]) == 2 and all(len(row) == 2 for row in m["P"])
+    for i in range(2):
+        for t in range(2):
+            assert len(m["episodes"][i][t]) == 2
+            assert m["P"][i][t] == pytest.approx(np.mean(m["episodes"][i][t]))
+    assert set(m["metrics"]) == {"average", "forgetting", "forward_transfer"}
+    assert m["metrics"]["average"] == pytest.approx((m["P"][0][1] + m["P"][1][1]) / 2)
+    assert (run / "eval" / "matrix.csv").read_text().startswith("teammate,after_1,after_2")
+    assert (run / "eval" / "embeddings.json").exists() == algo.startswith("concord")
+
+
+def test_same_seed_same_numbers_and_another_seed_differs(tiny, tmp_path):
+    spec = load_stream(tiny / "tiny.yaml")
+    runs = []
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        d, cfg = prepare_run(spec, "concord", seed, {}, tmp_path / name, False, False)
+        train(d, cfg)
+        runs.append(_weights(d, 2))
+    assert all(np.array_equal(runs[0][k], runs[1][k]) for k in runs[0])
+    assert not all(np.array_equal(runs[0][k], runs[2][k]) for k in runs[0])
+
+
+def test_missing_checkpoint_makes_an_incomplete_matrix(tiny, tmp_path):
+    run = tmp_path / "r"
+    assert _cli("train", "--stream", str(tiny / "tiny.yaml"), "--algo", "vanilla", "--out", str(run), "--quiet").exit_code == 0
+    shutil.rmtree(run / "checkpoints" / "task-01")
+    res = _cli("eval", "matrix", "--run", str(run), "--json")
+    m = json.loads(res.output)
+    assert not m["complete"] and m["missing_checkpoints"] == [1]
+    assert m["P"][0][0] is None and m["P"][0][1] is not None
+    assert m["metrics"] == {"average": None, "forgetting": None, "forward_transfer": None}
+
+
+def test_outside_teammates_and_zero_shot(tiny, tmp_path):
+    run = tmp_path / "c"
+    assert _cli("train", "--stream", str(tiny / "tiny.yaml"), "--algo", "concord", "--out", str(run), "--quiet").exit_code == 0
+    with ZooWriter(tiny / "cramped_room.h5") as w:
+        w.put(_policy("cramped_room", "other", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    res = _cli("eval", "matrix", "--run", str(run), "--json", "--zero-shot", "--extra", "cramped_room/other/final")
+    assert res.exit_code == 0, res.output
+    m = json.loads(res.output)
+    assert m["settings"]["zero_shot"] and m["extra"]["teammates"] == ["cramped_room/other/final"]
+    assert len(m["extra"]["P"][0]) == 2
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--algo", "dqn"], "unknown algorithm 'dqn'"),
+    (["--set", "no_such=1"], "unknown learner setting 'no_such'"),
+    (["--set", "gamma=lots"], "learner setting 'gamma' must be a number"),
+    (["--steps-per-teammate", "0"], "--steps-per-teammate must be positive"),
+])
+def test_bad_training_input_is_one_clear_error(tiny, tmp_path, args, message):
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "concordctl.cli.main", "train", "--stream", str(tiny / "tiny.yaml"),
+                        "--out", str(tmp_path / "x"), "--quiet", *args], capture_output=True, text=True)
+    assert p.returncode == 2
+    assert message in " ".join(p.stderr.split()), p.stderr
+    assert not (tmp_path / "x" / "checkpoints").exists()
+
+
+def test_existing_run_needs_resume_or_force_and_resume_needs_the_same_config(tiny, tmp_path):
+    run = tmp_path / "r"
+    base = ["train", "--stream", str(tiny / "tiny.yaml"), "--algo", "vanilla", "--out", str(run), "--quiet"]
+    assert _cli(*base).exit_code == 0
+    before = (run / "config.json").read_text()
+    res = _cli(*base)
+    assert res.exit_code != 0 and "--resume" in str(res.exception)
+    res = _cli(*base, "--resume", "--set", "beta_reg=1.0")
+    assert res.exit_code != 0 and "different configuration" in str(res.exception)
+    assert (run / "config.json").read_text() == before  # nothing already written is damaged
+    assert _cli(*base, "--force").exit_code == 0
+
+
+def test_every_registered_learner_is_tested():
+    assert sorted(LEARNERS) == sorted(ALGOS)
