@@ -68,10 +68,10 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
 
 
 def _with_progress(run_dir, config, rows, run_train):
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
-                  TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=False) as bar:
+    with Progress(TextColumn("{task.description}"), BarColumn(bar_width=20), TaskProgressColumn(),
+                  TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console, transient=False) as bar:
         bars: dict[int, int] = {}
 
         def show(r: dict) -> None:
@@ -80,10 +80,10 @@ def _with_progress(run_dir, config, rows, run_train):
                 return
             rows.append(r)
             if stage not in bars:
-                bars[stage] = bar.add_task(f"teammate {stage}/{r['tasks']} {r['teammate']}",
+                bars[stage] = bar.add_task(f"{stage}/{r['tasks']} {r['teammate']}",
                                            total=r["steps_per_teammate"], info="")
             bar.update(bars[stage], completed=min(r["task_steps"], r["steps_per_teammate"]),
-                       info=f"return {r['train_return']:6.1f}  {r['steps_per_s']:,.0f} steps/s  eps {r['epsilon']:.2f}")
+                       info=f"ret {r['train_return']:5.1f} {r['steps_per_s'] / 1000:4.1f}k st/s")
 
         return run_train(run_dir, config, progress=show)
 

@@ -22,9 +22,10 @@ class LearnerConfig:
     rms_eps: float = 1e-5
     grad_clip: float = 20.0
     batch_episodes: int = 32  # envs rolled out together; one batch of episodes per iteration
-    minibatches: int = 4  # each batch's episodes are learned from in this many critic + actor steps
+    minibatches: int = 8  # each batch's episodes are learned from in this many critic + actor steps
     updates_per_batch: int = 1  # passes over the batch's minibatches
-    entropy_coef: float = 0.0  # optional entropy bonus for the actor (DOP has none)
+    entropy_coef: float = 0.01  # entropy bonus for the actor (DOP has none; without it the short runs
+    # this machine affords collapse onto one action before the critic has learned anything)
     buffer_episodes: int = 5000  # off-policy buffer (cleared when the teammate changes)
     off_policy: bool = True  # tree-backup critic updates on replayed episodes
     epsilon_start: float = 0.5
@@ -33,7 +34,7 @@ class LearnerConfig:
     td_lambda: float = 0.8
     tb_lambda: float = 0.93
     tb_steps: int = 5
-    target_update_episodes: int = 600  # PyMARL counts the target interval in episodes
+    target_update_episodes: int = 200  # in episodes, as PyMARL counts it (DOP uses 600 with far more updates)
     actor_hidden: int = 64
     critic_hidden: int = 256
     human_critic: bool = True  # individual Q's for the teammates in the decomposed critic

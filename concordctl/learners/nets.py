@@ -170,9 +170,14 @@ class DecomposedCritic(nn.Module):
         self.advantage = nn.Linear(hidden, n_agents * n_actions)
         self.k = nn.Linear(hidden, n_agents)
         self.b = nn.Linear(hidden, 1)
-        with torch.no_grad():  # k starts near 1, so that every individual Q gets its share of the gradient
+        with torch.no_grad():
+            # k starts near 1, so that every individual Q gets its share of the gradient, and the Q heads
+            # start flat: a random per-action offset would otherwise steer the first actor updates
             self.k.weight.mul_(0.1)
             self.k.bias.fill_(1.0)
+            for head in (self.value, self.advantage):
+                head.weight.zero_()
+                head.bias.zero_()
 
     def forward(self, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``Q [..., n_agents, n_actions]``, ``k [..., n_agents]`` (non-negative) and ``b [...]``."""
