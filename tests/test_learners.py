@@ -25,7 +25,7 @@ from concordctl.zoo.store import PolicyRecord, ZooWriter
 ALGOS = ["vanilla", "ewc", "clear", "oracle", "concord", "concord-id"]
 TINY_LEARNER = {"batch_episodes": 4, "minibatches": 2, "recogniser_train_episodes": 3, "recogniser_val_episodes": 1,
                 "recogniser_epochs": 3, "clear_replay_episodes": 4, "ewc_batches": 2, "critic_hidden": 32,
-                "buffer_episodes": 16}
+                "buffer_episodes": 16, "threads": 1, "rollout_batches": 1}
 
 
 def _policy(layout: str, name: str, logits) -> PolicyRecord:

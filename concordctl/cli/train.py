@@ -26,7 +26,7 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
                                                help="Ablation: the critic has no individual Q for the teammates."),
           zoo: Optional[Path] = typer.Option(None, "--zoo", help="Use this zoo file instead of the spec's."),
           set_: list[str] = typer.Option([], "--set", help="Learner setting key=value (repeatable), e.g. --set beta_reg=1.0."),
-          threads: Optional[int] = typer.Option(None, "--threads", min=1, help="Torch threads (default: the learner's 1)."),
+          threads: Optional[int] = typer.Option(None, "--threads", min=1, help="Torch threads (default: the machine's cores, at most 2)."),
           quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
           ) -> None:
     """Train ALGO on the stream's teammates one after another; a checkpoint after each teammate.

@@ -107,7 +107,15 @@ def evaluate_run(run_dir: Path, episodes: int | None = None, recognition_episode
     R = int(recognition_episodes if recognition_episodes is not None else spec.eval.recognition_episodes)
     if E <= 0 or R <= 0:
         raise ConcordError(f"--episodes and --recognition-episodes must be positive, got {E} and {R}")
-    torch.set_num_threads(int(config["learner"].get("threads", 1)))
+    threads_before = torch.get_num_threads()
+    torch.set_num_threads(max(1, int(config["learner"].get("threads", 1))))
+    try:
+        return _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress)
+    finally:
+        torch.set_num_threads(threads_before)
+
+
+def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress) -> dict:
     team, ids = _team(spec, extra_ids)
     N, X = len(spec.tasks), len(extra_ids)
     players = N + X

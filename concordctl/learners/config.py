@@ -6,6 +6,7 @@ command line; an unknown key or a value of the wrong type is an error naming whe
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
@@ -21,8 +22,11 @@ class LearnerConfig:
     rms_alpha: float = 0.99
     rms_eps: float = 1e-5
     grad_clip: float = 20.0
-    batch_episodes: int = 32  # envs rolled out together; one batch of episodes per iteration
-    minibatches: int = 8  # each batch's episodes are learned from in this many critic + actor steps
+    batch_episodes: int = 32  # episodes per learning batch (Table 1)
+    rollout_batches: int = 2  # batches rolled out together (64 envs at once halve the per-step overhead)
+    minibatches: int = 8  # each batch's episodes are learned from in this many critic steps
+    actor_minibatches: int = 1  # and this many actor steps (the GRU's 400 sequential steps cost the same
+    # for 4 episodes as for 16, so fewer, larger actor minibatches are much cheaper)
     updates_per_batch: int = 1  # passes over the batch's minibatches
     entropy_coef: float = 0.01  # entropy bonus for the actor (DOP has none; without it the short runs
     # this machine affords collapse onto one action before the critic has learned anything)
@@ -61,7 +65,9 @@ class LearnerConfig:
     clear_replay_fraction: float = 0.5
     clear_clone_weight: float = 1.0
     # machinery
-    threads: int = 1
+    threads: int = 0  # torch threads; 0: as many as the machine has cores, at most 2 (resolved in config.json)
+    bf16: str = "auto"  # the critic trunk's matmuls in bfloat16: true, false, or auto (where the CPU has it);
+    # a run's config.json records the resolved value
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -80,10 +86,25 @@ class LearnerConfig:
             setattr(self, key, _coerce(value, type(getattr(self, key)), f"{where}: learner setting {key!r}"))
         self.validate(where)
 
+    def resolved(self) -> "LearnerConfig":
+        """A copy with ``bf16: auto`` decided for this machine."""
+        from dataclasses import replace
+
+        from concordctl.learners.nets import cpu_has_bf16
+
+        out = replace(self, bf16=str(cpu_has_bf16()).lower()) if self.bf16 == "auto" else self
+        if out.threads == 0:
+            out = replace(out, threads=max(1, min(2, os.cpu_count() or 1)))
+        return out
+
     def validate(self, where: str) -> None:
-        positive = ("batch_episodes", "minibatches", "updates_per_batch", "buffer_episodes", "tb_steps", "target_update_episodes",
+        if self.threads < 0:
+            raise ConcordError(f"{where}: learner setting 'threads' must be 0 (automatic) or positive, got {self.threads}")
+        if self.bf16 not in ("auto", "true", "false"):
+            raise ConcordError(f"{where}: learner setting 'bf16' must be auto, true or false, got {self.bf16!r}")
+        positive = ("batch_episodes", "rollout_batches", "minibatches", "actor_minibatches", "updates_per_batch", "buffer_episodes", "tb_steps", "target_update_episodes",
                     "actor_hidden", "critic_hidden", "emb_dim", "hyper_hidden", "recogniser_hidden",
-                    "recogniser_train_episodes", "recogniser_epochs", "threads", "clear_replay_episodes")
+                    "recogniser_train_episodes", "recogniser_epochs", "clear_replay_episodes")
         for key in positive:
             if getattr(self, key) <= 0:
                 raise ConcordError(f"{where}: learner setting {key!r} must be positive, got {getattr(self, key)}")
@@ -124,6 +145,10 @@ def _coerce(value: Any, kind: type, where: str) -> Any:
             except ValueError:
                 pass
         raise ConcordError(f"{where} must be a number, got {value!r}")
+    if kind is str:
+        if isinstance(value, bool):
+            return str(value).lower()
+        return str(value)
     return value
 
 

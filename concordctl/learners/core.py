@@ -145,8 +145,16 @@ class Learner:
         torch.manual_seed(seed)
         self.gen = torch.Generator().manual_seed(seed)
         self.actor_in = self.obs_dim + self.n_actions + self.n_ai + self.extra_dim()
+        self._input_table = torch.zeros(self.n_ai * (self.n_actions + 1), self.n_actions + self.n_ai)
+        for i in range(self.n_ai):
+            for a in range(self.n_actions + 1):
+                row = self._input_table[i * (self.n_actions + 1) + a]
+                if a:
+                    row[a - 1] = 1.0
+                row[self.n_actions + i] = 1.0
         self.build_actor()
-        self.critic = DecomposedCritic(self.state_dim, self.n_critic, self.n_actions, cfg.critic_hidden)
+        self.critic = DecomposedCritic(self.state_dim, self.n_critic, self.n_actions, cfg.critic_hidden,
+                                       bf16=cfg.resolved().bf16 == "true")
         self.target = copy.deepcopy(self.critic)
         self.task = 0  # 0-based index of the task being learned
         self.task_steps = 0
@@ -235,9 +243,10 @@ class Learner:
         """Actor inputs ``[..., B * n_ai, in]`` from AI observations ``[..., B, n_ai, D]``, the previous
         actions ``[..., B, n_ai]`` (-1 before the first) and the extra input ``[B, k]``."""
         lead = obs_ai.shape[:-2]
-        onehot = F.one_hot(prev.clamp(min=0), self.n_actions).float() * (prev >= 0).unsqueeze(-1)
-        ids = torch.eye(self.n_ai).expand(*lead, self.n_ai, self.n_ai)
-        parts = [obs_ai, onehot, ids]
+        # rows of [one-hot of the previous action (none: zeros), one-hot of the agent], per agent
+        table = self._input_table
+        codes = (prev + 1) + (self.n_actions + 1) * torch.arange(self.n_ai)
+        parts = [obs_ai, table[codes]]
         if extra is not None:
             parts.append(extra.unsqueeze(-2).expand(*lead, self.n_ai, extra.shape[-1]))
         x = torch.cat(parts, -1)
@@ -309,35 +318,45 @@ class Learner:
         with torch.no_grad():
             _, _, _, tq = self._critic_terms(self.target, state, actions)
             y_on = td_lambda_targets(reward, tq, cfg.gamma, cfg.td_lambda)
+        off = self._off_policy_targets(env, buffer, B, eps) if cfg.off_policy and buffer.size >= B else None
         stats: dict[str, float] = {}
-        n_mb = min(cfg.minibatches, B)
+        n_actor = min(cfg.actor_minibatches, B)
+        per_split = max(1, min(cfg.minibatches, B) // n_actor)
         for _ in range(cfg.updates_per_batch):
-            for mb in np.array_split(self.rng.permutation(B), n_mb):
-                stats = self._update(env, buffer, eps, batch.members[mb], obs[:, mb], state[:, mb], actions[:, mb],
-                                     y_on[:, mb])
+            for split in np.array_split(self.rng.permutation(B), n_actor):
+                for mb in np.array_split(split, min(per_split, len(split))):
+                    off_mb = None if off is None else tuple(x[:, mb] for x in off)
+                    stats.update(self._critic_step(state[:, mb], actions[:, mb], y_on[:, mb], off_mb))
+                stats.update(self._actor_step(env, eps, batch.members[split], obs[:, split], state[:, split],
+                                              actions[:, split]))
         self.episodes_since_target += B
         if self.episodes_since_target >= cfg.target_update_episodes:
             self.target.load_state_dict(self.critic.state_dict())
             self.episodes_since_target = 0
         return stats
 
-    def _update(self, env, buffer: EpisodeBuffer, eps: float, members, obs, state, actions, y_on) -> dict:
-        """One critic and one actor step on a minibatch of the new episodes (plus as many replayed)."""
-        cfg = self.cfg
-        # ---- critic
-        q, k, b, q_tot = self._critic_terms(self.critic, state, actions)
+    def _critic_step(self, state, actions, y_on, off) -> dict:
+        """One critic step on a minibatch of the new episodes and as many replayed ones
+        (``off = (state, actions, targets)``)."""
+        q_tot = self._critic_terms(self.critic, state, actions)[3]
         loss_on = F.mse_loss(q_tot, y_on)
         loss_off = torch.zeros(())
-        n = len(members)
-        if cfg.off_policy and buffer.size >= n:
-            loss_off = self._off_policy_loss(env, buffer, n, eps)
+        if off is not None:
+            off_state, off_actions, off_y = off
+            loss_off = F.mse_loss(self._critic_terms(self.critic, off_state, off_actions)[3], off_y)
         self.opt_critic.zero_grad()
         (loss_on + loss_off).backward()
-        torch.nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
+        torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.cfg.grad_clip)
         self.opt_critic.step()
-        # ---- actor, with the critic's values from before this step's update (detached)
+        return {"loss_critic": loss_on.item(), "loss_critic_off": loss_off.item()}
+
+    def _actor_step(self, env, eps: float, members, obs, state, actions) -> dict:
+        """One actor step (DOP's loss with the current critic's values, plus the strategy's terms)."""
+        cfg = self.cfg
+        with torch.no_grad():
+            q, k, _ = self.critic(state)
         pi = self._policy(obs, actions[..., :self.n_ai], members, eps, self.actor_params(self.task))
-        q_ai, k_ai = q[..., :self.n_ai, :].detach(), k[..., :self.n_ai].detach()
+        q_ai, k_ai = q[..., :self.n_ai, :], k[..., :self.n_ai]
         a_ai = actions[..., :self.n_ai].unsqueeze(-1)
         log_pi = torch.log(pi.gather(-1, a_ai).squeeze(-1))
         adv = q_ai.gather(-1, a_ai).squeeze(-1) - (pi.detach() * q_ai).sum(-1)
@@ -352,12 +371,14 @@ class Learner:
         total.backward()
         torch.nn.utils.clip_grad_norm_([p for m in self.actor_modules() for p in m.parameters()], cfg.grad_clip)
         self.opt_actor.step()
-        stats = {"loss_critic": loss_on.item(), "loss_critic_off": loss_off.item(), "loss_actor": loss_a.item()}
+        stats = {"loss_actor": loss_a.item()}
         if extra is not None:
             stats["loss_extra"] = extra.item()
         return stats
 
-    def _off_policy_loss(self, env, buffer: EpisodeBuffer, n: int, eps: float) -> torch.Tensor:
+    def _off_policy_targets(self, env, buffer: EpisodeBuffer, n: int, eps: float):
+        """``n`` replayed episodes (CLEAR mixes in old ones) with their tree-backup targets from the
+        target critic and the current policy: ``(state, actions, targets)``, time first."""
         cfg = self.cfg
         replay = self.replay_batch(int(round(n * cfg.clear_replay_fraction)))
         if replay is not None:
@@ -374,6 +395,6 @@ class Learner:
             v_ai = (pi * tq[..., :self.n_ai, :]).sum(-1)  # expected AI values under the current policy
             v = (tk[..., :self.n_ai] * v_ai).sum(-1) + (tk[..., self.n_ai:] * tq_taken[..., self.n_ai:]).sum(-1) + tb
             c = cfg.tb_lambda * pi.gather(-1, actions[..., :self.n_ai].unsqueeze(-1)).squeeze(-1).prod(-1)
-            y = tree_backup_targets(torch.from_numpy(sample.reward) * cfg.reward_scale, tq_tot, v, c, cfg.gamma, cfg.tb_steps)
-        _, _, _, q_tot = self._critic_terms(self.critic, state, actions)
-        return F.mse_loss(q_tot, y)
+            y = tree_backup_targets(torch.from_numpy(sample.reward) * cfg.reward_scale, tq_tot, v, c, cfg.gamma,
+                                    cfg.tb_steps)
+        return state, actions, y

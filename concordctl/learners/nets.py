@@ -162,9 +162,9 @@ class DecomposedCritic(nn.Module):
     of the environment).
     """
 
-    def __init__(self, state_dim: int, n_agents: int, n_actions: int, hidden: int):
+    def __init__(self, state_dim: int, n_agents: int, n_actions: int, hidden: int, bf16: bool = False):
         super().__init__()
-        self.n_agents, self.n_actions = n_agents, n_actions
+        self.n_agents, self.n_actions, self.bf16 = n_agents, n_actions, bf16
         self.trunk = nn.Sequential(nn.Linear(state_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
         self.value = nn.Linear(hidden, n_agents)
         self.advantage = nn.Linear(hidden, n_agents * n_actions)
@@ -181,10 +181,24 @@ class DecomposedCritic(nn.Module):
 
     def forward(self, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``Q [..., n_agents, n_actions]``, ``k [..., n_agents]`` (non-negative) and ``b [...]``."""
-        h = self.trunk(state)
+        if self.bf16:  # the trunk's matmuls in bfloat16 (AMX / AVX512-BF16), the heads in float32
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                h = self.trunk(state)
+            h = h.float()
+        else:
+            h = self.trunk(state)
         adv = self.advantage(h).unflatten(-1, (self.n_agents, self.n_actions))
         q = self.value(h).unsqueeze(-1) + adv - adv.mean(-1, keepdim=True)
         return q, self.k(h).abs(), self.b(h).squeeze(-1)
+
+
+def cpu_has_bf16() -> bool:
+    """Whether this CPU multiplies bfloat16 matrices in hardware (AVX512-BF16 or AMX on Linux)."""
+    try:
+        flags = open("/proc/cpuinfo").read()
+    except OSError:
+        return False
+    return " avx512_bf16" in flags or " amx_bf16" in flags
 
 
 class Recogniser(nn.Module):

@@ -144,6 +144,7 @@ def prepare_run(spec: StreamSpec, algo: str, seed: int, overrides: dict[str, Any
     label = label or algo
     cfg = LearnerConfig.from_overrides(dict(spec.learner), f"{spec.path or spec.name}: field 'learner'")
     cfg.update(overrides, "--set")
+    cfg = cfg.resolved()
     run_dir = Path(out) if out is not None else Path("results") / run_name(spec.name, label, seed)
     config = _resolved_config(spec, algo, seed, cfg, label)
     if (run_dir / "config.json").exists():
@@ -193,8 +194,17 @@ def train(run_dir: Path, config: dict, progress: ProgressFn | None = None,
     ``stop_after`` stops after that many tasks in total (used to test resuming)."""
     spec = from_dict(config["stream"])
     seed = int(config["seed"])
-    cfg = LearnerConfig.from_overrides(config["learner"], f"{run_dir / 'config.json'}: field 'learner'")
+    cfg = LearnerConfig.from_overrides(config["learner"], f"{run_dir / 'config.json'}: field 'learner'").resolved()
+    threads_before = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
+    try:
+        return _train(run_dir, config, spec, seed, cfg, progress, stop_after)
+    finally:
+        torch.set_num_threads(threads_before)
+
+
+def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: LearnerConfig,
+           progress: ProgressFn | None, stop_after: int | None) -> dict:
     team = load_team(spec)
     N = len(spec.tasks)
     probe = make_env(spec, team, 1, seed)
@@ -204,7 +214,7 @@ def train(run_dir: Path, config: dict, progress: ProgressFn | None = None,
         load_checkpoint(run_dir, done, learner)
     curves = run_dir / "curves.jsonl"
     _truncate_curves(curves, done, learner.multitask)
-    B, T = cfg.batch_episodes, spec.env.horizon
+    B, T = cfg.batch_episodes * cfg.rollout_batches, spec.env.horizon
     buffer = EpisodeBuffer(cfg.buffer_episodes, T, probe.record_shape, probe.code_dtype, probe.n_ai, probe.n_teammates)
     total_steps = done * spec.steps_per_teammate
     labels = [t.label for t in spec.tasks]
@@ -223,8 +233,11 @@ def train(run_dir: Path, config: dict, progress: ProgressFn | None = None,
             else:
                 members = np.full(B, task)
             batch, ep = learner.rollout(env, members, eps)
-            buffer.add(batch)
-            stats = learner.learn(env, batch, buffer, eps)
+            stats: dict = {}
+            for part in np.array_split(np.arange(B), cfg.rollout_batches):
+                sub = batch.take(part)
+                buffer.add(sub)
+                stats = learner.learn(env, sub, buffer, eps)
             n = batch.reward.size
             task_steps += n
             total_steps += n

@@ -44,11 +44,13 @@ class OvercookedTeamEnv:
         self.code_dtype = np.int16 if e.num_codes < 2**15 else np.int32
         self.record_shape = (2, e.n_cells)
         self.members = np.zeros(num_envs, dtype=np.int64)
+        self._present: np.ndarray | None = None
         self.gen = torch.Generator().manual_seed(seed)
 
     def reset(self, members: Sequence[int] | np.ndarray) -> None:
         self.members = np.asarray(members, dtype=np.int64)
         assert self.members.shape == (self.num_envs,)
+        self._present = np.unique(self.members)
         self.env.reset()
 
     @property
@@ -60,9 +62,20 @@ class OvercookedTeamEnv:
         self._codes = self.env.codes()
         return self._codes.astype(self.code_dtype)
 
-    def _encode(self, kind: str) -> np.ndarray:
-        """The teammates' observations of the state just recorded (no second pass over the state)."""
-        return self.env.decode(self._codes, self.env.timestep, kind)
+    @torch.no_grad()
+    def _teammate_actions(self) -> np.ndarray:
+        """Every env's teammate acts on the state just recorded: one forward pass per teammate present,
+        on that teammate's envs and its own encoding, decoded from the recorded codes of its seat."""
+        members = self.members
+        out = np.empty(self.num_envs, dtype=np.int64)
+        codes = self._codes[:, self.tm_seat]
+        present = self._present if self._present is not None else np.unique(members)
+        for m in present:
+            idx = slice(None) if len(present) == 1 else np.flatnonzero(members == m)
+            obs = self.env.decode(codes[idx], self.env.timestep[idx], self.team.encodings[m])
+            logits = self.team.nets[m](torch.from_numpy(obs).float())
+            out[idx] = torch.multinomial(torch.softmax(logits, -1), 1, generator=self.gen).squeeze(-1).numpy()
+        return out
 
     def decode(self, records: np.ndarray, timestep: np.ndarray | int,
                who: str = "ai") -> tuple[torch.Tensor, torch.Tensor]:
@@ -81,7 +94,7 @@ class OvercookedTeamEnv:
 
         Returns the teammates' actions ``[B, n_teammates]``, the sparse team reward ``[B]``, the AI
         agents' shaped reward ``[B]``, ``done [B]`` and the engine's info."""
-        tm = self.team.act(self._encode, self.tm_seat, self.members, self.gen)
+        tm = self._teammate_actions()
         joint = np.empty((self.num_envs, 2), dtype=np.int64)
         joint[:, self.ai_seat] = ai_actions[:, 0]
         joint[:, self.tm_seat] = tm
