@@ -10,5 +10,9 @@ zoo: zoo/cramped_room.h5
 teammates:
   - select: {kind: [mep, sp], checkpoint: final, count: 1}
   - select: {kind: hsp, checkpoint: final, count: 2}
-steps_per_teammate: 150k
-eval: {test_episodes: 16, recognition_episodes: 2}
+steps_per_teammate: 500k
+eval: {test_episodes: 32, recognition_episodes: 2}
+# The paper's Table 1 critic rate (1e-4) and DOP's TD(lambda) of 0.8 learn too slowly for a budget of
+# minutes (docs/learners.md has the comparison), so the quick start raises both, and ends
+# exploration within the first 200k steps of each teammate.
+learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000}

@@ -134,6 +134,43 @@ def test_regulariser_is_zero_for_the_current_hypernetwork_and_grows_when_it_move
     assert c.extra_actor_loss({}).item() > 0.0
 
 
+@pytest.mark.parametrize("algo, L", [("vanilla", 5), ("concord", 4), ("oracle", 20)])
+def test_actor_pieces_start_from_the_states_the_whole_episode_reaches(algo, L):
+    """Truncated BPTT: every piece, started from the GRU state the actor has there, gives exactly the
+    policy of the whole-episode pass."""
+    cfg = LearnerConfig(critic_hidden=8)
+    info = {"obs_dim": 7, "state_dim": 7, "n_ai": 2, "n_teammates": 1, "n_actions": 6}
+    learner = LEARNERS[algo](cfg, info, n_tasks=3, seed=1)
+    learner.before_task(1)
+    g = torch.Generator().manual_seed(0)
+    T, B = 20, 3
+    obs = torch.randn(T, B, 2, 7, generator=g)
+    actions = torch.randint(0, 6, (T, B, 3), generator=g)
+    members = np.array([0, 1, 2])
+    with torch.no_grad():
+        whole = learner._policy(obs, actions[..., :2], members, 0.0, learner.actor_params(1))  # [T, B, 2, 6]
+        xc, h0 = learner.piece_inputs(obs, actions, members, L)
+        pieces = torch.softmax(actor_sequence(learner.actor_params(1), xc, h0), -1)
+    C = T // L
+    assert xc.shape == (L, C * B * 2, xc.shape[-1]) and h0.shape == (C * B * 2, cfg.actor_hidden)
+    want = learner._chunks(whole, T, L).reshape(L, C * B * 2, 6)
+    assert torch.allclose(pieces, want, atol=1e-5)
+
+
+def test_regulariser_estimate_samples_earlier_teammates_without_bias():
+    cfg = LearnerConfig(critic_hidden=8, reg_sample=2)
+    info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+    c = Concord(cfg, info, n_tasks=6, seed=0)
+    c.before_task(5)
+    with torch.no_grad():
+        for p in c.hyper.parameters():
+            p.add_(0.01 * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
+        full = cfg.beta_reg * ((c.hyper.flat(c.embeddings[:5]) - c.reg_targets) ** 2).sum()
+        estimates = [c.extra_actor_loss({}).item() for _ in range(400)]
+    assert np.mean(estimates) == pytest.approx(full.item(), rel=0.1)
+    assert np.std(estimates) > 0  # it does sample
+
+
 def test_buffer_stores_codes_compactly(tiny):
     spec = load_stream(tiny / "tiny.yaml")
     from concordctl.learners.run import load_team, make_env
@@ -190,10 +227,12 @@ def test_every_learner_trains_checkpoints_resumes_and_evaluates(tiny, tmp_path, 
 
 
 def test_same_seed_same_numbers_and_another_seed_differs(tiny, tmp_path):
+    """Determinism: the same seed and configuration give the same weights on the same machine."""
     spec = load_stream(tiny / "tiny.yaml")
     runs = []
     for name, seed in (("a", 3), ("b", 3), ("c", 4)):
-        d, cfg = prepare_run(spec, "concord", seed, {}, tmp_path / name, False, False)
+        d, cfg = prepare_run(spec, "concord", seed, {"rollout_batches": 2, "actor_chunk": 5}, tmp_path / name,
+                             False, False)
         train(d, cfg)
         runs.append(_weights(d, 2))
     assert all(np.array_equal(runs[0][k], runs[1][k]) for k in runs[0])

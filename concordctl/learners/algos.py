@@ -94,7 +94,9 @@ class Clear(Learner):
         if self.replay is None:
             return None
         env = batch_stats["env"]
-        n = max(1, int(round(self.cfg.batch_episodes * self.cfg.clear_replay_fraction)))
+        # spread over the batch's actor steps: batch x fraction old episodes per batch in all
+        cfg = self.cfg
+        n = max(1, int(round(cfg.batch_episodes * cfg.clear_replay_fraction / cfg.actor_minibatches)))
         idx = self.rng.integers(self.replay.episodes, size=n)
         b = self.replay.take(idx)
         T = b.reward.shape[0]
@@ -185,8 +187,13 @@ class Concord(Learner):
         # fixed, as the recogniser's targets
         if self.reg_targets is None or self.cfg.beta_reg == 0:
             return None
-        gen = self.hyper.flat(self.embeddings[:self.task].detach())
-        return self.cfg.beta_reg * ((gen - self.reg_targets) ** 2).sum(-1).sum()
+        # the sum over earlier teammates, estimated without bias from a few of them per step (each
+        # generated actor is ~70k numbers; all twelve of a long stream at every step would dominate)
+        t = self.task
+        m = min(t, self.cfg.reg_sample)
+        idx = torch.from_numpy(np.sort(self.rng.choice(t, size=m, replace=False))) if m < t else torch.arange(t)
+        gen = self.hyper.flat(self.embeddings[idx].detach())
+        return self.cfg.beta_reg * (t / m) * ((gen - self.reg_targets[idx]) ** 2).sum(-1).sum()
 
     # ------------------------------------------------------------------ recogniser
     def recogniser_inputs(self, env, records: np.ndarray, tm_actions: np.ndarray) -> torch.Tensor:

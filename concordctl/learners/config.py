@@ -25,8 +25,9 @@ class LearnerConfig:
     batch_episodes: int = 32  # episodes per learning batch (Table 1)
     rollout_batches: int = 2  # batches rolled out together (64 envs at once halve the per-step overhead)
     minibatches: int = 8  # each batch's episodes are learned from in this many critic steps
-    actor_minibatches: int = 1  # and this many actor steps (the GRU's 400 sequential steps cost the same
-    # for 4 episodes as for 16, so fewer, larger actor minibatches are much cheaper)
+    actor_minibatches: int = 8  # and this many actor steps, each on a share of the episodes' pieces of
+    actor_chunk: int = 50  # this many steps (truncated back-propagation through time, from the GRU state
+    # the current actor reaches at each piece's start)
     updates_per_batch: int = 1  # passes over the batch's minibatches
     entropy_coef: float = 0.01  # entropy bonus for the actor (DOP has none; without it the short runs
     # this machine affords collapse onto one action before the critic has learned anything)
@@ -49,6 +50,7 @@ class LearnerConfig:
     hyper_hidden: int = 20
     lr_hyper: float = 1e-3  # Adam, hyper-network and embeddings
     beta_reg: float = 2.0
+    reg_sample: int = 4  # earlier teammates in each step's estimate of the regulariser's sum
     recogniser_hidden: int = 64
     recogniser_dropout: float = 0.3
     recogniser_lambda: float = 0.994
@@ -102,8 +104,8 @@ class LearnerConfig:
             raise ConcordError(f"{where}: learner setting 'threads' must be 0 (automatic) or positive, got {self.threads}")
         if self.bf16 not in ("auto", "true", "false"):
             raise ConcordError(f"{where}: learner setting 'bf16' must be auto, true or false, got {self.bf16!r}")
-        positive = ("batch_episodes", "rollout_batches", "minibatches", "actor_minibatches", "updates_per_batch", "buffer_episodes", "tb_steps", "target_update_episodes",
-                    "actor_hidden", "critic_hidden", "emb_dim", "hyper_hidden", "recogniser_hidden",
+        positive = ("batch_episodes", "rollout_batches", "minibatches", "actor_minibatches", "actor_chunk", "updates_per_batch", "buffer_episodes", "tb_steps", "target_update_episodes",
+                    "actor_hidden", "critic_hidden", "emb_dim", "hyper_hidden", "reg_sample", "recogniser_hidden",
                     "recogniser_train_episodes", "recogniser_epochs", "clear_replay_episodes")
         for key in positive:
             if getattr(self, key) <= 0:

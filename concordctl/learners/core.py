@@ -320,15 +320,11 @@ class Learner:
             y_on = td_lambda_targets(reward, tq, cfg.gamma, cfg.td_lambda)
         off = self._off_policy_targets(env, buffer, B, eps) if cfg.off_policy and buffer.size >= B else None
         stats: dict[str, float] = {}
-        n_actor = min(cfg.actor_minibatches, B)
-        per_split = max(1, min(cfg.minibatches, B) // n_actor)
         for _ in range(cfg.updates_per_batch):
-            for split in np.array_split(self.rng.permutation(B), n_actor):
-                for mb in np.array_split(split, min(per_split, len(split))):
-                    off_mb = None if off is None else tuple(x[:, mb] for x in off)
-                    stats.update(self._critic_step(state[:, mb], actions[:, mb], y_on[:, mb], off_mb))
-                stats.update(self._actor_step(env, eps, batch.members[split], obs[:, split], state[:, split],
-                                              actions[:, split]))
+            for mb in np.array_split(self.rng.permutation(B), min(cfg.minibatches, B)):
+                off_mb = None if off is None else tuple(x[:, mb] for x in off)
+                stats.update(self._critic_step(state[:, mb], actions[:, mb], y_on[:, mb], off_mb))
+            stats.update(self._actor_steps(env, eps, batch.members, obs, state, actions))
         self.episodes_since_target += B
         if self.episodes_since_target >= cfg.target_update_episodes:
             self.target.load_state_dict(self.critic.state_dict())
@@ -350,30 +346,68 @@ class Learner:
         self.opt_critic.step()
         return {"loss_critic": loss_on.item(), "loss_critic_off": loss_off.item()}
 
-    def _actor_step(self, env, eps: float, members, obs, state, actions) -> dict:
-        """One actor step (DOP's loss with the current critic's values, plus the strategy's terms)."""
+    def _chunks(self, x: torch.Tensor, T: int, L: int) -> torch.Tensor:
+        """``[T, B, ...]`` -> ``[L, C * B, ...]``: consecutive pieces of L steps (C = T / L), chunk-major."""
+        C = T // L
+        return x[:C * L].reshape(C, L, *x.shape[1:]).transpose(0, 1).reshape(L, C * x.shape[1], *x.shape[2:])
+
+    @torch.no_grad()
+    def piece_inputs(self, obs, actions, members, L: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actor inputs cut into pieces of L steps, ``[L, C * B * n_ai, in]``, and the GRU state the
+        current actor has at each piece's start, ``[C * B * n_ai, H]`` (from one pass over whole episodes)."""
+        T, B = obs.shape[:2]
+        C = T // L
+        prev = torch.cat([torch.full_like(actions[:1, :, :self.n_ai], -1), actions[:-1, :, :self.n_ai]])
+        x = self.actor_inputs(obs[..., :self.n_ai, :], prev, self.actor_extra(members))  # [T, B * n_ai, in]
+        p = self.actor_params(self.task)
+        y = F.relu(F.linear(x, p["fc1.weight"], p["fc1.bias"]))
+        out, _ = torch._VF.gru(y, x.new_zeros(1, x.shape[1], self.cfg.actor_hidden),
+                               [p["gru.weight_ih"], p["gru.weight_hh"], p["gru.bias_ih"], p["gru.bias_hh"]],
+                               True, 1, 0.0, False, False, False)
+        h_before = torch.cat([torch.zeros_like(out[:1]), out[:-1]])  # the GRU state each step starts from
+        h0 = h_before[torch.arange(C) * L].reshape(C * B * self.n_ai, -1)  # piece-major, then env, then agent
+        return self._chunks(x, T, L), h0
+
+    def _actor_steps(self, env, eps: float, members, obs, state, actions) -> dict:
+        """``actor_minibatches`` actor steps on the batch, by truncated back-propagation through time.
+
+        The episodes are cut into pieces of ``actor_chunk`` steps, each started from the GRU state the
+        current actor reaches there (one forward pass without gradients over whole episodes); each
+        step learns from a random share of the pieces.  DOP's loss uses the critic's current values."""
         cfg = self.cfg
+        T, B = obs.shape[:2]
+        L = min(cfg.actor_chunk, T)
+        C = T // L
         with torch.no_grad():
             q, k, _ = self.critic(state)
-        pi = self._policy(obs, actions[..., :self.n_ai], members, eps, self.actor_params(self.task))
-        q_ai, k_ai = q[..., :self.n_ai, :], k[..., :self.n_ai]
-        a_ai = actions[..., :self.n_ai].unsqueeze(-1)
-        log_pi = torch.log(pi.gather(-1, a_ai).squeeze(-1))
-        adv = q_ai.gather(-1, a_ai).squeeze(-1) - (pi.detach() * q_ai).sum(-1)
-        loss_a = -(k_ai * adv * log_pi).mean()
-        total = loss_a
-        if cfg.entropy_coef:
-            total = total + cfg.entropy_coef * (pi * torch.log(pi)).sum(-1).mean()
-        extra = self.extra_actor_loss({"env": env, "obs": obs, "pi": pi})
-        if extra is not None:
-            total = total + extra
-        self.opt_actor.zero_grad()
-        total.backward()
-        torch.nn.utils.clip_grad_norm_([p for m in self.actor_modules() for p in m.parameters()], cfg.grad_clip)
-        self.opt_actor.step()
-        stats = {"loss_actor": loss_a.item()}
-        if extra is not None:
-            stats["loss_extra"] = extra.item()
+        xc, h0 = self.piece_inputs(obs, actions, members, L)
+        qc, kc = self._chunks(q[:, :, :self.n_ai], T, L), self._chunks(k[:, :, :self.n_ai], T, L)
+        ac = self._chunks(actions[..., :self.n_ai], T, L)  # [L, C * B, n_ai]
+        pieces = C * B
+        stats: dict[str, float] = {}
+        for sel in np.array_split(self.rng.permutation(pieces), min(cfg.actor_minibatches, pieces)):
+            sel_t = torch.from_numpy(sel)
+            rows = (sel_t[:, None] * self.n_ai + torch.arange(self.n_ai)).reshape(-1)  # their agents' rows
+            params = self.actor_params(self.task)
+            logits = actor_sequence(params, xc[:, rows], h0[rows])
+            pi = mixed_probs(logits.view(L, len(sel), self.n_ai, -1), eps)
+            q_ai, k_ai, a_ai = qc[:, sel_t], kc[:, sel_t], ac[:, sel_t].unsqueeze(-1)
+            log_pi = torch.log(pi.gather(-1, a_ai).squeeze(-1))
+            adv = q_ai.gather(-1, a_ai).squeeze(-1) - (pi.detach() * q_ai).sum(-1)
+            loss_a = -(k_ai * adv * log_pi).mean()
+            total = loss_a
+            if cfg.entropy_coef:
+                total = total + cfg.entropy_coef * (pi * torch.log(pi)).sum(-1).mean()
+            extra = self.extra_actor_loss({"env": env})
+            if extra is not None:
+                total = total + extra
+            self.opt_actor.zero_grad()
+            total.backward()
+            torch.nn.utils.clip_grad_norm_([p for m in self.actor_modules() for p in m.parameters()], cfg.grad_clip)
+            self.opt_actor.step()
+            stats = {"loss_actor": loss_a.item()}
+            if extra is not None:
+                stats["loss_extra"] = extra.item()
         return stats
 
     def _off_policy_targets(self, env, buffer: EpisodeBuffer, n: int, eps: float):
