@@ -605,9 +605,9 @@ class CombatVecEnv:
                 over *= alive_f[ui] & alive_f[uj]
                 np.maximum(over, 0.0, out=over)
                 sx, sy = px[bi, pk] * over / 2, py[bi, pk] * over / 2
-                both = np.concatenate((ui, uj))
-                xf += np.bincount(both, weights=np.concatenate((sx, -sx)), minlength=n)
-                yf += np.bincount(both, weights=np.concatenate((sy, -sy)), minlength=n)
+                both = np.concatenate((uj, ui))  # a unit's shares summed as the reference sums them
+                xf += np.bincount(both, weights=np.concatenate((-sx, sx)), minlength=n)
+                yf += np.bincount(both, weights=np.concatenate((-sy, sy)), minlength=n)
             np.clip(x, 0.0, self.width, out=x)
             np.clip(y, 0.0, self.height, out=y)
         shield[~alive] = 0.0
