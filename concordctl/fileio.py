@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Callable
+import json
+from typing import Any, Callable
 
 
 def write_atomic(path: Path, write: Callable[[Path], None]) -> Path:
@@ -34,3 +35,8 @@ def save_figure(fig, path: Path, dpi: int = 110) -> Path:
         return write_atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))
     finally:
         plt.close(fig)
+
+
+def write_json(path: Path, data: Any) -> Path:
+    """Write ``data`` as indented JSON to ``path`` atomically."""
+    return write_text(path, json.dumps(data, indent=1) + "\n")

@@ -1,4 +1,4 @@
-"""``concordctl env``: layouts, the engine benchmark and the 2019 human-data replay."""
+"""``concordctl env``: layouts and combat maps, the benchmarks and the 2019 human-data replay."""
 
 from __future__ import annotations
 
@@ -6,14 +6,18 @@ import json
 from typing import Optional
 
 import typer
+from rich import box
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
-from concordctl.envs.overcooked.layouts import LAYOUTS, get_layout
+from concordctl.envs.combat.maps import MAPS as COMBAT_MAPS
+from concordctl.envs.combat.maps import is_combat_map
+from concordctl.envs.overcooked.layouts import LAYOUTS, LayoutError, get_layout
 
-app = typer.Typer(help="Environments: list and show layouts, benchmark the engine, replay the 2019 human data.",
+app = typer.Typer(help="Environments: list and show Overcooked layouts and combat maps, benchmark the engines, "
+                       "replay the 2019 human data.",
                   no_args_is_help=True)
 console = Console()
 
@@ -30,28 +34,123 @@ def _orders_text(lay) -> str:
     return "\n".join(parts)
 
 
+FAMILIES = ("overcooked", "combat")
+
+
+def _combat_entry(m) -> dict:
+    from concordctl.envs.combat.engine import CombatVecEnv
+
+    e = CombatVecEnv(m, num_envs=1, obs=False)
+    return {"name": m.name, "aliases": [], "family": "combat", "width": m.width, "height": m.height,
+            "allies": list(m.allies), "enemies": list(m.enemies), "ai_units": list(m.ai_units),
+            "teammate_units": list(m.teammate_units), "episode_limit": m.episode_limit,
+            "limit_source": m.limit_source, "n_actions": m.n_actions, "obs_dim": e.obs_dim,
+            "state_dim": e.state_dim, "max_reward": m.max_reward, "paper_name": m.paper_name}
+
+
 @app.command("list")
-def list_layouts(json_out: bool = typer.Option(False, "--json", help="Print one JSON array instead of a table.")):
-    """List the built-in layouts: name, aliases, size and orders."""
-    lays = list(LAYOUTS().values())
+def list_layouts(json_out: bool = typer.Option(False, "--json", help="Print one JSON array instead of tables."),
+                 family: Optional[str] = typer.Option(None, help="Only this family: overcooked or combat.")):
+    """List the built-in Overcooked layouts (name, aliases, size, orders) and combat maps (units,
+    AI agents and teammates, episode limit)."""
+    from concordctl.errors import ConcordError
+
+    if family is not None and family not in FAMILIES:
+        raise ConcordError(f"--family {family!r}: allowed values are {', '.join(FAMILIES)}")
+    lays = list(LAYOUTS().values()) if family in (None, "overcooked") else []
+    maps = list(COMBAT_MAPS().values()) if family in (None, "combat") else []
     if json_out:
         print(json.dumps([{"name": lay.name, "aliases": list(lay.aliases), "width": lay.width,
                            "height": lay.height, "dynamics": lay.dynamics, "paper_name": lay.paper_name,
-                           "orders": [list(o) for o in lay.orders]} for lay in lays], indent=2))
+                           "orders": [list(o) for o in lay.orders], "family": "overcooked"} for lay in lays]
+                         + [_combat_entry(m) for m in maps], indent=2))
         return
-    table = Table(title="Overcooked layouts", caption="orders: ingredients (o onion, t tomato) points/cook ticks")
-    for col in ("name", "aliases", "size", "orders", "in the paper"):
-        table.add_column(col, no_wrap=col != "in the paper")
-    for lay in lays:
-        table.add_row(lay.name, ", ".join(lay.aliases), f"{lay.width}x{lay.height}", _orders_text(lay),
-                      lay.paper_name or "")
+    if lays:
+        table = Table(title="Overcooked layouts", caption="orders: ingredients (o onion, t tomato) points/cook ticks")
+        for col in ("name", "aliases", "size", "orders", "in the paper"):
+            table.add_column(col, no_wrap=col != "in the paper")
+        for lay in lays:
+            table.add_row(lay.name, ", ".join(lay.aliases), f"{lay.width}x{lay.height}", _orders_text(lay),
+                          lay.paper_name or "")
+        console.print(table)
+    if maps:
+        table = Table(title="Combat maps (SMAC-like, against a scripted enemy)",
+                      caption="AI agents, teammates: ally unit indices; the enemies mirror the allies")
+        for col in ("name", "units a side", "AI agents", "teammates", "limit", "in the paper"):
+            table.add_column(col, no_wrap=col not in ("units a side", "in the paper"))
+        for m in maps:
+            table.add_row(m.name, m.composition(), _units_text(m, m.ai_units), _units_text(m, m.teammate_units),
+                          str(m.episode_limit), m.paper_name)
+        console.print(table)
+
+
+def _units_text(m, units) -> str:
+    types = {m.allies[i] for i in units}
+    kind = next(iter(types)) if len(types) == 1 else "mixed"
+    return ", ".join(str(i) for i in units) + f" ({kind}{'s' if len(units) > 1 and kind != 'mixed' else ''})"
+
+
+def _unknown(exc: LayoutError) -> LayoutError:
+    """An unknown-layout error that also names the combat maps."""
+    if str(exc).startswith("unknown layout"):
+        return LayoutError(f"{exc}; combat maps: {', '.join(COMBAT_MAPS())}")
+    return exc
+
+
+def _show_combat(name: str) -> None:
+    from concordctl.envs.combat.engine import CombatVecEnv
+    from concordctl.envs.combat.units import UNIT_TYPES
+
+    m = COMBAT_MAPS()[name]
+    env = CombatVecEnv(m, num_envs=1, obs=False)
+    console.print(f"[bold]{escape(m.name)}[/] (combat, {m.width:g}x{m.height:g} map, episode limit "
+                  f"{m.episode_limit} steps ({m.limit_source}), {m.n_actions} actions, obs {env.obs_dim}, "
+                  f"state {env.state_dim})")
+    console.print(f"{escape(m.description)}.  In the paper: {escape(m.paper_name)}")
+    table = Table(title="Unit types (SMAClite's numbers; ranges edge to edge)", box=box.SIMPLE_HEAD, pad_edge=False,
+                  collapse_padding=True)
+    for col in ("type", "health", "shield", "armour", "damage", "range", "cd (s)", "speed", "sight", "radius"):
+        table.add_column(col, justify="left" if col == "type" else "right")
+    for name in m.unit_types:
+        t = UNIT_TYPES[name]
+        dmg = f"{t.damage:g}" + (f"x{t.attacks}" if t.attacks > 1 else "") + (
+            f" +{t.bonus_vs_armoured:g}*" if t.bonus_vs_armoured else "")
+        table.add_row(t.name, f"{t.health:g}", f"{t.shield:g}", f"{t.armour:g}", dmg, f"{t.range:g}",
+                      f"{t.cooldown:g}", f"{t.speed:g}", f"{t.sight:g}", f"{t.radius:g}")
     console.print(table)
+    if any(UNIT_TYPES[t].bonus_vs_armoured for t in m.unit_types):
+        console.print("[dim]* against armoured targets (stalkers)[/]")
+    units = env.unit_dicts(0)
+    allies = ", ".join(f"{u['unit']} {u['type']} ({'AI' if u['role'] == 'ai' else 'teammate'})"
+                       for u in units if u["team"] == "ally")
+    enemies = ", ".join(f"{u['unit']} {u['type']}" for u in units if u["team"] == "enemy")
+    console.print(f"[bold]Allies[/]: {allies}")
+    console.print(f"[bold]Enemies[/] (scripted): {enemies}")
+    console.print("[bold]Start[/] (the rows of the map that hold units, north up; AI units upper case, "
+                  "teammates 1.., enemies lower case; m marine, s stalker, z zealot; +-0.5 jitter per episode)")
+    style = {"upper": "bold white on blue", "digit": "bold white on dark_orange3", "lower": "bold white on red3"}
+    rows = env.render_text(0, cols=int(m.width), rows=int(m.height)).splitlines()
+    used = [r for r, row in enumerate(rows) if row.strip(".")]
+    for row in rows[max(used[0] - 1, 0):used[-1] + 2]:
+        line = Text()
+        for ch in row:
+            kind = "upper" if ch.isupper() else "digit" if ch.isdigit() else "lower" if ch.isalpha() else None
+            line.append(ch, style=style[kind] if kind else "grey50")
+        console.print(line)
+    console.print(f"Reward: SMAC's (damage + 10 per kill + 200 for the win), scaled so a win returns 20 "
+                  f"(max_reward {m.max_reward:g}).  Details: docs/combat.md")
 
 
 @app.command("show")
-def show(layout: str = typer.Argument(..., help="Layout name, alias, or path to a layout file.")):
-    """Draw a layout's grid in colour, with its recipes."""
-    lay = get_layout(layout)
+def show(layout: str = typer.Argument(..., help="Layout name, alias, path to a layout file, or combat map.")):
+    """Draw a layout's grid in colour, with its recipes; or a combat map's units and start."""
+    if is_combat_map(layout):
+        _show_combat(layout)
+        return
+    try:
+        lay = get_layout(layout)
+    except LayoutError as exc:
+        raise _unknown(exc) from None
     console.print(f"[bold]{escape(lay.name)}[/] ({lay.width}x{lay.height}, {lay.dynamics} dynamics"
                   + (f", aliases: {escape(', '.join(lay.aliases))}" if lay.aliases else "") + ")")
     for row in lay.grid:
@@ -68,27 +167,47 @@ def show(layout: str = typer.Argument(..., help="Layout name, alias, or path to 
 
 
 @app.command("bench")
-def bench(layout: str = typer.Option("coordination_ring", help="Layout name, alias or file."),
+def bench(layout: str = typer.Option("coordination_ring", help="Layout name, alias or file, or a combat map "
+                                                                "(3m, 4m, 2s1z, 2z1s)."),
           num_envs: int = typer.Option(1024, "--num-envs", min=1, help="Games stepped together."),
           steps: int = typer.Option(300, min=1, help="Batched steps of the engine per run."),
           reference_steps: int = typer.Option(2000, "--reference-steps", min=1,
-                                              help="Steps of the reference package (one env) per run."),
+                                              help="Steps of the reference (one env) per run."),
           repeats: int = typer.Option(5, min=1, help="Runs of each, interleaved; the best of each counts."),
           seed: int = typer.Option(0),
           json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """Time the engine (random actions, lossless observations of both chefs) against the reference
-    package on one env doing the same work, in the same run, and print the ratio."""
-    from concordctl.envs.overcooked.bench import compare
+    """Time the engine (random actions, observations of every agent) against a reference on one env
+    doing the same work, in the same run, and print the ratio.  Overcooked: the reference package;
+    combat maps: the plain-Python reference of the same rules (concordctl.envs.combat.reference)."""
+    combat = is_combat_map(layout)
+    if combat:
+        from concordctl.envs.combat.bench import compare
+    else:
+        from concordctl.envs.overcooked.bench import compare
+
+        try:
+            get_layout(layout)
+        except LayoutError as exc:
+            raise _unknown(exc) from None
 
     result = compare(layout, num_envs, steps, reference_steps, repeats, seed)
     if json_out:
         print(json.dumps(result))
         return
-    table = Table(title=f"Engine benchmark on {result['layout']} (best of {repeats} runs each)")
-    table.add_column("")
-    table.add_column("env steps/s", justify="right")
-    table.add_row(f"concordctl engine, {num_envs} envs", f"{result['engine_steps_per_s']:,.0f}")
-    table.add_row("reference (overcooked package), 1 env", f"{result['reference_steps_per_s']:,.0f}")
+    if combat:
+        table = Table(title=f"Combat simulator benchmark on {result['layout']} (best of {repeats} runs each)",
+                      caption="one env step = one step of the whole team (every ally acts once, the enemy "
+                              "replies); random available actions, not timed")
+        table.add_column("")
+        table.add_column("unit-team steps/s", justify="right")
+        table.add_row(f"concordctl combat simulator, {num_envs} envs", f"{result['engine_steps_per_s']:,.0f}")
+        table.add_row("reference (plain-Python loop, same rules), 1 env", f"{result['reference_steps_per_s']:,.0f}")
+    else:
+        table = Table(title=f"Engine benchmark on {result['layout']} (best of {repeats} runs each)")
+        table.add_column("")
+        table.add_column("env steps/s", justify="right")
+        table.add_row(f"concordctl engine, {num_envs} envs", f"{result['engine_steps_per_s']:,.0f}")
+        table.add_row("reference (overcooked package), 1 env", f"{result['reference_steps_per_s']:,.0f}")
     table.add_row("[bold]ratio[/]", f"[bold]{result['ratio']:,.1f}x[/]")
     console.print(table)
 

@@ -388,14 +388,9 @@ def _save_figure(path: Path, draw, size: tuple[float, float]) -> None:
 
 def _write_atomic(path: Path, write) -> None:
     """Write through a temporary file in the same folder, then rename (nothing half-written)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    from concordctl.fileio import write_atomic
+
+    write_atomic(path, write)
 
 
 @app.command("crossplay")

@@ -25,6 +25,7 @@ import torch
 
 from concordctl.errors import ConcordError
 from concordctl.evaluation.metrics import all_metrics
+from concordctl.fileio import write_text
 from concordctl.learners.algos import Concord, Oracle
 from concordctl.learners.run import (build_learner, checkpoint_dir, env_info, load_checkpoint, make_env, read_json,
                                      write_json)
@@ -192,6 +193,4 @@ def _write_csv(path: Path, result: dict) -> None:
         rows += list(zip(result["extra"]["teammates"], result["extra"]["P"]))
     for name, row in rows:
         w.writerow([name] + ["" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.4f}" for v in row])
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(buf.getvalue())
-    tmp.replace(path)
+    write_text(path, buf.getvalue())

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from concordctl.errors import ConcordError
+from concordctl.fileio import write_json, write_text
 from concordctl.learners.algos import LEARNERS, Concord
 from concordctl.learners.config import LearnerConfig
 from concordctl.learners.core import EpisodeBuffer, Learner, epsilon_at
@@ -35,11 +36,6 @@ def run_name(stream: str, algo: str, seed: int) -> str:
     return f"{stream}__{algo}__s{seed}"
 
 
-def write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically: a temporary file beside it, then a rename."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1) + "\n")
-    os.replace(tmp, path)
 
 
 def read_json(path: Path) -> Any:
@@ -178,9 +174,7 @@ def _truncate_curves(path: Path, keep_tasks: int, multitask: bool) -> None:
             continue  # a line cut by the interruption
         if rec.get("stage", rec.get("task", 0)) <= keep_tasks:
             keep.append(line)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text("".join(l + "\n" for l in keep))
-    os.replace(tmp, path)
+    write_text(path, "".join(l + "\n" for l in keep))
 
 
 ProgressFn = Callable[[dict], None]

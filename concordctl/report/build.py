@@ -11,7 +11,7 @@ import numpy as np
 
 from concordctl.errors import ConcordError
 from concordctl.report import tables
-from concordctl.report.io import write_text
+from concordctl.fileio import write_text
 from concordctl.report.runs import Run, find_runs, read_curves, read_embeddings
 from concordctl.report.tables import METRICS, Summary, algo_name
 

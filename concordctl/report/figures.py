@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from concordctl.report.io import save_figure  # noqa: E402
+from concordctl.fileio import save_figure  # noqa: E402
 
 
 def _palette(n: int) -> list:
