@@ -627,7 +627,7 @@ class CombatVecEnv:
                         "cooldown": float(self.cooldown[b, i]), "alive": bool(self.alive[b, i])})
         return out
 
-    def render_text(self, b: int = 0, cols: int = 32, rows: int = 16) -> str:
+    def render_text(self, b: int = 0, cols: int = 32, rows: int = 32) -> str:
         """A plain-text picture of battle ``b``: AI units as upper-case letters of their type,
         teammates as digits 1.., enemies as lower-case letters; dead units are not drawn."""
         grid = [["." for _ in range(cols)] for _ in range(rows)]
