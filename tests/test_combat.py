@@ -402,7 +402,7 @@ def test_pettingzoo_agents_masks_deaths_and_thin_view():
     # a unit that dies is terminated and leaves the agents
     e = env.engine
     e.set_units(health=np.where(np.arange(8) == 1, 0.0, e.health[0]))
-    obs, rewards, terms, truncs, infos = env.step({a: STOP for a in env.agents})
+    obs, _, terms, _, _ = env.step({a: STOP for a in env.agents})
     assert terms["ai_1"] and not terms["ai_0"] and "ai_1" not in env.agents
     assert obs["ai_1"]["action_mask"].tolist() == [1] + [0] * 9
     # the episode limit truncates the live agents

@@ -111,8 +111,8 @@ def _show_combat(name: str) -> None:
                   collapse_padding=True)
     for col in ("type", "health", "shield", "armour", "damage", "range", "cd (s)", "speed", "sight", "radius"):
         table.add_column(col, justify="left" if col == "type" else "right")
-    for name in m.unit_types:
-        t = UNIT_TYPES[name]
+    for tname in m.unit_types:
+        t = UNIT_TYPES[tname]
         dmg = f"{t.damage:g}" + (f"x{t.attacks}" if t.attacks > 1 else "") + (
             f" +{t.bonus_vs_armoured:g}*" if t.bonus_vs_armoured else "")
         table.add_row(t.name, f"{t.health:g}", f"{t.shield:g}", f"{t.armour:g}", dmg, f"{t.range:g}",

@@ -32,7 +32,8 @@ Rules of a step
   first; what gets through loses the unit's armour once per blow landed that tick (so one blow
   that breaks a shield loses it once, as in SC2) and comes off health.  A unit at 0 health dies.
   Shields regenerate 2 per second after 10 s without damage.
-- Overlapping live units are pushed apart (SMAX's rule), and every unit stays on the 32 x 32 map.
+- Overlapping live units are pushed apart (SMAX's rule: each of a pair moves half the overlap
+  away; overlaps under 0.001 are ignored), and every unit stays on the 32 x 32 map.
 
 Reward (SMAC's, ``reward_only_positive``): ``|damage to enemy health and shields + 10 per enemy
 killed| + 200`` for a win, divided by ``max_reward / reward_scale_rate`` with ``max_reward = sum of
@@ -91,6 +92,8 @@ class CombatVecEnv:
     obs_last_action, state_last_action: SMAC's options (defaults False / True, as SMAC's).
     episode_limit: override the map's limit.
     reward_scale, reward_scale_rate: SMAC's reward scaling (on, 20).
+    enemy_sticky: the scripted enemy keeps a live target while it stays within sight instead of
+        re-choosing the nearest ally every step (a harder enemy; off by default).
 
     Arrays (``[B, U]`` unless said, allies first; read them, or set them with :meth:`set_units`):
     ``pos [B, U, 2]``, ``health``, ``shield``, ``cooldown`` (seconds until the weapon is ready),
