@@ -3,7 +3,7 @@
 # more as kind mep; the first selector takes either.
 name: quickstart
 description: >-
-  Quick-start stream on cramped_room: one self-play/MEP final and two HSP finals, 150k env steps
+  Quick-start stream on cramped_room: one self-play/MEP final and two HSP finals, 500k env steps
   each. Build the zoo with `concordctl zoo build --layout cramped_room --mep 1 --hsp 2 --budget quick`.
 env: {family: overcooked, layout: cramped_room, horizon: 400}
 zoo: zoo/cramped_room.h5

@@ -43,7 +43,10 @@ def test_env_list_json():
     r = cli("env", "list", "--json")
     assert r.returncode == 0, r.stderr
     data = json.loads(r.stdout)
-    assert isinstance(data, list) and len(data) == 8
+    assert isinstance(data, list) and len(data) == 12  # 8 Overcooked layouts and 4 combat maps
+    assert {d["family"] for d in data} == {"overcooked", "combat"}
+    data = [d for d in data if d["family"] == "overcooked"]
+    assert len(data) == 8
     by_name = {d["name"]: d for d in data}
     assert set(by_name) == BUILTIN
     for alias, name in ALIASES.items():

@@ -160,7 +160,7 @@ def test_builtin_spec_contents():
         assert spec.tasks == (Selector(("mep",), ("final",), None, 8), Selector(("hsp",), ("final",), None, 4))
         assert spec.eval == EvalSpec(32, 2)
     q = load_stream("quickstart", resolve=False)
-    assert (q.env.layout, q.steps_per_teammate, q.eval) == ("cramped_room", 150_000, EvalSpec(16, 2))
+    assert (q.env.layout, q.steps_per_teammate, q.eval) == ("cramped_room", 500_000, EvalSpec(32, 2))
     assert q.zoo == Path("zoo/cramped_room.h5")
     assert [t.count for t in q.tasks] == [1, 2]
     assert "concordctl zoo build --layout cramped_room --mep 1 --hsp 2 --budget quick" in q.description

@@ -518,7 +518,7 @@ def test_wrong_shape_is_refused_even_with_a_matching_digest(zoo_copy):
 def test_build_refuses_unknown_classes():
     with pytest.raises(ConcordError) as exc:
         build({"class": "nope"})
-    assert "'nope'" in str(exc.value) and "known: categorical, mlp, uniform" in str(exc.value)
+    assert "'nope'" in str(exc.value) and "known: categorical, hsp-cnn, mlp, uniform" in str(exc.value)
     for bad in (None, [], {"n_actions": 6}, {"class": 3}):
         with pytest.raises(ConcordError):
             build(bad)
