@@ -294,3 +294,29 @@ def test_existing_run_needs_resume_or_force_and_resume_needs_the_same_config(tin
 
 def test_every_registered_learner_is_tested():
     assert sorted(LEARNERS) == sorted(ALGOS)
+
+
+def test_imported_hsp_actor_is_a_stream_teammate(tmp_path):
+    """An HSP CNN actor (20-channel encoding) plays as a stream's teammate in training and evaluation."""
+    from concordctl.zoo.policies import HSPCNNPolicy
+
+    torch.manual_seed(0)
+    net = HSPCNNPolicy(obs_shape=(5, 4, 20), conv_channels=(4, 4, 4), hidden=8, layer_n=1)
+    rec = PolicyRecord(id="cramped_room/hsp-import/final", architecture=net.architecture(), encoding="lossless20",
+                       params=to_arrays(net), provenance={"kind": "imported", "layout": "cramped_room",
+                                                          "checkpoint": "final"})
+    with ZooWriter(tmp_path / "z.h5") as w:
+        w.put(rec)
+        w.put(_policy("cramped_room", "sitter", [-2.0, -2.0, -2.0, -2.0, 3.0, 1.0]))
+    import yaml
+
+    spec = {"name": "imp", "env": {"family": "overcooked", "layout": "cramped_room", "horizon": 20},
+            "zoo": str(tmp_path / "z.h5"), "teammates": [rec.id, "cramped_room/sitter/final"],
+            "steps_per_teammate": 80, "eval": {"test_episodes": 2, "recognition_episodes": 1}, "learner": TINY_LEARNER}
+    (tmp_path / "imp.yaml").write_text(yaml.safe_dump(spec))
+    run = tmp_path / "run"
+    assert _cli("train", "--stream", str(tmp_path / "imp.yaml"), "--algo", "oracle", "--out", str(run),
+                "--quiet").exit_code == 0
+    res = _cli("eval", "matrix", "--run", str(run), "--json")
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["teammates"] == ["hsp-import", "sitter"]
