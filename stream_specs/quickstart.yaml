@@ -14,5 +14,7 @@ steps_per_teammate: 500k
 eval: {test_episodes: 32, recognition_episodes: 2}
 # The paper's Table 1 critic rate (1e-4) and DOP's TD(lambda) of 0.8 learn too slowly for a budget of
 # minutes (docs/learners.md has the comparison), so the quick start raises both, and ends
-# exploration within the first 200k steps of each teammate.
-learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000}
+# exploration within the first 200k steps of each teammate. It lowers the hyper-network's Adam rate
+# (Table 1: 1e-3): every hyper-network weight moves many generated actor weights at once, and at
+# 1e-3 Concord's actor often collapsed onto a single action within the first teammate.
+learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 2.0e-4}
