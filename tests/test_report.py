@@ -31,7 +31,9 @@ def vanilla_P(s: int) -> list:
 
 
 def write_run(root: Path, algo: str, seed: int, P: list | None, complete: bool = True, state_complete: bool = True,
-              embeddings: bool = False, stream: str = "toy") -> Path:
+              embeddings: bool = False, stream: str = "toy", extra: dict[str, float] | None = None) -> Path:
+    """A run folder; ``extra`` maps held-out teammate ids to their final-checkpoint value (earlier
+    checkpoints get 10 less per checkpoint)."""
     run = root / f"{stream}__{algo}__s{seed}"
     (run / "eval").mkdir(parents=True)
     n = len(TEAMMATES)
@@ -54,6 +56,11 @@ def write_run(root: Path, algo: str, seed: int, P: list | None, complete: bool =
                   "episodes": [[[v, v] if v is not None else [] for v in row] for row in P], "complete": complete,
                   "missing_checkpoints": [] if complete else [len(checkpoints)],
                   "settings": {"episodes": 2, "recognition_episodes": 2, "zero_shot": False}}
+        if extra is not None:
+            T = len(checkpoints)
+            rows = [[v - 10.0 * (T - 1 - t) for t in range(T)] for v in extra.values()]
+            matrix["extra"] = {"teammates": list(extra), "P": rows,
+                               "episodes": [[[v - 1, v + 1] for v in row] for row in rows]}
         (run / "eval" / "matrix.json").write_text(json.dumps(matrix))
     if embeddings:
         rng = np.random.default_rng(seed)
@@ -202,3 +209,140 @@ def test_malformed_matrix_names_file_and_field(tmp_path):
     path.write_text("{not json")
     with pytest.raises(ConcordError, match=r"matrix\.json: not valid JSON"):
         build_report([str(run)], out=tmp_path / "rep")
+
+
+# --- generalisation to held-out teammates (matrix.json 'extra') ---
+
+BC0, BC1, SP9 = "human/bc-0", "human/bc-1", "toy/sp-9/final"
+
+
+def concord_extra(s: int) -> dict:
+    return {BC0: 90.0 + s, BC1: 60.0 + 2 * s}          # 91 ± 1, 62 ± 2; mean per seed 75 + 1.5 s
+
+
+def vanilla_extra(s: int) -> dict:
+    return {BC0: 30.0 + s, BC1: 61.0 + 2 * s}          # 31 ± 1 (all below: "-"), 63 ± 2 (interleaved: "~")
+
+
+@pytest.fixture(scope="module")
+def heldout_runs(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("heldout")
+    for s in SEEDS:
+        write_run(root, "concord", s, concord_P(s), extra=concord_extra(s))
+        write_run(root, "vanilla", s, vanilla_P(s), extra=vanilla_extra(s))
+    # incomplete, with a held-out teammate nobody else has: must not appear
+    write_run(root, "vanilla", 3, [[0, 0, None], [0, 0, None], [0, 0, None]], complete=False,
+              extra={"human/bc-9": 0.0})
+    return root
+
+
+@pytest.fixture(scope="module")
+def heldout_report(heldout_runs):
+    return build_report([str(heldout_runs / "toy__*")], out=heldout_runs / "report")
+
+
+def test_heldout_table_mean_std_and_marks(heldout_report, heldout_runs):
+    out = heldout_runs / "report"
+    lines = (out / "heldout.md").read_text().strip().splitlines()
+    assert lines[0] == "| Stream | Teammate | Vanilla | Concord |"
+    # Vanilla per-seed means (30 + s + 61 + 2 s) / 2 = 45.5, 47, 48.5; Concord 75, 76.5, 78: all below -> "-"
+    assert lines[2:] == ["| toy | human/bc-0 | 31.00 ± 1.00 - | 91.00 ± 1.00 |",
+                         "| toy | human/bc-1 | 63.00 ± 2.00 ~ | 62.00 ± 2.00 |",
+                         "| toy | mean over held-out teammates | 47.00 ± 1.50 - | 76.50 ± 1.50 |"]
+    tex = (out / "heldout.tex").read_text()
+    assert r"$31.00 \pm 1.00$ $-$" in tex and r"$63.00 \pm 2.00$ $\sim$" in tex and r"\toprule" in tex
+    with open(out / "heldout.csv") as fh:
+        rows = {(r["teammate"], r["algo"]): r for r in csv.DictReader(fh)}
+    assert rows[(BC0, "vanilla")]["seeds"] == "0;1;2" and rows[(BC0, "vanilla")]["mark"] == "-"
+    assert [float(v) for v in rows[(BC1, "concord")]["values"].split(";")] == [60.0, 62.0, 64.0]
+    assert float(rows[(BC0, "vanilla")]["p_value"]) == pytest.approx(0.0495, abs=1e-4)
+    assert rows[("mean over held-out teammates", "vanilla")]["values"] == "45.5;47;48.5"
+    assert rows[(BC0, "concord")]["mark"] == "" and "human/bc-9" not in (out / "heldout.csv").read_text()
+    md = (out / "report.md").read_text()
+    section = md[md.index("## Generalisation to held-out teammates"):]
+    assert md.index("## Table 3 analogue") < md.index("## Generalisation to held-out teammates") \
+        < md.index("## P matrices")
+    assert "final checkpoint" in section.split("\n\n")[1]
+    for line in lines:
+        assert line in section
+    for link in ("heldout.md", "heldout.tex", "heldout.csv"):
+        assert f"({link})" in section
+    assert heldout_report.files["heldout"] == [out / "heldout.md", out / "heldout.tex", out / "heldout.csv"]
+
+
+def test_no_extra_no_heldout_files(report, runs):
+    out = runs / "report"
+    md = (out / "report.md").read_text()
+    assert "## Generalisation to held-out teammates" in md
+    assert "No held-out teammates were evaluated (pass --extra to concordctl eval matrix)" in md
+    assert not list(out.glob("heldout.*"))
+    assert report.heldout is None and report.files["heldout"] == []
+    assert report.to_json()["heldout"] == []
+
+
+def test_heldout_union_shows_na(tmp_path):
+    # Concord seeds also met SP9, Vanilla did not: the union has it, Vanilla's cell is n/a, and the mean
+    # row covers only the teammates every run has (BC0, BC1), so both algorithms' means stay comparable
+    for s in SEEDS:
+        write_run(tmp_path, "concord", s, concord_P(s), extra={**concord_extra(s), SP9: 50.0})
+        write_run(tmp_path, "vanilla", s, vanilla_P(s), extra=vanilla_extra(s))
+    write_run(tmp_path, "oracle", 0, [[110.0]] * 3)       # no held-out teammates at all
+    rep = build_report([str(tmp_path / "toy__*")], out=tmp_path / "report")
+    lines = (tmp_path / "report" / "heldout.md").read_text().strip().splitlines()
+    assert lines[0] == "| Stream | Teammate | Oracle | Vanilla | Concord |"
+    assert lines[4] == "| toy | toy/sp-9/final | n/a | n/a | 50.00 ± 0.00 |"
+    assert lines[5] == "| toy | mean over held-out teammates | n/a | 47.00 ± 1.50 - | 76.50 ± 1.50 |"
+    assert rep.heldout.mean_teammates["toy"] == [BC0, BC1]
+    assert "the mean row covers only those that every run with held-out teammates has" in rep.report_md.read_text()
+    data = rep.to_json()["heldout"][0]
+    assert data["teammates"] == [BC0, BC1, SP9]
+    assert data["algos"]["vanilla"]["teammates"][SP9]["values"] == []
+    assert data["algos"]["concord"]["teammates"][SP9]["mean"] == 50.0
+
+
+def test_cli_json_has_heldout(heldout_runs, tmp_path):
+    from concordctl.cli.main import app
+
+    r = CliRunner().invoke(app, ["report", "--runs", str(heldout_runs / "toy__*"), "--out", str(tmp_path / "r"),
+                                 "--json"])
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.stdout)
+    (toy,) = data["heldout"]
+    assert toy["stream"] == "toy" and toy["teammates"] == [BC0, BC1]
+    assert toy["algos"]["vanilla"]["teammates"][BC0]["mark"] == "-"
+    assert toy["algos"]["vanilla"]["mean"]["mean"] == pytest.approx(47.0)
+    assert data["files"]["heldout"] == [str(tmp_path / "r" / f"heldout.{e}") for e in ("md", "tex", "csv")]
+    vanilla = next(g for g in data["groups"] if g["algo"] == "vanilla")
+    assert vanilla["per_seed"][2]["heldout_final"] == {BC0: 32.0, BC1: 65.0}
+
+
+@pytest.mark.parametrize("change, match", [
+    (lambda x: x["P"].pop(), r"field 'extra\.P' has 1 rows, expected 2 \(one per extra teammate\)"),
+    (lambda x: x["P"][1].pop(), r"field 'extra\.P\[1\]' has 2 values, expected 3"),
+    (lambda x: x["P"][0].__setitem__(2, "x"), r"field 'extra\.P\[0\]\[2\]' is 'x'"),
+    (lambda x: x["P"][0].__setitem__(2, None), r"field 'extra\.P\[0\]\[2\]' is null but 'complete' is true"),
+    (lambda x: x.__setitem__("teammates", [BC0, BC0]), r"field 'extra\.teammates' lists 'human/bc-0' more"),
+    (lambda x: x.__setitem__("teammates", "human/bc-0"), r"field 'extra\.teammates'"),
+    (lambda x: x["episodes"].pop(), r"field 'extra\.episodes' has 1 rows, expected 2"),
+    (lambda x: x["episodes"][0].__setitem__(0, ["a"]), r"field 'extra\.episodes\[0\]\[0\]'"),
+])
+def test_malformed_extra_names_file_and_field(tmp_path, change, match):
+    run = write_run(tmp_path, "concord", 0, concord_P(0), extra=concord_extra(0))
+    path = run / "eval" / "matrix.json"
+    data = json.loads(path.read_text())
+    change(data["extra"])
+    path.write_text(json.dumps(data))
+    with pytest.raises(ConcordError, match=r"matrix\.json: " + match):
+        build_report([str(run)], out=tmp_path / "rep")
+
+
+def test_malformed_extra_is_a_cli_error(tmp_path):
+    run = write_run(tmp_path, "concord", 0, concord_P(0), extra=concord_extra(0))
+    path = run / "eval" / "matrix.json"
+    data = json.loads(path.read_text())
+    data["extra"] = [1, 2]
+    path.write_text(json.dumps(data))
+    r = cli("report", "--runs", str(run), "--out", str(tmp_path / "rep"))
+    assert r.returncode == 2
+    err = r.stderr.replace("\n", "")
+    assert "error:" in err and str(path) in err and "field 'extra' is list" in err

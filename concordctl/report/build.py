@@ -13,7 +13,7 @@ from concordctl.errors import ConcordError
 from concordctl.report import tables
 from concordctl.fileio import write_text
 from concordctl.report.runs import Run, find_runs, read_curves, read_embeddings
-from concordctl.report.tables import METRICS, Summary, algo_name
+from concordctl.report.tables import METRICS, HeldOut, Summary, algo_name
 
 
 @dataclass
@@ -27,6 +27,7 @@ class Report:
     ignored: list[Path]
     groups: dict[tuple[str, str], list[Run]]
     summary: Summary
+    heldout: Optional[HeldOut] = None    # None when no complete run has held-out teammates (matrix.json 'extra')
     files: dict[str, list[Path]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
@@ -46,10 +47,12 @@ class Report:
                 "stream": stream, "algo": algo, "seeds": [r.seed for r in runs],
                 "runs": [str(r.path) for r in runs],
                 "per_seed": [{"seed": r.seed, "run": str(r.path), **r.metrics,
-                              "max_forgetting_per_teammate": _nan_none(r.max_forgetting)} for r in runs],
+                              "max_forgetting_per_teammate": _nan_none(r.max_forgetting),
+                              "heldout_final": _heldout_final(r)} for r in runs],
                 "metrics": {m: self.summary.get(stream, algo, m).as_dict() for m in METRICS}})
         return {"report": str(self.report_md), "out": str(self.out), "reference": self.reference,
                 "patterns": self.patterns, "groups": groups,
+                "heldout": self.heldout.to_json() if self.heldout is not None else [],
                 "incomplete": [{"run": r.name, "path": str(r.path), "stream": r.stream, "algo": r.algo,
                                 "seed": r.seed, "reason": r.reason} for r in self.incomplete],
                 "ignored": [str(p) for p in self.ignored], "notes": self.notes,
@@ -58,6 +61,13 @@ class Report:
 
 def _nan_none(a: Optional[np.ndarray]) -> Optional[list]:
     return None if a is None else [None if not np.isfinite(v) else float(v) for v in a]
+
+
+def _heldout_final(r: Run) -> dict[str, Optional[float]]:
+    """Per held-out teammate of a run, its value at the final checkpoint (None where missing)."""
+    if r.extra_P is None:
+        return {}
+    return {t: (float(v) if np.isfinite(v) else None) for t, v in zip(r.extra_teammates, r.extra_P[:, -1])}
 
 
 def _slug(text: str) -> str:
@@ -85,8 +95,9 @@ def build_report(patterns: Sequence[str], out: Path = Path("results/report"), re
     runs, ignored = find_runs(patterns, exclude=out)
     groups = group_runs(runs)
     summary = tables.summarise(groups, reference)
+    heldout = tables.summarise_heldout(groups, reference)
     rep = Report(out=out, patterns=list(patterns), reference=reference, runs=runs, ignored=ignored, groups=groups,
-                 summary=summary)
+                 summary=summary, heldout=heldout if heldout.streams else None)
     if not groups:
         rep.notes.append("No complete run: nothing to tabulate or plot.")
     else:
@@ -109,6 +120,12 @@ def _write_tables(rep: Report) -> None:
         write_text(out / "table3.tex", tables.table3_latex(s)),
         write_text(out / "table3.csv", tables.table_csv(s, ("forgetting", "forward_transfer"))),
         write_text(out / "per_seed.csv", tables.per_seed_csv(rep.groups)),
+    ]
+    h = rep.heldout
+    rep.files["heldout"] = [] if h is None else [
+        write_text(out / "heldout.md", tables.heldout_markdown(h)),
+        write_text(out / "heldout.tex", tables.heldout_latex(h)),
+        write_text(out / "heldout.csv", tables.heldout_csv(h)),
     ]
 
 
@@ -167,6 +184,29 @@ def _rel(rep: Report, path: Path) -> str:
     return path.relative_to(rep.out).as_posix()
 
 
+def _heldout_markdown(rep: Report, marks: str) -> list[str]:
+    lines = ["## Generalisation to held-out teammates", ""]
+    h = rep.heldout
+    if h is None:
+        return lines + ["No held-out teammates were evaluated (pass --extra to concordctl eval matrix).", ""]
+    lines += ["Return with teammates from outside the stream (the `extra` rows of `eval/matrix.json`, from "
+              "`concordctl eval matrix --extra`) at the final checkpoint, after training on the whole stream "
+              "(`P_j(N)`); one row per held-out teammate that a complete run of the stream was evaluated with, and "
+              f"the \"{tables.HELDOUT_MEAN}\" row: each seed's mean over them, then mean ± std over seeds. n/a: the "
+              "algorithm has no value for that teammate (not evaluated with it). " + marks, ""]
+    for st in h.streams:
+        if h.mean_teammates[st] != h.teammates[st]:
+            covered = ", ".join(f"`{t}`" for t in h.mean_teammates[st]) or "none"
+            lines += [f"{st}: the runs were evaluated with different held-out teammates; the mean row covers "
+                      f"only those that every run with held-out teammates has ({covered}).", ""]
+    without = [st for st in rep.summary.streams if st not in h.streams]
+    if without:
+        lines += ["Streams without held-out teammates: " + ", ".join(without) + ".", ""]
+    lines += [tables.heldout_markdown(h), "Files: [heldout.md](heldout.md), [heldout.tex](heldout.tex), "
+              "[heldout.csv](heldout.csv) (with every seed's value).", ""]
+    return lines
+
+
 def _markdown(rep: Report) -> str:
     s = rep.summary
     lines = ["# concordctl report", "",
@@ -195,6 +235,7 @@ def _markdown(rep: Report) -> str:
                   "`1/(N-1) Σ_{i≥2} P_i(i-1)`; higher is better for both. " + marks, "",
                   tables.table3_markdown(s), "Files: [table3.md](table3.md), [table3.tex](table3.tex), "
                   "[table3.csv](table3.csv).", ""]
+        lines += _heldout_markdown(rep, marks)
         lines += ["## P matrices (the paper's Fig. 12-15)", "",
                   "Row i = teammate, column t = checkpoint after training on task t; mean over seeds.", ""]
         for stream, path in zip(s.streams, rep.files.get("heatmaps", [])):

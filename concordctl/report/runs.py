@@ -39,6 +39,8 @@ class Run:
     metric: str = "sparse_return"
     metrics: dict[str, Optional[float]] = field(default_factory=dict)
     max_forgetting: Optional[np.ndarray] = None
+    extra_teammates: list[str] = field(default_factory=list)   # held-out teammates (matrix.json 'extra')
+    extra_P: Optional[np.ndarray] = None  # [extra teammates, checkpoints], NaN where missing
 
     @property
     def matrix_path(self) -> Path:
@@ -106,9 +108,58 @@ def parse_matrix(path: Path, data: Any) -> dict:
     if not isinstance(metric, str):
         raise bad("metric", f"is {metric!r}, expected a string")
     missing = data.get("missing_checkpoints", [])
+    extra_teammates, extra_P = _parse_extra(data, len(checkpoints), bad)
     return {"stream": data["stream"], "algo": data["algo"], "seed": seed, "teammates": teammates,
             "checkpoints": checkpoints, "P": P, "complete": data["complete"], "metric": metric,
-            "missing": missing if isinstance(missing, list) else []}
+            "missing": missing if isinstance(missing, list) else [], "extra_teammates": extra_teammates,
+            "extra_P": extra_P}
+
+
+def _parse_extra(data: dict, n_checkpoints: int, bad) -> tuple[list[str], Optional[np.ndarray]]:
+    """The optional ``extra`` object (teammates outside the stream, ``concordctl eval matrix --extra``):
+    ``teammates`` (distinct strings), ``P`` one row per teammate and one value per checkpoint (null only
+    where a checkpoint is missing), ``episodes`` (when present) every episode's return in the same shape."""
+    if "extra" not in data or data["extra"] is None:
+        return [], None
+    extra = data["extra"]
+    if not isinstance(extra, dict):
+        raise bad("extra", f"is {type(extra).__name__}, expected an object with 'teammates', 'P' and 'episodes'")
+    teammates = extra.get("teammates")
+    if not isinstance(teammates, list) or not all(isinstance(t, str) and t for t in teammates):
+        raise bad("extra.teammates", "is missing or not a list of non-empty strings")
+    dup = sorted({t for t in teammates if teammates.count(t) > 1})
+    if dup:
+        raise bad("extra.teammates", f"lists {', '.join(repr(t) for t in dup)} more than once")
+    rows = extra.get("P")
+    if not isinstance(rows, list) or len(rows) != len(teammates):
+        n = len(rows) if isinstance(rows, list) else type(rows).__name__
+        raise bad("extra.P", f"has {n} rows, expected {len(teammates)} (one per extra teammate)")
+    P = np.full((len(teammates), n_checkpoints), np.nan)
+    for j, row in enumerate(rows):
+        if not isinstance(row, list) or len(row) != n_checkpoints:
+            n = len(row) if isinstance(row, list) else type(row).__name__
+            raise bad(f"extra.P[{j}]", f"has {n} values, expected {n_checkpoints} (one per checkpoint)")
+        for t, v in enumerate(row):
+            if v is None:
+                if data["complete"]:
+                    raise bad(f"extra.P[{j}][{t}]", "is null but 'complete' is true")
+            elif _number(v):
+                P[j, t] = float(v)
+            else:
+                raise bad(f"extra.P[{j}][{t}]", f"is {v!r}, expected a finite number or null")
+    episodes = extra.get("episodes")
+    if episodes is not None:
+        if not isinstance(episodes, list) or len(episodes) != len(teammates):
+            n = len(episodes) if isinstance(episodes, list) else type(episodes).__name__
+            raise bad("extra.episodes", f"has {n} rows, expected {len(teammates)} (one per extra teammate)")
+        for j, row in enumerate(episodes):
+            if not isinstance(row, list) or len(row) != n_checkpoints:
+                n = len(row) if isinstance(row, list) else type(row).__name__
+                raise bad(f"extra.episodes[{j}]", f"has {n} entries, expected {n_checkpoints} (one per checkpoint)")
+            for t, ep in enumerate(row):
+                if ep is not None and (not isinstance(ep, list) or not all(_number(v) for v in ep)):
+                    raise bad(f"extra.episodes[{j}][{t}]", "is not a list of finite numbers or null")
+    return (list(teammates), P) if teammates else ([], None)
 
 
 def _name_parts(path: Path) -> tuple[str, str, Optional[int]]:
@@ -143,6 +194,7 @@ def load_run(path: Path) -> Run:
     m = parse_matrix(run.matrix_path, read_json(run.matrix_path))
     run.stream, run.algo, run.seed = m["stream"], m["algo"], m["seed"]
     run.teammates, run.checkpoints, run.P, run.metric = m["teammates"], m["checkpoints"], m["P"], m["metric"]
+    run.extra_teammates, run.extra_P = m["extra_teammates"], m["extra_P"]
     if not m["complete"]:
         gone = ", ".join(str(c) for c in m["missing"]) or "?"
         run.reason = f"matrix.json is incomplete (missing checkpoints: {gone})"

@@ -1,6 +1,6 @@
-"""The paper's Table 4 (average performance) and Table 3 (forgetting, forward transfer) analogues:
-mean ± std over seeds with Wilcoxon rank-sum marks against a reference algorithm, as Markdown,
-LaTeX and CSV."""
+"""The paper's Table 4 (average performance) and Table 3 (forgetting, forward transfer) analogues, and
+the held-out teammates table (generalisation to teammates outside the stream): mean ± std over seeds
+with Wilcoxon rank-sum marks against a reference algorithm, as Markdown, LaTeX and CSV."""
 
 from __future__ import annotations
 
@@ -114,8 +114,9 @@ def mark_counts(summary: Summary, algo: str, metrics=("average",)) -> str:
     return "/".join(str(marks.count(k)) for k in "+-~")
 
 
-def _md(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|"]
+def _md(header: list[str], rows: list[list[str]], left: int = 1) -> str:
+    """A Markdown table, the first ``left`` columns left-aligned and the others right-aligned."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * left + ["---:"] * (len(header) - left)) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(lines) + "\n"
 
@@ -202,6 +203,128 @@ def per_seed_csv(groups: dict[tuple[str, str], list[Run]]) -> str:
     for (s, a) in sorted(groups):
         for r in groups[(s, a)]:
             w.writerow([s, a, r.seed, r.name, *(_opt(r.metrics.get(m), 6) for m in METRICS)])
+    return buf.getvalue()
+
+
+HELDOUT_MEAN = "mean over held-out teammates"
+
+
+@dataclass
+class HeldOut:
+    """Generalisation to held-out teammates (matrix.json ``extra``): per stream, the return with each
+    extra teammate at the final checkpoint, ``cells[(stream, algo)][teammate]``, and per (stream, algo)
+    the mean over held-out teammates, ``means[(stream, algo)]``: each seed's mean over
+    ``mean_teammates[stream]`` (those every run of the stream with an ``extra`` was evaluated with, so
+    that the means of different algorithms and seeds cover the same teammates), then over seeds."""
+
+    streams: list[str]                         # streams with at least one held-out teammate
+    teammates: dict[str, list[str]]            # per stream, the union over its complete runs
+    mean_teammates: dict[str, list[str]]       # per stream, the teammates the mean row covers
+    algos: list[str]
+    reference: str
+    cells: dict[tuple[str, str], dict[str, Cell]]
+    means: dict[tuple[str, str], Cell]
+
+    def get(self, stream: str, algo: str, teammate: str) -> Optional[Cell]:
+        return self.cells.get((stream, algo), {}).get(teammate)
+
+    def mean(self, stream: str, algo: str) -> Optional[Cell]:
+        return self.means.get((stream, algo))
+
+    def rows(self, stream: str) -> list[tuple[str, dict[str, Optional[Cell]]]]:
+        """``(label, {algo: cell})`` per held-out teammate of ``stream``, then the mean row."""
+        out = [(t, {a: self.get(stream, a, t) for a in self.algos}) for t in self.teammates[stream]]
+        return out + [(HELDOUT_MEAN, {a: self.mean(stream, a) for a in self.algos})]
+
+    def to_json(self) -> list[dict]:
+        return [{"stream": s, "teammates": self.teammates[s], "mean_teammates": self.mean_teammates[s],
+                 "algos": {a: {"teammates": {t: self.get(s, a, t).as_dict() for t in self.teammates[s]},
+                               "mean": self.mean(s, a).as_dict()}
+                           for a in self.algos if (s, a) in self.cells}} for s in self.streams]
+
+
+def summarise_heldout(groups: dict[tuple[str, str], list[Run]], reference: str, level: float = LEVEL) -> HeldOut:
+    """The held-out teammates table from the complete runs' ``extra`` rows: the final checkpoint's value
+    (the last column, P_j(N)) per seed, mean, std and the rank-sum mark against ``reference`` (same stream,
+    same teammate), as :func:`summarise` does.  Teammates are the union over a stream's runs, in the order
+    they first appear; an algorithm without a value for a teammate has an empty cell.  The mean row
+    averages each seed over the teammates that every run of the stream with held-out values has."""
+    def finals(r: Run) -> dict[str, float]:
+        if r.extra_P is None:
+            return {}
+        return {t: float(r.extra_P[j, -1]) for j, t in enumerate(r.extra_teammates) if np.isfinite(r.extra_P[j, -1])}
+
+    final = {id(r): finals(r) for runs in groups.values() for r in runs}
+    teammates: dict[str, list[str]] = {}
+    common: dict[str, list[str]] = {}
+    for (stream, _), runs in sorted(groups.items()):
+        for r in runs:
+            f = final[id(r)]
+            if not f:
+                continue
+            union = teammates.setdefault(stream, [])
+            union += [t for t in f if t not in union]
+            common[stream] = [t for t in common.get(stream, list(f)) if t in f]
+    cells: dict[tuple[str, str], dict[str, Cell]] = {}
+    means: dict[tuple[str, str], Cell] = {}
+    for (stream, algo), runs in groups.items():
+        if stream not in teammates:
+            continue
+        cells[(stream, algo)] = {t: Cell(seeds=[r.seed for r in runs if t in final[id(r)]],
+                                         values=[final[id(r)][t] for r in runs if t in final[id(r)]])
+                                 for t in teammates[stream]}
+        with_all = [r for r in runs if final[id(r)] and common[stream]]
+        means[(stream, algo)] = Cell(seeds=[r.seed for r in with_all],
+                                     values=[float(np.mean([final[id(r)][t] for t in common[stream]]))
+                                             for r in with_all])
+    for (stream, algo), by_teammate in cells.items():
+        if algo == reference or (stream, reference) not in cells:
+            continue
+        ref = cells[(stream, reference)]
+        pairs = [(cell, ref[t]) for t, cell in by_teammate.items()]
+        for cell, ref_cell in pairs + [(means[(stream, algo)], means[(stream, reference)])]:
+            if cell.values and ref_cell.values:
+                cell.mark, cell.p_value = wilcoxon_test(cell.values, ref_cell.values, True, level)
+    return HeldOut(streams=sorted(teammates), teammates=teammates, mean_teammates=common,
+                   algos=order_algos(a for _, a in cells), reference=reference, cells=cells, means=means)
+
+
+def heldout_cell(cell: Optional[Cell], latex: bool = False) -> str:
+    """:func:`format_cell`, but ``n/a`` where the algorithm has no value for the teammate."""
+    return "n/a" if cell is None or not cell.values else format_cell(cell, latex)
+
+
+def heldout_markdown(h: HeldOut) -> str:
+    """One row per (stream, held-out teammate) and a mean row per stream, one column per algorithm."""
+    header = ["Stream", "Teammate"] + [algo_name(a) for a in h.algos]
+    rows = [[s, label] + [heldout_cell(by_algo[a]) for a in h.algos] for s in h.streams
+            for label, by_algo in h.rows(s)]
+    return _md(header, rows, left=2)
+
+
+def heldout_latex(h: HeldOut) -> str:
+    head = [" & ".join(["Stream", "Teammate"] + [_tex_escape(algo_name(a)) for a in h.algos]) + " \\\\"]
+    rows = [[_tex_escape(s), _tex_escape(label)] + [heldout_cell(by_algo[a], latex=True) for a in h.algos]
+            for s in h.streams for label, by_algo in h.rows(s)]
+    caption = (f"Generalisation to held-out teammates: return at the final checkpoint (mean $\\pm$ std over "
+               f"seeds), marks against {_tex_escape(algo_name(h.reference))} (Wilcoxon rank-sum, {LEVEL}).")
+    return _tex_table(caption, "ll" + "r" * len(h.algos), head, rows)
+
+
+def heldout_csv(h: HeldOut) -> str:
+    """Long CSV: one row per (stream, teammate, algo), the mean row as teammate ``mean over held-out
+    teammates``, with mean, std, mark, p-value and every seed's value."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["stream", "teammate", "algo", "n_seeds", "mean", "std", "mark", "p_value", "seeds", "values"])
+    for s in h.streams:
+        for label, by_algo in h.rows(s):
+            for a in h.algos:
+                c = by_algo[a]
+                if c is None:
+                    continue
+                w.writerow([s, label, a, len(c.values), _opt(c.mean), _opt(c.std), c.mark, _opt(c.p_value, 6),
+                            ";".join(map(str, c.seeds)), ";".join(f"{v:.6g}" for v in c.values)])
     return buf.getvalue()
 
 
