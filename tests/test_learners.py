@@ -248,6 +248,11 @@ def test_missing_checkpoint_makes_an_incomplete_matrix(tiny, tmp_path):
     assert not m["complete"] and m["missing_checkpoints"] == [1]
     assert m["P"][0][0] is None and m["P"][0][1] is not None
     assert m["metrics"] == {"average": None, "forgetting": None, "forward_transfer": None}
+    assert m["checkpoints"] == [1, 2]  # the columns; the missing one is listed apart
+    # the report lists the run as incomplete instead of failing or dropping it silently
+    res = _cli("report", "--runs", str(run), "--out", str(tmp_path / "rep"), "--json")
+    assert res.exit_code == 0, res.output
+    assert "incomplete" in (tmp_path / "rep" / "report.md").read_text().lower()
 
 
 def test_outside_teammates_and_zero_shot(tiny, tmp_path):

@@ -167,7 +167,7 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress)
     result = {
         "format": FORMAT, "version": 1, "run": run_dir.name, "stream": spec.name, "algo": config.get("label", config["algo"]),
         "seed": config["seed"], "metric": probe.metric, "teammates": [t.label for t in spec.tasks],
-        "teammate_ids": ids[:N], "checkpoints": [t for t in range(1, N + 1) if t not in missing],
+        "teammate_ids": ids[:N], "checkpoints": list(range(1, N + 1)),
         "P": P[:N], "episodes": returns[:N], "complete": complete, "missing_checkpoints": missing,
         "metrics": metrics,
         "settings": {"episodes": E, "recognition_episodes": R, "zero_shot": zero_shot, "seed": seed},
