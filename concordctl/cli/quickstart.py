@@ -30,6 +30,8 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
                                                help="Learners to train and compare (repeatable)."),
                seeds: int = typer.Option(1, "--seeds", min=1, help="Seeds per learner (0, 1, ...)."),
                out: Path = typer.Option(Path("results/quickstart-report"), "--out", help="Report folder."),
+               force: bool = typer.Option(False, "--force", help="Retrain and re-evaluate the runs even where they exist "
+                                                                 "(the zoo is still reused)."),
                ) -> None:
     """Zoo, training, evaluation and report on the built-in default; prints the report's path."""
     from concordctl.learners.run import read_json, run_name
@@ -46,17 +48,20 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
             run = Path("results") / run_name(spec.name, algo, seed)
             runs.append(run)
             state = run / "state.json"
-            if state.exists() and read_json(state).get("complete"):
+            if not force and state.exists() and read_json(state).get("complete"):
                 console.print(f"{run}: already trained, reused")
                 continue
             args = ["train", "--stream", QUICK_STREAM, "--algo", algo, "--seed", str(seed)]
-            if (run / "config.json").exists():  # an interrupted run continues
+            if force:
+                args.append("--force")
+            elif (run / "config.json").exists():  # an interrupted run continues (same settings required)
                 args.append("--resume")
             _invoke(args)
     console.rule("[bold]3/4 evaluation")
     for run in runs:
         m = run / "eval" / "matrix.json"
-        if m.exists() and m.stat().st_mtime >= (run / "state.json").stat().st_mtime and json.loads(m.read_text())["complete"]:
+        if not force and m.exists() and m.stat().st_mtime >= (run / "state.json").stat().st_mtime \
+                and json.loads(m.read_text())["complete"]:
             console.print(f"{run}: already evaluated, reused")
             continue
         _invoke(["eval", "matrix", "--run", str(run)])
