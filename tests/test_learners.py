@@ -325,3 +325,14 @@ def test_imported_hsp_actor_is_a_stream_teammate(tmp_path):
     res = _cli("eval", "matrix", "--run", str(run), "--json")
     assert res.exit_code == 0, res.output
     assert json.loads(res.output)["teammates"] == ["hsp-import", "sitter"]
+
+
+def test_embedding_init_previous_starts_the_new_actor_near_the_last_one():
+    info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+    for init, near in (("previous", True), ("random", False)):
+        c = Concord(LearnerConfig(critic_hidden=8, embedding_init=init, embedding_init_noise=0.1), info, 3, seed=0)
+        c.before_task(1)
+        gap = (c.embeddings[1] - c.embeddings[0]).norm().item()
+        assert (gap < 1.0) == near, (init, gap)
+    with pytest.raises(Exception, match="embedding_init"):
+        LearnerConfig.from_overrides({"embedding_init": "zeros"}, "test")

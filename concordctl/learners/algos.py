@@ -181,6 +181,10 @@ class Concord(Learner):
         super().before_task(task)
         with torch.no_grad():
             self.reg_targets = self.hyper.flat(self.embeddings[:task]).clone() if task > 0 else None
+            if task > 0 and self.cfg.embedding_init == "previous":
+                # the new teammate's actor starts as the last one (plus a little noise to tell them apart)
+                noise = torch.randn(self.cfg.emb_dim, generator=self.gen) * self.cfg.embedding_init_noise
+                self.embeddings[task] = self.embeddings[task - 1] + noise
 
     def extra_actor_loss(self, batch_stats: dict) -> torch.Tensor | None:
         # only the current teammate's embedding gets gradients (from the actor loss); earlier ones are

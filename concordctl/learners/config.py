@@ -50,6 +50,8 @@ class LearnerConfig:
     hyper_hidden: int = 20
     lr_hyper: float = 1e-3  # Adam, hyper-network and embeddings
     beta_reg: float = 2.0
+    embedding_init: str = "random"  # a new teammate's embedding: random (N(0, 1)) or previous (the last one's,
+    embedding_init_noise: float = 0.5  # plus this much noise), so that its actor starts as the last one
     reg_sample: int = 4  # earlier teammates in each step's estimate of the regulariser's sum
     recogniser_hidden: int = 64
     recogniser_dropout: float = 0.3
@@ -102,6 +104,9 @@ class LearnerConfig:
     def validate(self, where: str) -> None:
         if self.threads < 0:
             raise ConcordError(f"{where}: learner setting 'threads' must be 0 (automatic) or positive, got {self.threads}")
+        if self.embedding_init not in ("random", "previous"):
+            raise ConcordError(f"{where}: learner setting 'embedding_init' must be random or previous, got "
+                               f"{self.embedding_init!r}")
         if self.bf16 not in ("auto", "true", "false"):
             raise ConcordError(f"{where}: learner setting 'bf16' must be auto, true or false, got {self.bf16!r}")
         positive = ("batch_episodes", "rollout_batches", "minibatches", "actor_minibatches", "actor_chunk", "updates_per_batch", "buffer_episodes", "tb_steps", "target_update_episodes",
