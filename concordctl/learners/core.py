@@ -157,7 +157,6 @@ class Learner:
                                        bf16=cfg.resolved().bf16 == "true")
         self.target = copy.deepcopy(self.critic)
         self.task = 0  # 0-based index of the task being learned
-        self.task_steps = 0
         self.episodes_since_target = 0
         self.rng = np.random.default_rng(seed)
 
@@ -196,7 +195,6 @@ class Learner:
         exploration schedule restarted.  Everything here depends only on the saved state and
         (seed, task), so a resumed run continues exactly as an uninterrupted one."""
         self.task = task
-        self.task_steps = 0
         self.episodes_since_target = 0
         s = self.seed * 1000 + task
         torch.manual_seed(s)
@@ -299,13 +297,16 @@ class Learner:
         q_taken = q.gather(-1, actions[..., :self.n_critic].unsqueeze(-1)).squeeze(-1)
         return q, k, b, (k * q_taken).sum(-1) + b
 
+    def _sequence_inputs(self, obs: torch.Tensor, ai_actions: torch.Tensor, members: np.ndarray) -> torch.Tensor:
+        """Actor inputs ``[T, B * n_ai, in]`` over whole episodes (the previous action shifted in)."""
+        prev = torch.cat([torch.full_like(ai_actions[:1], -1), ai_actions[:-1]])
+        return self.actor_inputs(obs[..., :self.n_ai, :], prev, self.actor_extra(members))
+
     def _policy(self, obs: torch.Tensor, ai_actions: torch.Tensor, members: np.ndarray, eps: float,
                 params: ActorParams) -> torch.Tensor:
         """Epsilon-mixed policy ``[T, B, n_ai, A]`` of the actor over whole episodes."""
         T, B = obs.shape[:2]
-        prev = torch.cat([torch.full_like(ai_actions[:1], -1), ai_actions[:-1]])
-        x = self.actor_inputs(obs[..., :self.n_ai, :], prev, self.actor_extra(members))
-        logits = actor_sequence(params, x)
+        logits = actor_sequence(params, self._sequence_inputs(obs, ai_actions, members))
         return mixed_probs(logits.view(T, B, self.n_ai, -1), eps)
 
     def learn(self, env, batch: Batch, buffer: EpisodeBuffer, eps: float) -> dict:
@@ -357,8 +358,7 @@ class Learner:
         current actor has at each piece's start, ``[C * B * n_ai, H]`` (from one pass over whole episodes)."""
         T, B = obs.shape[:2]
         C = T // L
-        prev = torch.cat([torch.full_like(actions[:1, :, :self.n_ai], -1), actions[:-1, :, :self.n_ai]])
-        x = self.actor_inputs(obs[..., :self.n_ai, :], prev, self.actor_extra(members))  # [T, B * n_ai, in]
+        x = self._sequence_inputs(obs, actions[..., :self.n_ai], members)  # [T, B * n_ai, in]
         p = self.actor_params(self.task)
         y = F.relu(F.linear(x, p["fc1.weight"], p["fc1.bias"]))
         out, _ = torch._VF.gru(y, x.new_zeros(1, x.shape[1], self.cfg.actor_hidden),

@@ -163,7 +163,7 @@ def prepare_run(spec: StreamSpec, algo: str, seed: int, overrides: dict[str, Any
     return run_dir, config
 
 
-def _truncate_curves(path: Path, keep_tasks: int, multitask: bool) -> None:
+def _truncate_curves(path: Path, keep_tasks: int) -> None:
     if not path.exists():
         return
     keep = []
@@ -207,7 +207,7 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
     if done:
         load_checkpoint(run_dir, done, learner)
     curves = run_dir / "curves.jsonl"
-    _truncate_curves(curves, done, learner.multitask)
+    _truncate_curves(curves, done)
     B, T = cfg.batch_episodes * cfg.rollout_batches, spec.env.horizon
     buffer = EpisodeBuffer(cfg.buffer_episodes, T, probe.record_shape, probe.code_dtype, probe.n_ai, probe.n_teammates)
     total_steps = done * spec.steps_per_teammate
