@@ -91,19 +91,7 @@ def parse_matrix(path: Path, data: Any) -> dict:
     if not isinstance(rows, list) or len(rows) != len(teammates):
         n = len(rows) if isinstance(rows, list) else type(rows).__name__
         raise bad("P", f"has {n} rows, expected {len(teammates)} (one per teammate)")
-    P = np.full((len(teammates), len(checkpoints)), np.nan)
-    for i, row in enumerate(rows):
-        if not isinstance(row, list) or len(row) != len(checkpoints):
-            n = len(row) if isinstance(row, list) else type(row).__name__
-            raise bad(f"P[{i}]", f"has {n} values, expected {len(checkpoints)} (one per checkpoint)")
-        for t, v in enumerate(row):
-            if v is None:
-                if data["complete"]:
-                    raise bad(f"P[{i}][{t}]", "is null but 'complete' is true")
-            elif _number(v):
-                P[i, t] = float(v)
-            else:
-                raise bad(f"P[{i}][{t}]", f"is {v!r}, expected a finite number or null")
+    P = _matrix_rows(rows, len(checkpoints), "P", data["complete"], bad)
     metric = data.get("metric", "sparse_return")
     if not isinstance(metric, str):
         raise bad("metric", f"is {metric!r}, expected a string")
@@ -113,6 +101,24 @@ def parse_matrix(path: Path, data: Any) -> dict:
             "checkpoints": checkpoints, "P": P, "complete": data["complete"], "metric": metric,
             "missing": missing if isinstance(missing, list) else [], "extra_teammates": extra_teammates,
             "extra_P": extra_P}
+
+
+def _matrix_rows(rows: list, n_checkpoints: int, field: str, complete: bool, bad) -> np.ndarray:
+    """Rows of P (one value per checkpoint, null only in an incomplete matrix) as a float array, NaN for null."""
+    P = np.full((len(rows), n_checkpoints), np.nan)
+    for i, row in enumerate(rows):
+        if not isinstance(row, list) or len(row) != n_checkpoints:
+            n = len(row) if isinstance(row, list) else type(row).__name__
+            raise bad(f"{field}[{i}]", f"has {n} values, expected {n_checkpoints} (one per checkpoint)")
+        for t, v in enumerate(row):
+            if v is None:
+                if complete:
+                    raise bad(f"{field}[{i}][{t}]", "is null but 'complete' is true")
+            elif _number(v):
+                P[i, t] = float(v)
+            else:
+                raise bad(f"{field}[{i}][{t}]", f"is {v!r}, expected a finite number or null")
+    return P
 
 
 def _parse_extra(data: dict, n_checkpoints: int, bad) -> tuple[list[str], Optional[np.ndarray]]:
@@ -134,19 +140,7 @@ def _parse_extra(data: dict, n_checkpoints: int, bad) -> tuple[list[str], Option
     if not isinstance(rows, list) or len(rows) != len(teammates):
         n = len(rows) if isinstance(rows, list) else type(rows).__name__
         raise bad("extra.P", f"has {n} rows, expected {len(teammates)} (one per extra teammate)")
-    P = np.full((len(teammates), n_checkpoints), np.nan)
-    for j, row in enumerate(rows):
-        if not isinstance(row, list) or len(row) != n_checkpoints:
-            n = len(row) if isinstance(row, list) else type(row).__name__
-            raise bad(f"extra.P[{j}]", f"has {n} values, expected {n_checkpoints} (one per checkpoint)")
-        for t, v in enumerate(row):
-            if v is None:
-                if data["complete"]:
-                    raise bad(f"extra.P[{j}][{t}]", "is null but 'complete' is true")
-            elif _number(v):
-                P[j, t] = float(v)
-            else:
-                raise bad(f"extra.P[{j}][{t}]", f"is {v!r}, expected a finite number or null")
+    P = _matrix_rows(rows, n_checkpoints, "extra.P", data["complete"], bad)
     episodes = extra.get("episodes")
     if episodes is not None:
         if not isinstance(episodes, list) or len(episodes) != len(teammates):

@@ -20,7 +20,7 @@ import numpy as np
 from concordctl.envs.combat.engine import CombatVecEnv
 from concordctl.envs.combat.maps import get_map
 from concordctl.envs.combat.reference import ReferenceCombat
-from concordctl.envs.overcooked.bench import _without_gc
+from concordctl.envs.overcooked.bench import best_of
 
 
 def engine_runner(map_name: str, num_envs: int, steps: int, seed: int = 0, warmup: int = 20) -> Callable[[], float]:
@@ -72,11 +72,7 @@ def reference_runner(map_name: str, steps: int, seed: int = 0, warmup: int = 20)
 def compare(map_name: str, num_envs: int, steps: int, reference_steps: int, repeats: int = 5, seed: int = 0) -> dict:
     """Best-of-``repeats`` env steps per second of both, and their ratio (the keys of the
     Overcooked bench; ``layout`` holds the map's name)."""
-    engine = engine_runner(map_name, num_envs, steps, seed)
-    reference = reference_runner(map_name, reference_steps, seed)
-    e_best = r_best = 0.0
-    for _ in range(repeats):
-        e_best = max(e_best, _without_gc(engine))
-        r_best = max(r_best, _without_gc(reference))
+    e_best, r_best = best_of(engine_runner(map_name, num_envs, steps, seed),
+                             reference_runner(map_name, reference_steps, seed), repeats)
     return {"layout": get_map(map_name).name, "num_envs": num_envs, "engine_steps_per_s": e_best,
             "reference_steps_per_s": r_best, "ratio": e_best / r_best}

@@ -72,14 +72,19 @@ def _without_gc(run: Callable[[], float]) -> float:
             gc.enable()
 
 
-def compare(layout: str, num_envs: int, steps: int, reference_steps: int, repeats: int = 5,
-            seed: int = 0) -> dict:
-    """Best-of-``repeats`` env steps per second of both, and their ratio."""
-    engine = engine_runner(layout, num_envs, steps, seed)
-    reference = reference_runner(layout, reference_steps, seed)
+def best_of(engine: Callable[[], float], reference: Callable[[], float], repeats: int) -> tuple[float, float]:
+    """The best rate of each runner over ``repeats`` interleaved runs, each with the garbage collector off."""
     e_best = r_best = 0.0
     for _ in range(repeats):
         e_best = max(e_best, _without_gc(engine))
         r_best = max(r_best, _without_gc(reference))
+    return e_best, r_best
+
+
+def compare(layout: str, num_envs: int, steps: int, reference_steps: int, repeats: int = 5,
+            seed: int = 0) -> dict:
+    """Best-of-``repeats`` env steps per second of both, and their ratio."""
+    e_best, r_best = best_of(engine_runner(layout, num_envs, steps, seed), reference_runner(layout, reference_steps, seed),
+                             repeats)
     return {"layout": get_layout(layout).name, "num_envs": num_envs, "engine_steps_per_s": e_best,
             "reference_steps_per_s": r_best, "ratio": e_best / r_best}
