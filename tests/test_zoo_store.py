@@ -47,7 +47,8 @@ from concordctl.zoo.store import (
 LAYOUT = "coordination_ring"  # 5 x 5, onions only: both encodings apply
 OBS_SHAPE = {"lossless": (5, 5, 26), "lossless20": (5, 5, 20)}
 ARCHS = ("mlp", "uniform", "categorical")
-CHECKPOINT_OF = {"sp": "final", "mep": "mid", "hsp": "init", "bc": "final", "scripted": None, "imported": "final"}
+CHECKPOINT_OF = {"sp": "final", "mep": "mid", "hsp": "init", "bc": "final", "scripted": None, "imported": "final",
+                 "dop": "expert"}
 
 
 # --------------------------------------------------------------------------------------------
@@ -209,7 +210,8 @@ def test_mlp_architecture_record_fields(built):
     assert arch == {"class": "mlp", "obs_shape": [5, 5, 26], "hidden": [16, 8], "activation": "tanh", "n_actions": 6}
     assert built["records"][policy_id("sp", "uniform")].architecture == {"class": "uniform", "n_actions": 6}
     assert policies.ARCHITECTURES == {"mlp": MLPPolicy, "uniform": UniformPolicy,
-                                      "categorical": policies.CategoricalPolicy, "hsp-cnn": policies.HSPCNNPolicy}
+                                      "categorical": policies.CategoricalPolicy, "hsp-cnn": policies.HSPCNNPolicy,
+                                      "dop-gru": policies.RecurrentActorPolicy}
     assert built["records"][policy_id("sp", "categorical")].architecture == {"class": "categorical", "n_actions": 6}
 
 
@@ -518,7 +520,7 @@ def test_wrong_shape_is_refused_even_with_a_matching_digest(zoo_copy):
 def test_build_refuses_unknown_classes():
     with pytest.raises(ConcordError) as exc:
         build({"class": "nope"})
-    assert "'nope'" in str(exc.value) and "known: categorical, hsp-cnn, mlp, uniform" in str(exc.value)
+    assert "'nope'" in str(exc.value) and "known: categorical, dop-gru, hsp-cnn, mlp, uniform" in str(exc.value)
     for bad in (None, [], {"n_actions": 6}, {"class": 3}):
         with pytest.raises(ConcordError):
             build(bad)

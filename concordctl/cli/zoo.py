@@ -155,6 +155,74 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     console.print(table)
 
 
+@app.command("build-combat")
+def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m, 4m, 2s1z or 2z1s."),
+                 steps: str = typer.Option("default", help="Env steps of the DOP team (e.g. 2M; default: 2M)."),
+                 seed: int = typer.Option(0),
+                 eval_every: str = typer.Option("50k", "--eval-every", help="Env steps between evaluated snapshots."),
+                 eval_episodes: int = typer.Option(64, "--eval-episodes", min=8,
+                                                   help="Battles per snapshot evaluation."),
+                 final_episodes: int = typer.Option(256, "--final-episodes", min=8,
+                                                    help="Battles measuring each kept teammate's win rate."),
+                 force: bool = typer.Option(False, help="Retrain a team already in the zoo with the same steps and seed."),
+                 threads: int = typer.Option(1, min=1, help="Torch threads."),
+                 out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/combat.h5).")):
+    """Train a DOP team on a combat map and keep three of its snapshots as poor / medium / expert
+    teammates (ids <map>/dop-<seed>/poor|medium|expert) with their measured win rates."""
+    from concordctl.envs.combat.maps import get_map
+    from concordctl.learners.budget import parse_steps
+    from concordctl.zoo import combat_teams
+    from concordctl.zoo.store import Zoo, ZooWriter
+
+    m = get_map(map_name)
+
+    def count(text: str, option: str) -> int:
+        try:
+            n = parse_steps(text)
+        except ValueError as exc:
+            raise ConcordError(f"{option}: {exc}") from None
+        if n <= 0:
+            raise ConcordError(f"{option} must be positive, got {text!r}")
+        return n
+
+    n_steps = combat_teams.DEFAULT_STEPS[m.name] if steps == "default" else count(steps, "--steps")
+    every = count(eval_every, "--eval-every")
+    if n_steps < 3 * every:
+        raise ConcordError(f"--steps {n_steps:,} leaves fewer than three trained snapshots at --eval-every {every:,}; "
+                           "lower --eval-every or raise --steps")
+    path = out or ZOO_DIR / "combat.h5"
+    ids = [f"{m.name}/dop-{seed}/{lvl}" for lvl in combat_teams.LEVELS]
+    if path.exists() and not force:
+        with Zoo(path) as z:
+            prov = [z.summary(i)["provenance"] if i in z else None for i in ids]
+        if all(p is not None and p.get("budget") == str(n_steps) for p in prov):
+            console.print(f"{path}: {m.name} team {seed} is already built with {n_steps:,} steps; --force retrains it")
+            return
+    with _progress() as progress:
+        task = progress.add_task(f"DOP team on {m.name}", total=n_steps)
+
+        def step(done, total, info):
+            progress.update(task, completed=done, description=(
+                f"DOP team on {m.name}: train win {info['train_win_rate']:.2f}, last eval {info['eval_win_rate']:.2f}"))
+
+        records, summary = combat_teams.team_records(m.name, n_steps, seed, every, eval_episodes, final_episodes,
+                                                     {"threads": threads}, progress=step)
+    with ZooWriter(path) as w:
+        for rec in records:
+            w.put(rec)
+    console.print(f"DOP team on {m.name}: {summary['env_steps']:,} env steps in {summary['seconds']:.0f} s "
+                  f"({summary['env_steps_per_s']:,.0f} env steps/s learning included); best evaluated win rate "
+                  f"{max(h['win_rate'] for h in summary['history']):.2f}")
+    table = Table(title=f"{path}: {len(records)} teammates")
+    for col in ("id", "trained steps", "win rate", "return"):
+        table.add_column(col, justify="left" if col == "id" else "right", no_wrap=col == "id")
+    for rec in records:
+        table.add_row(escape(rec.id), f"{rec.provenance['training_steps']:,}",
+                      f"{rec.stats['win_rate']:.3f} ({rec.stats['episodes']} battles)",
+                      f"{rec.stats['sparse_return']['mean']:.2f}")
+    console.print(table)
+
+
 @app.command("import")
 def import_policies(files: list[Path] = typer.Argument(..., metavar="FILE...", help="Actor checkpoints (state dicts)."),
                     fmt: str = typer.Option(..., "--format", help="Checkpoint format: hsp-ractor (HSP's CNN R_Actor)."),
@@ -268,6 +336,7 @@ def _list_rows(path: Path) -> list[dict]:
                          "checkpoint": prov.get("checkpoint"),
                          "self_play_return": (stats.get("sparse_return") or {}).get("mean"),
                          "self_play_return_std": (stats.get("sparse_return") or {}).get("std"),
+                         "win_rate": stats.get("win_rate"),
                          "encoding": s["encoding"], "architecture": s["architecture"]["class"],
                          "n_params": s["n_params"]})
         for i in z.trajectory_ids():
@@ -294,6 +363,8 @@ def list_zoo(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (d
         ret = "" if r["self_play_return"] is None else f"{r['self_play_return']:.1f} ± {r['self_play_return_std']:.1f}"
         if r["kind"] == "trajectories":
             ret = f"{r['transitions']:,} steps"
+        elif r.get("win_rate") is not None:
+            ret += f" (win rate {r['win_rate']:.2f})"
         table.add_row(escape(r["id"]), r["kind"] or "", r["layout"] or "", r["checkpoint"] or "", ret)
     console.print(table)
 

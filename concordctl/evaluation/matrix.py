@@ -36,7 +36,9 @@ from concordctl.zoo.store import Zoo
 FORMAT = "concordctl-eval-matrix"
 
 
-def _team(spec, extra_ids: Sequence[str]) -> tuple[Team, list[str]]:
+def _team(spec, extra_ids: Sequence[str]):
+    if spec.env.family == "combat":
+        return _combat_team(spec, extra_ids)
     ids = [t.ids[0] for t in spec.tasks] + list(extra_ids)
     with Zoo(spec.zoo) as zoo:
         recs = []
@@ -48,6 +50,23 @@ def _team(spec, extra_ids: Sequence[str]) -> tuple[Team, list[str]]:
                 raise ConcordError(f"{spec.zoo}: {i!r} plays {rec.layout!r}, the stream plays {spec.env.layout!r}")
             recs.append(rec)
     return Team.from_records(recs), ids
+
+
+def _combat_team(spec, extra: Sequence[str]):
+    """Combat teammates: each task's tuple of policies; an extra teammate is a ``+``-joined tuple of
+    zoo ids, one per teammate unit (``4m/dop-0/poor+4m/dop-0/expert``)."""
+    from concordctl.learners.combat_team import CombatTeam
+
+    groups = [list(t.ids) for t in spec.tasks] + [x.split("+") for x in extra]
+    with Zoo(spec.zoo) as zoo:
+        recs = []
+        for g in groups:
+            for i in g:
+                if i not in zoo:
+                    raise ConcordError(f"{spec.zoo}: no policy {i!r} (teammates outside the stream must be zoo policies)")
+            recs.append([zoo.policy(i) for i in g])
+    team = CombatTeam.from_records(recs, spec.env.layout, f"stream {spec.name!r}")
+    return team, ["+".join(g) for g in groups]
 
 
 @torch.no_grad()
@@ -66,34 +85,36 @@ def _recognise(learner: Concord, spec, team: Team, n_players: int, rec_eps: int,
 @torch.no_grad()
 def _zero_shot_rollout(learner: Concord, env, members: np.ndarray, t: int):
     """Test episodes in which the recogniser's running prediction picks the actor at every step."""
-    B, T = env.num_envs, env.horizon
+    from concordctl.learners.core import mixed_probs
+    from concordctl.learners.nets import actor_step
+
+    B, T, n = env.num_envs, env.horizon, learner.n_ai
     env.reset(members)
     rec = learner.recogniser
     rec.eval()
     z = learner.embeddings[:t].mean(0).expand(B, -1)
-    h = torch.zeros(B, learner.cfg.actor_hidden)
+    h = torch.zeros(B * n, learner.cfg.actor_hidden)
     hr = torch.zeros(1, B, rec.gru.hidden_size)
-    prev = torch.full((B, 1), -1, dtype=torch.long)
+    prev = torch.full((B, n), -1, dtype=torch.long)
     info = {}
     for step in range(T):
         record = env.record()
         obs, _ = env.decode(record, step)
         params = learner.params_for(z)
-        logits, h = _step(learner, params, obs, prev, h)
-        a = torch.multinomial(torch.softmax(logits, -1), 1, generator=learner.gen).squeeze(-1)
-        tm, _, _, _, info = env.step(a.view(B, 1).numpy())
-        tm_obs, _ = env.decode(record, step, who="teammates")
-        x = torch.cat([tm_obs[:, 0], torch.nn.functional.one_hot(torch.from_numpy(tm[:, 0]), 6).float()], -1)
+        if n > 1:
+            params = {k: v.repeat_interleave(n, 0) for k, v in params.items()}
+        logits, h = actor_step(params, learner.actor_inputs(obs[:, :n], prev, None), h)
+        avail = env.masks(record)[1]
+        probs = mixed_probs(logits, 0.0, None if avail is None else avail.reshape(B * n, -1))
+        a = torch.multinomial(probs, 1, generator=learner.gen).squeeze(-1)
+        tm, _, _, done, info = env.step(a.view(B, n).numpy())
+        x = learner.recogniser_inputs(env, record, tm, timestep=step)
         y, hr = rec.gru(torch.relu(rec.fc(x)).unsqueeze(0), hr)
         z = rec.out(y[0])
-        prev = a.view(B, 1)
+        prev = a.view(B, n)
+        if done.all():
+            break
     return info.get("episode", {})
-
-
-def _step(learner, params, obs, prev, h):
-    from concordctl.learners.nets import actor_step
-
-    return actor_step(params, learner.actor_inputs(obs[:, :learner.n_ai], prev, None), h)
 
 
 def evaluate_run(run_dir: Path, episodes: int | None = None, recognition_episodes: int | None = None,
@@ -155,7 +176,7 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress)
                 extra = onehot
             _, ep = learner.rollout(env, members, eps=0.0, params=params, extra=extra)
         order = np.argsort(ep["env_ids"])
-        ret = ep["sparse_return"][order]
+        ret = ep[probe.metric][order]
         for i in range(players):
             returns[i][t - 1] = ret[members == i].tolist()
     if progress:

@@ -7,7 +7,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from concordctl.learners.core import Batch, EpisodeBuffer, Learner
+from concordctl.learners.core import Batch, EpisodeBuffer, Learner, masked_mean
 from concordctl.learners.nets import ActorParams, HyperActor, Recogniser
 
 
@@ -45,9 +45,11 @@ class OnlineEWC(Learner):
             b = buffer.sample(min(self.cfg.batch_episodes, buffer.size), self.rng)
             T = b.reward.shape[0]
             obs, _ = env.decode(b.records, np.arange(T)[:, None])
+            valid, avail = env.masks(b.records)
             a = torch.from_numpy(b.ai_actions)
-            pi = self._policy(obs, a, b.members, 0.0, self.actor_params(task))
-            ll = torch.log(pi.gather(-1, a.unsqueeze(-1)).clamp_min(1e-8)).mean()
+            pi = self._policy(obs, a, b.members, 0.0, self.actor_params(task), avail)
+            ll = masked_mean(torch.log(pi.gather(-1, a.unsqueeze(-1)).squeeze(-1).clamp_min(1e-8)),
+                             None if valid is None else valid.unsqueeze(-1))
             self.actor.zero_grad()
             ll.backward()
             for n, p in self.actor.named_parameters():
@@ -101,9 +103,11 @@ class Clear(Learner):
         b = self.replay.take(idx)
         T = b.reward.shape[0]
         obs, state = env.decode(b.records, np.arange(T)[:, None])
+        valid, avail = env.masks(b.records)
         a = torch.from_numpy(b.ai_actions)
-        pi = self._policy(obs, a, b.members, 0.0, self.actor_params(self.task))
-        clone = -torch.log(pi.gather(-1, a.unsqueeze(-1)).clamp_min(1e-8)).mean()
+        pi = self._policy(obs, a, b.members, 0.0, self.actor_params(self.task), avail)
+        clone = -masked_mean(torch.log(pi.gather(-1, a.unsqueeze(-1)).squeeze(-1).clamp_min(1e-8)),
+                             None if valid is None else valid.unsqueeze(-1))
         return self.cfg.clear_clone_weight * clone
 
     def after_task(self, task: int, buffer: EpisodeBuffer, env_factory) -> dict:
@@ -152,7 +156,7 @@ class Concord(Learner):
         cfg = self.cfg
         self.hyper = HyperActor(self.actor_in, cfg.actor_hidden, self.n_actions, cfg.emb_dim, cfg.hyper_hidden, self.gen)
         self.embeddings = torch.nn.Parameter(torch.randn(self.n_tasks, cfg.emb_dim, generator=self.gen))
-        self.recogniser = Recogniser(self.obs_dim + self.n_actions, cfg.recogniser_hidden, cfg.emb_dim,
+        self.recogniser = Recogniser(self.n_tm * (self.obs_dim + self.n_actions), cfg.recogniser_hidden, cfg.emb_dim,
                                      cfg.recogniser_dropout)
         self.reg_targets: torch.Tensor | None = None  # generated parameters of earlier teammates' actors
         self.rec_buffer: dict[str, np.ndarray] = {}
@@ -200,13 +204,23 @@ class Concord(Learner):
         return self.cfg.beta_reg * (t / m) * ((gen - self.reg_targets[idx]) ** 2).sum(-1).sum()
 
     # ------------------------------------------------------------------ recogniser
-    def recogniser_inputs(self, env, records: np.ndarray, tm_actions: np.ndarray) -> torch.Tensor:
-        """Inputs ``[T, E, D + A]``: the teammate's observation and action at every step."""
-        T = records.shape[0]
-        obs, _ = env.decode(records, np.arange(T)[:, None], who="teammates")
-        tm_obs = obs[..., 0, :]
-        a = F.one_hot(torch.from_numpy(tm_actions[..., 0].astype(np.int64)), self.n_actions).float()
-        return torch.cat([tm_obs, a], -1)
+    def recogniser_inputs(self, env, records: np.ndarray, tm_actions: np.ndarray,
+                          timestep: np.ndarray | int | None = None) -> torch.Tensor:
+        """Inputs ``[..., n_tm * (D + A)]``: every teammate's observation and action, from records
+        ``[T, E, ...]`` and actions ``[T, E, n_tm]`` (or one step's, with its ``timestep``)."""
+        if timestep is None:
+            timestep = np.arange(records.shape[0])[:, None]
+        obs, _ = env.decode(records, timestep, who="teammates")  # [..., n_tm, D]
+        a = F.one_hot(torch.from_numpy(np.asarray(tm_actions).astype(np.int64)), self.n_actions).float()
+        x = torch.cat([obs, a], -1)
+        return x.reshape(*x.shape[:-2], -1)
+
+    @staticmethod
+    def _last_valid(valid: torch.Tensor | None, T: int, E: int) -> torch.Tensor:
+        """Index of every episode's last step ``[E]`` (all T steps without masks)."""
+        if valid is None:
+            return torch.full((E,), T - 1, dtype=torch.long)
+        return (valid.sum(0).long() - 1).clamp_min(0)
 
     def after_task(self, task: int, buffer: EpisodeBuffer, env_factory) -> dict:
         cfg = self.cfg
@@ -223,30 +237,39 @@ class Concord(Learner):
         ntr = cfg.recogniser_train_episodes
         opt = torch.optim.Adam(self.recogniser.parameters(), lr=cfg.recogniser_lr)
         z = self.embeddings.detach()
-        inputs = [self.recogniser_inputs(env, self.rec_buffer[f"records.{i}"], self.rec_buffer[f"tm_actions.{i}"])
-                  for i in range(task + 1)]
-        x_tr = torch.cat([x[:, :ntr] for x in inputs], 1)
-        x_va = torch.cat([x[:, ntr:] for x in inputs], 1)
+        recs = [self.rec_buffer[f"records.{i}"] for i in range(task + 1)]
+        inputs = [self.recogniser_inputs(env, r, self.rec_buffer[f"tm_actions.{i}"]) for i, r in enumerate(recs)]
+        T = inputs[0].shape[0]
+        # weights lambda^(L-1-t) over each episode's L steps, normalised per episode
+        last = torch.cat([self._last_valid(env.masks(r)[0], T, r.shape[1]) for r in recs])  # [E]
+        t = torch.arange(T, dtype=torch.float32)[:, None]
+        w_all = torch.where(t <= last[None].float(), cfg.recogniser_lambda ** (last[None].float() - t),
+                            torch.zeros(()))
+        w_all = w_all / w_all.sum(0, keepdim=True)
+        sizes = [x.shape[1] for x in inputs]
+        starts = np.cumsum([0] + sizes[:-1])
+        tr_idx = torch.from_numpy(np.concatenate([s + np.arange(ntr) for s in starts]))
+        va_idx = torch.from_numpy(np.concatenate([s + np.arange(ntr, n) for s, n in zip(starts, sizes)]).astype(np.int64))
+        x_all = torch.cat(inputs, 1)
+        x_tr, x_va = x_all[:, tr_idx], x_all[:, va_idx]
+        w_tr, w_va = w_all[:, tr_idx], w_all[:, va_idx]
         z_tr = torch.cat([z[i].expand(ntr, -1) for i in range(task + 1)])
         z_va = torch.cat([z[i].expand(x.shape[1] - ntr, -1) for i, x in enumerate(inputs)])
-        T = x_tr.shape[0]
-        w = cfg.recogniser_lambda ** torch.arange(T - 1, -1, -1, dtype=torch.float32)  # lambda^(T-1-t)
-        w = w / w.sum()
 
-        def loss_of(x, zz):
+        def loss_of(x, zz, w):
             pred = self.recogniser(x)
-            return (w[:, None] * ((pred - zz.unsqueeze(0)) ** 2).sum(-1)).sum(0).mean()
+            return (w * ((pred - zz.unsqueeze(0)) ** 2).sum(-1)).sum(0).mean()
 
         best, best_state = float("inf"), None
         for _ in range(cfg.recogniser_epochs):
             self.recogniser.train()
-            loss = loss_of(x_tr, z_tr)
+            loss = loss_of(x_tr, z_tr, w_tr)
             opt.zero_grad()
             loss.backward()
             opt.step()
             self.recogniser.eval()
             with torch.no_grad():
-                val = float(loss_of(x_va, z_va)) if x_va.shape[1] else float(loss)
+                val = float(loss_of(x_va, z_va, w_va)) if x_va.shape[1] else float(loss)
             if val < best:
                 best, best_state = val, {k: v.clone() for k, v in self.recogniser.state_dict().items()}
         if best_state is not None:
@@ -257,10 +280,11 @@ class Concord(Learner):
 
     @torch.no_grad()
     def recognise(self, env, records: np.ndarray, tm_actions: np.ndarray) -> torch.Tensor:
-        """The recogniser's last-step prediction from each episode ``[E, emb]``."""
+        """The recogniser's prediction at each episode's last step ``[E, emb]``."""
         self.recogniser.eval()
-        pred = self.recogniser(self.recogniser_inputs(env, records, tm_actions))
-        return pred[-1]
+        pred = self.recogniser(self.recogniser_inputs(env, records, tm_actions))  # [T, E, emb]
+        last = self._last_valid(env.masks(records)[0], pred.shape[0], pred.shape[1])
+        return pred[last, torch.arange(pred.shape[1])]
 
     def recogniser_buffer(self) -> dict[str, np.ndarray]:
         out = dict(self.rec_buffer)

@@ -94,28 +94,49 @@ def epsilon_at(cfg: LearnerConfig, steps: int) -> float:
     return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
 
 
-def mixed_probs(logits: torch.Tensor, eps: float) -> torch.Tensor:
-    return (1 - eps) * torch.softmax(logits, -1) + eps / logits.shape[-1]
+def mixed_probs(logits: torch.Tensor, eps: float, avail: torch.Tensor | None = None) -> torch.Tensor:
+    """The epsilon-mixed policy; with availability masks ``avail`` (bool, like ``logits``) both the
+    softmax and the uniform share cover only the available actions (as PyMARL's selectors do)."""
+    if avail is None:
+        return (1 - eps) * torch.softmax(logits, -1) + eps / logits.shape[-1]
+    a = avail.to(logits.dtype)
+    return (1 - eps) * torch.softmax(logits.masked_fill(~avail, -1e9), -1) + eps * a / a.sum(-1, keepdim=True)
 
 
-def td_lambda_targets(reward: torch.Tensor, q_next: torch.Tensor, gamma: float, lam: float) -> torch.Tensor:
+def masked_mean(x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Mean of ``x``; with ``mask`` (0/1, broadcast to ``x``) the mean over the entries it keeps."""
+    if mask is None:
+        return x.mean()
+    m = mask.expand_as(x)
+    return (x * m).sum() / m.sum().clamp_min(1.0)
+
+
+def td_lambda_targets(reward: torch.Tensor, q_next: torch.Tensor, gamma: float, lam: float,
+                      valid: torch.Tensor | None = None) -> torch.Tensor:
     """On-policy TD(lambda) returns ``[T, B]``; ``q_next[t]`` is the target ``Q_tot`` at step t
-    (the episode ends after the last step)."""
+    (the episode ends after the last step, or, with ``valid [T, B]`` (1 while the episode runs, 0
+    after it ended), after its last valid step)."""
     T = reward.shape[0]
     y = torch.empty_like(reward)
     y[T - 1] = reward[T - 1]
     for t in range(T - 2, -1, -1):
-        y[t] = reward[t] + gamma * ((1 - lam) * q_next[t + 1] + lam * y[t + 1])
+        nxt = (1 - lam) * q_next[t + 1] + lam * y[t + 1]
+        y[t] = reward[t] + gamma * (nxt if valid is None else nxt * valid[t + 1])
     return y
 
 
 def tree_backup_targets(reward: torch.Tensor, q_taken: torch.Tensor, v: torch.Tensor, c: torch.Tensor,
-                        gamma: float, steps: int) -> torch.Tensor:
+                        gamma: float, steps: int, valid: torch.Tensor | None = None) -> torch.Tensor:
     """n-step tree-backup targets ``[T, B]``: ``Q'(s_t, a_t) + sum_k gamma^(k-t) (prod_{j=t+1..k} c_j) delta_k``
-    with ``delta_k = r_k + gamma V'(s_{k+1}) - Q'(s_k, a_k)`` and the traces ``c_j = lambda pi(a_j | s_j)``."""
+    with ``delta_k = r_k + gamma V'(s_{k+1}) - Q'(s_k, a_k)`` and the traces ``c_j = lambda pi(a_j | s_j)``;
+    with ``valid`` the steps after an episode's end contribute nothing (and its last step has V' = 0 next)."""
     T = reward.shape[0]
     v_next = torch.cat([v[1:], torch.zeros_like(v[:1])])
+    if valid is not None:
+        v_next = v_next * torch.cat([valid[1:], torch.zeros_like(valid[:1])])
     delta = reward + gamma * v_next - q_taken
+    if valid is not None:
+        delta = delta * valid
     y = q_taken + delta
     coef = torch.ones_like(delta)
     for m in range(1, steps):
@@ -278,10 +299,13 @@ class Learner:
             records[t] = rec
             obs, _ = env.decode(rec, t)  # the AI agents' views
             logits, h = actor_step(params, self.actor_inputs(obs[:, :n], prev, extra), h)
+            avail = env.masks(rec)[1]
+            if avail is not None:
+                avail = avail.reshape(B * n, -1)
             if greedy:
-                a = logits.argmax(-1)
+                a = (logits if avail is None else logits.masked_fill(~avail, -1e9)).argmax(-1)
             else:
-                a = torch.multinomial(mixed_probs(logits, eps), 1, generator=self.gen).squeeze(-1)
+                a = torch.multinomial(mixed_probs(logits, eps, avail), 1, generator=self.gen).squeeze(-1)
             a_np = a.view(B, n).numpy()
             ai_act[t] = a_np
             tm, sp, sh, done, info = env.step(a_np)
@@ -289,7 +313,31 @@ class Learner:
             sparse[t] = sp
             reward[t] = sp + self.cfg.shaped_weight * sh
             prev = a.view(B, n)
+            if t + 1 < T and done.all():  # every battle ended early: the rest is padding
+                self._pad(env, records, ai_act, tm_act, reward, sparse, t + 1)
+                break
         return Batch(records, ai_act, tm_act, reward, sparse, np.asarray(members)), info.get("episode", {})
+
+    @staticmethod
+    def _pad(env, records, ai_act, tm_act, reward, sparse, start: int) -> None:
+        """Fill steps ``start:`` after every episode ended: the final record (its running flag is
+        off), zero rewards, and actions that are available there (so their log-probabilities stay finite)."""
+        rec = env.record()
+        records[start:] = rec
+        avail = env.masks(rec[None])[1][0].numpy()  # [B, n_ai, A]
+        ai_act[start:] = avail.argmax(-1)
+        tm_act[start:] = 0
+        reward[start:] = 0.0
+        sparse[start:] = 0.0
+
+    @staticmethod
+    def _trim(env, records: np.ndarray) -> int:
+        """How many leading steps of a batch hold any running episode (all of them without masks)."""
+        valid = env.masks(records[:, :1])[0]
+        if valid is None:
+            return records.shape[0]
+        valid = env.masks(records)[0]
+        return max(1, int(valid.sum(0).max()))
 
     # ------------------------------------------------------------------ learning
     def _critic_terms(self, net: DecomposedCritic, state: torch.Tensor, actions: torch.Tensor):
@@ -303,44 +351,50 @@ class Learner:
         return self.actor_inputs(obs[..., :self.n_ai, :], prev, self.actor_extra(members))
 
     def _policy(self, obs: torch.Tensor, ai_actions: torch.Tensor, members: np.ndarray, eps: float,
-                params: ActorParams) -> torch.Tensor:
+                params: ActorParams, avail: torch.Tensor | None = None) -> torch.Tensor:
         """Epsilon-mixed policy ``[T, B, n_ai, A]`` of the actor over whole episodes."""
         T, B = obs.shape[:2]
         logits = actor_sequence(params, self._sequence_inputs(obs, ai_actions, members))
-        return mixed_probs(logits.view(T, B, self.n_ai, -1), eps)
+        return mixed_probs(logits.view(T, B, self.n_ai, -1), eps, avail)
 
     def learn(self, env, batch: Batch, buffer: EpisodeBuffer, eps: float) -> dict:
         """The updates of one iteration on a new batch (already in the buffer)."""
         cfg = self.cfg
-        T, B = batch.reward.shape
+        T = self._trim(env, batch.records)
+        if T < batch.reward.shape[0]:
+            batch = Batch(batch.records[:T], batch.ai_actions[:T], batch.tm_actions[:T], batch.reward[:T],
+                          batch.sparse[:T], batch.members)
+        B = batch.reward.shape[1]
         obs, state = env.decode(batch.records, np.arange(T)[:, None])
+        valid, avail = env.masks(batch.records)
         actions = torch.from_numpy(np.concatenate([batch.ai_actions, batch.tm_actions], -1))
         reward = torch.from_numpy(batch.reward) * cfg.reward_scale
         with torch.no_grad():
             _, _, _, tq = self._critic_terms(self.target, state, actions)
-            y_on = td_lambda_targets(reward, tq, cfg.gamma, cfg.td_lambda)
+            y_on = td_lambda_targets(reward, tq, cfg.gamma, cfg.td_lambda, valid)
         off = self._off_policy_targets(env, buffer, B, eps) if cfg.off_policy and buffer.size >= B else None
         stats: dict[str, float] = {}
         for _ in range(cfg.updates_per_batch):
             for mb in np.array_split(self.rng.permutation(B), min(cfg.minibatches, B)):
-                off_mb = None if off is None else tuple(x[:, mb] for x in off)
-                stats.update(self._critic_step(state[:, mb], actions[:, mb], y_on[:, mb], off_mb))
-            stats.update(self._actor_steps(env, eps, batch.members, obs, state, actions))
+                off_mb = None if off is None else tuple(None if x is None else x[:, mb] for x in off)
+                stats.update(self._critic_step(state[:, mb], actions[:, mb], y_on[:, mb], off_mb,
+                                               None if valid is None else valid[:, mb]))
+            stats.update(self._actor_steps(env, eps, batch.members, obs, state, actions, valid, avail))
         self.episodes_since_target += B
         if self.episodes_since_target >= cfg.target_update_episodes:
             self.target.load_state_dict(self.critic.state_dict())
             self.episodes_since_target = 0
         return stats
 
-    def _critic_step(self, state, actions, y_on, off) -> dict:
+    def _critic_step(self, state, actions, y_on, off, valid=None) -> dict:
         """One critic step on a minibatch of the new episodes and as many replayed ones
-        (``off = (state, actions, targets)``)."""
+        (``off = (state, actions, targets, valid)``); steps after an episode's end do not count."""
         q_tot = self._critic_terms(self.critic, state, actions)[3]
-        loss_on = F.mse_loss(q_tot, y_on)
+        loss_on = masked_mean((q_tot - y_on) ** 2, valid)
         loss_off = torch.zeros(())
         if off is not None:
-            off_state, off_actions, off_y = off
-            loss_off = F.mse_loss(self._critic_terms(self.critic, off_state, off_actions)[3], off_y)
+            off_state, off_actions, off_y, off_valid = off
+            loss_off = masked_mean((self._critic_terms(self.critic, off_state, off_actions)[3] - off_y) ** 2, off_valid)
         self.opt_critic.zero_grad()
         (loss_on + loss_off).backward()
         torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.cfg.grad_clip)
@@ -368,7 +422,7 @@ class Learner:
         h0 = h_before[torch.arange(C) * L].reshape(C * B * self.n_ai, -1)  # piece-major, then env, then agent
         return self._chunks(x, T, L), h0
 
-    def _actor_steps(self, env, eps: float, members, obs, state, actions) -> dict:
+    def _actor_steps(self, env, eps: float, members, obs, state, actions, valid=None, avail=None) -> dict:
         """``actor_minibatches`` actor steps on the batch, by truncated back-propagation through time.
 
         The episodes are cut into pieces of ``actor_chunk`` steps, each started from the GRU state the
@@ -383,6 +437,8 @@ class Learner:
         xc, h0 = self.piece_inputs(obs, actions, members, L)
         qc, kc = self._chunks(q[:, :, :self.n_ai], T, L), self._chunks(k[:, :, :self.n_ai], T, L)
         ac = self._chunks(actions[..., :self.n_ai], T, L)  # [L, C * B, n_ai]
+        vc = None if valid is None else self._chunks(valid, T, L)  # [L, C * B]
+        avc = None if avail is None else self._chunks(avail, T, L)  # [L, C * B, n_ai, A]
         pieces = C * B
         stats: dict[str, float] = {}
         for sel in np.array_split(self.rng.permutation(pieces), min(cfg.actor_minibatches, pieces)):
@@ -390,14 +446,15 @@ class Learner:
             rows = (sel_t[:, None] * self.n_ai + torch.arange(self.n_ai)).reshape(-1)  # their agents' rows
             params = self.actor_params(self.task)
             logits = actor_sequence(params, xc[:, rows], h0[rows])
-            pi = mixed_probs(logits.view(L, len(sel), self.n_ai, -1), eps)
+            pi = mixed_probs(logits.view(L, len(sel), self.n_ai, -1), eps, None if avc is None else avc[:, sel_t])
             q_ai, k_ai, a_ai = qc[:, sel_t], kc[:, sel_t], ac[:, sel_t].unsqueeze(-1)
             log_pi = torch.log(pi.gather(-1, a_ai).squeeze(-1))
             adv = q_ai.gather(-1, a_ai).squeeze(-1) - (pi.detach() * q_ai).sum(-1)
-            loss_a = -(k_ai * adv * log_pi).mean()
+            m = None if vc is None else vc[:, sel_t].unsqueeze(-1)  # [L, n, 1]: the steps episodes ran
+            loss_a = -masked_mean(k_ai * adv * log_pi, m)
             total = loss_a
             if cfg.entropy_coef:
-                total = total + cfg.entropy_coef * (pi * torch.log(pi)).sum(-1).mean()
+                total = total + cfg.entropy_coef * masked_mean((pi * torch.log(pi.clamp_min(1e-30))).sum(-1), m)
             extra = self.extra_actor_loss({"env": env})
             if extra is not None:
                 total = total + extra
@@ -419,16 +476,19 @@ class Learner:
             sample = Batch.cat([buffer.sample(n - replay.episodes, self.rng), replay])
         else:
             sample = buffer.sample(n, self.rng)
-        T = sample.reward.shape[0]
+        T = self._trim(env, sample.records)
+        sample = Batch(sample.records[:T], sample.ai_actions[:T], sample.tm_actions[:T], sample.reward[:T],
+                       sample.sparse[:T], sample.members)
         obs, state = env.decode(sample.records, np.arange(T)[:, None])
+        valid, avail = env.masks(sample.records)
         actions = torch.from_numpy(np.concatenate([sample.ai_actions, sample.tm_actions], -1))
         with torch.no_grad():
-            pi = self._policy(obs, actions[..., :self.n_ai], sample.members, eps, self.actor_params(self.task))
+            pi = self._policy(obs, actions[..., :self.n_ai], sample.members, eps, self.actor_params(self.task), avail)
             tq, tk, tb, tq_tot = self._critic_terms(self.target, state, actions)
             tq_taken = tq.gather(-1, actions[..., :self.n_critic].unsqueeze(-1)).squeeze(-1)
             v_ai = (pi * tq[..., :self.n_ai, :]).sum(-1)  # expected AI values under the current policy
             v = (tk[..., :self.n_ai] * v_ai).sum(-1) + (tk[..., self.n_ai:] * tq_taken[..., self.n_ai:]).sum(-1) + tb
             c = cfg.tb_lambda * pi.gather(-1, actions[..., :self.n_ai].unsqueeze(-1)).squeeze(-1).prod(-1)
             y = tree_backup_targets(torch.from_numpy(sample.reward) * cfg.reward_scale, tq_tot, v, c, cfg.gamma,
-                                    cfg.tb_steps)
-        return state, actions, y
+                                    cfg.tb_steps, valid)
+        return state, actions, y, valid

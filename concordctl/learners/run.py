@@ -22,6 +22,7 @@ import torch
 from concordctl.errors import ConcordError
 from concordctl.fileio import write_json, write_text
 from concordctl.learners.algos import LEARNERS, Concord
+from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
 from concordctl.learners.config import LearnerConfig
 from concordctl.learners.core import EpisodeBuffer, Learner, epsilon_at
 from concordctl.learners.teamenv import OvercookedTeamEnv
@@ -47,11 +48,15 @@ def read_json(path: Path) -> Any:
         raise ConcordError(f"{path}: not valid JSON ({exc})") from None
 
 
-def load_team(spec: StreamSpec, zoo_path: Path | None = None) -> Team:
-    """The stream's teammates as one :class:`Team`; member i plays task i (one id per task here)."""
+def load_team(spec: StreamSpec, zoo_path: Path | None = None):
+    """The stream's teammates: an Overcooked :class:`Team` (member i plays task i), or a combat
+    :class:`CombatTeam` (task i's policies, one per teammate unit)."""
     path = Path(zoo_path or spec.zoo)
-    records = []
     with Zoo(path) as zoo:
+        if spec.env.family == "combat":
+            return CombatTeam.from_records([[zoo.policy(i) for i in task.ids] for task in spec.tasks], spec.env.layout,
+                                           f"stream {spec.name!r}")
+        records = []
         for task in spec.tasks:
             if len(task.ids) != 1:
                 raise ConcordError(f"stream {spec.name!r}: task {task.label!r} has {len(task.ids)} teammates; "
@@ -60,9 +65,11 @@ def load_team(spec: StreamSpec, zoo_path: Path | None = None) -> Team:
     return Team.from_records(records)
 
 
-def make_env(spec: StreamSpec, team: Team, num_envs: int, seed: int) -> OvercookedTeamEnv:
+def make_env(spec: StreamSpec, team, num_envs: int, seed: int):
+    if spec.env.family == "combat":
+        return CombatTeamEnv(spec.env.layout, num_envs, spec.env.horizon, team, seed=seed)
     if spec.env.family != "overcooked":
-        raise ConcordError(f"stream {spec.name!r}: the {spec.env.family!r} family has no learner environment yet")
+        raise ConcordError(f"stream {spec.name!r}: the {spec.env.family!r} family has no learner environment")
     return OvercookedTeamEnv(spec.env.layout, num_envs, spec.env.horizon, team, seed=seed)
 
 
@@ -232,13 +239,13 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
                 sub = batch.take(part)
                 buffer.add(sub)
                 stats = learner.learn(env, sub, buffer, eps)
-            n = batch.reward.size
+            valid = env.masks(batch.records)[0]
+            n = batch.reward.size if valid is None else int(valid.sum())  # env steps of the battles that ran
             task_steps += n
             total_steps += n
             rec = {"task": 0 if learner.multitask else task + 1, "stage": task + 1, "teammate": label,
                    "task_steps": task_steps, "total_steps": total_steps,
-                   "train_return": float(np.mean(ep["sparse_return"])),
-                   "shaped_return": float(np.mean(ep["shaped_return_by_agent"][:, env.ai_seat])),
+                   **env.curve_stats(ep),
                    "steps_per_s": n / (time.perf_counter() - t0), "epsilon": eps, **stats}
             with curves.open("a") as f:
                 f.write(json.dumps(rec) + "\n")

@@ -89,6 +89,14 @@ class OvercookedTeamEnv:
         t = torch.from_numpy(obs.reshape(*obs.shape[:-3], 1, -1)).float()
         return t, t[..., 0, :]
 
+    def masks(self, records: np.ndarray) -> tuple[None, None]:
+        """Overcooked episodes all run the whole horizon and every action is always available."""
+        return None, None
+
+    def curve_stats(self, ep: dict) -> dict:
+        return {"train_return": float(np.mean(ep["sparse_return"])),
+                "shaped_return": float(np.mean(ep["shaped_return_by_agent"][:, self.ai_seat]))}
+
     def step(self, ai_actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Teammates act, then the env steps with the AI agents' ``ai_actions [B, n_ai]``.
 

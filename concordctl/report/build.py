@@ -240,8 +240,10 @@ def _markdown(rep: Report) -> str:
                   "Row i = teammate, column t = checkpoint after training on task t; mean over seeds.", ""]
         for stream, path in zip(s.streams, rep.files.get("heatmaps", [])):
             first = next(rep.groups[(stream, a)][0] for a in s.algos if (stream, a) in rep.groups)
-            lines += [f"### {stream}", "", "Teammates: " + "; ".join(f"{i + 1}. `{t}`"
-                                                                     for i, t in enumerate(first.teammates)), "",
+            score = {"win_rate": "win rate (fraction of test battles won)",
+                     "sparse_return": "sparse return (soup rewards per episode)"}.get(first.metric, first.metric)
+            lines += [f"### {stream}", "", f"Score: {score}.", "",
+                      "Teammates: " + "; ".join(f"{i + 1}. `{t}`" for i, t in enumerate(first.teammates)), "",
                       f"![P matrices, {stream}]({_rel(rep, path)})", ""]
         lines += ["## Forgetting per teammate (the paper's Fig. 4b)", "",
                   "Per teammate, the highest test score from the checkpoint after its task on, minus the final "

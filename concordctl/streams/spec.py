@@ -375,7 +375,7 @@ def _task(ctx: _Ctx, raw: Any, where: str, family: str) -> TaskSpec | Selector:
             raise ctx.error(f"{where}.ids", f"expected a non-empty list of zoo ids, got {got}")
         ids = tuple(_zoo_id(ctx, x, f"{where}.ids[{i}]") for i, x in enumerate(raw_ids))
         for i, x in enumerate(ids):
-            if x in ids[:i]:
+            if x in ids[:i] and family != "combat":  # combat: one policy may hold several units (P&P)
                 raise ctx.error(f"{where}.ids[{i}]", f"duplicate teammate {x!r} in one task")
         if family == "overcooked" and len(ids) != 1:
             raise ctx.error(f"{where}.ids", f"an Overcooked task has exactly one teammate (two chefs), got {len(ids)}")
@@ -411,15 +411,18 @@ def _learner(ctx: _Ctx, raw: Any) -> dict[str, Any]:
     return plain(raw, "learner")
 
 
-def _finish_labels(ctx: _Ctx, tasks: list[TaskSpec | Selector], wheres: list[str]) -> tuple[TaskSpec | Selector, ...]:
+def _finish_labels(ctx: _Ctx, tasks: list[TaskSpec | Selector], wheres: list[str],
+                   family: str = "overcooked") -> tuple[TaskSpec | Selector, ...]:
     """Fill default labels (short ones, the full id where short ones would collide) and check that
-    the labels and the ids are unique across the stream."""
+    the labels and the ids are unique across the stream (combat: the tuples of ids, since one
+    policy may play in several combinations, P&P and P&E)."""
     concrete = [(t, w) for t, w in zip(tasks, wheres) if isinstance(t, TaskSpec)]
     seen_ids: dict[str, str] = {}
     for t, w in concrete:
-        for x in t.ids:
+        for x in (["+".join(t.ids)] if family == "combat" else t.ids):
             if x in seen_ids:
-                raise ctx.error(w, f"duplicate teammate {x!r}: already {seen_ids[x]} (each teammate appears once "
+                what = "combination of teammates" if family == "combat" else "teammate"
+                raise ctx.error(w, f"duplicate {what} {x!r}: already {seen_ids[x]} (each appears once "
                                 "in a stream; a selector's `match` can leave one out)")
             seen_ids[x] = f"in {w}"
     short = {id(t): "+".join(default_label(x) for x in t.ids) for t, _ in concrete if not t.label}
@@ -486,7 +489,7 @@ def _parse(data: Any, source: str, path: Path | None, default_name: str | None,
         raise ctx.error(tasks_field, "the stream has zero tasks; list at least one teammate")
     wheres = [f"{tasks_field}[{i}]" for i in range(len(raw_tasks))]
     tasks = [_task(ctx, t, w, env.family) for t, w in zip(raw_tasks, wheres)]
-    return StreamSpec(name=name, path=path, env=env, zoo=zoo, tasks=_finish_labels(ctx, tasks, wheres),
+    return StreamSpec(name=name, path=path, env=env, zoo=zoo, tasks=_finish_labels(ctx, tasks, wheres, env.family),
                       steps_per_teammate=steps, eval=ev_spec, learner=learner, description=description.strip())
 
 
@@ -540,9 +543,8 @@ def read_yaml(path: Path) -> Any:
 
 def _build_hint(spec: StreamSpec) -> str:
     """How to build the teammates the spec asks for ("build it with `...`")."""
-    if spec.env.family != "overcooked":
-        return (f"concordctl cannot build {spec.env.family} teammates yet (`concordctl zoo build --layout L ...` "
-                f"builds Overcooked zoos); put policies of map {spec.env.layout} in a zoo file by other means")
+    if spec.env.family == "combat":
+        return f"build it with `concordctl zoo build-combat --map {spec.env.layout}`"
     mep = hsp = 0
     sp_ok = False
     for t in spec.tasks:
@@ -639,7 +641,7 @@ def resolve(spec: StreamSpec, zoo_override: Path | str | None = None) -> StreamS
     # have added an id whose short label collides with one of them)
     relabelled = [TaskSpec(label=t.label if _was_explicit(t) else "", ids=t.ids) for t in tasks]
     return StreamSpec(name=spec.name, path=spec.path, env=spec.env, zoo=zoo_path,
-                      tasks=_finish_labels(ctx, relabelled, wheres), steps_per_teammate=spec.steps_per_teammate,
+                      tasks=_finish_labels(ctx, relabelled, wheres, spec.env.family), steps_per_teammate=spec.steps_per_teammate,
                       eval=spec.eval, learner=spec.learner, description=spec.description)
 
 

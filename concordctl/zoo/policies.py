@@ -187,6 +187,54 @@ class HSPCNNPolicy(PolicyNet):
         return self.act["action_out"]["linear"](x)
 
 
+@register("dop-gru")
+class RecurrentActorPolicy(PolicyNet):
+    """One agent of a DOP team trained on a combat map: DOP's GRU actor (fc, ReLU, GRU cell, fc) on
+    the unit's SMAC observation, the one-hot of its previous action and the one-hot of its ally index.
+
+    Unlike the Overcooked policies it is stateful: :meth:`step` maps ``(obs [n, obs_dim], previous
+    action [n] (-1: none), ally index, hidden [n, H])`` to ``(logits [n, A], hidden)``.  The array
+    names are the learners' actor parameter names (``fc1.weight``, ``gru.weight_ih``, ...)."""
+
+    recurrent = True
+
+    def __init__(self, obs_dim: int, n_actions: int, n_agents: int, hidden: int = 64):
+        super().__init__()
+        self.obs_dim, self.n_actions, self.n_agents, self.hidden = obs_dim, n_actions, n_agents, hidden
+        self.fc1 = nn.Linear(obs_dim + n_actions + n_agents, hidden)
+        self.gru = nn.GRUCell(hidden, hidden)
+        self.fc2 = nn.Linear(hidden, n_actions)
+
+    def architecture(self) -> dict[str, Any]:
+        return {"class": self.arch_class, "obs_dim": self.obs_dim, "n_actions": self.n_actions,
+                "n_agents": self.n_agents, "hidden": self.hidden}
+
+    @classmethod
+    def from_architecture(cls, arch: dict[str, Any], where: str = "policy") -> "RecurrentActorPolicy":
+        dims = [_require(arch, k, int, where) for k in ("obs_dim", "n_actions", "n_agents", "hidden")]
+        if min(dims) < 1:
+            raise ConcordError(f"{where}: architecture sizes must be positive, got {dims}")
+        return cls(*dims)
+
+    def initial_state(self, n: int) -> torch.Tensor:
+        return torch.zeros(n, self.hidden)
+
+    def step(self, obs: torch.Tensor, prev_action: torch.Tensor, agent: int,
+             h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        n = obs.shape[0]
+        prev = torch.zeros(n, self.n_actions)
+        has = prev_action >= 0
+        prev[has, prev_action[has]] = 1.0
+        ident = torch.zeros(n, self.n_agents)
+        ident[:, agent] = 1.0
+        x = torch.relu(self.fc1(torch.cat([obs, prev, ident], -1)))
+        h = self.gru(x, h)
+        return self.fc2(h), h
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        raise ConcordError("a dop-gru policy is recurrent: call step(obs, prev_action, agent, hidden)")
+
+
 def build(arch: Any, where: str = "policy") -> PolicyNet:
     """The network an architecture record describes (a registered class, never code from a file)."""
     if not isinstance(arch, dict) or not isinstance(arch.get("class"), str):

@@ -33,9 +33,10 @@ from concordctl.errors import ConcordError
 
 FORMAT = "concordctl-zoo"
 SCHEMA_VERSION = 1
-KINDS = ("sp", "mep", "hsp", "bc", "scripted", "imported")
-CHECKPOINTS = ("init", "mid", "final")
-ENCODINGS = ("lossless", "lossless20")
+KINDS = ("sp", "mep", "hsp", "bc", "scripted", "imported", "dop")
+# Overcooked populations: init / mid / final; combat DOP teams: poor / medium / expert (P, M, E)
+CHECKPOINTS = ("init", "mid", "final", "poor", "medium", "expert")
+ENCODINGS = ("lossless", "lossless20", "smac")  # smac: the combat simulator's SMAC unit observation
 _ID = re.compile(r"^[A-Za-z0-9_.+-]+(/[A-Za-z0-9_.+-]+)*$")
 
 

@@ -1,0 +1,18 @@
+# SMAC-like 3m (paper sec. 4.2, App. D.5): 3 marines a side; the AI agents hold marines 0 and 1, one
+# human-like teammate holds marine 2. The teammates are one DOP team's poor, medium and expert
+# snapshots: build them with `concordctl zoo build-combat --map 3m`.
+name: 3m
+description: >-
+  3m with a single teammate met in turn as poor, medium and expert (DOP snapshots), 3M env steps
+  each (paper Table 2).
+env: {family: combat, layout: 3m, horizon: 60}
+zoo: zoo/combat.h5
+teammates:
+  - {id: 3m/dop-0/poor, label: P}
+  - {id: 3m/dop-0/medium, label: M}
+  - {id: 3m/dop-0/expert, label: E}
+steps_per_teammate: 3M
+eval: {test_episodes: 64, recognition_episodes: 2}
+# The SMAC reward is already scaled to at most 20 per battle, so it is not scaled down again; the
+# critic settings are the quick start's (docs/learners.md); a BPTT piece covers a whole battle.
+learner: {reward_scale: 1.0, lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, actor_chunk: 60}
