@@ -9,7 +9,6 @@ from typing import Optional
 import typer
 from rich.console import Console
 
-from concordctl.errors import ConcordError
 
 console = Console(stderr=True)
 
@@ -33,7 +32,7 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
 
     Writes results/<stream>__<algo>__s<seed>/: config.json, curves.jsonl, checkpoints/task-XX/,
     state.json (see docs/run-format.md)."""
-    from concordctl.learners.budget import parse_steps
+    from concordctl.learners.budget import steps_option
     from concordctl.learners.config import parse_set
     from concordctl.learners.run import prepare_run, train as run_train
     from concordctl.streams import load_stream
@@ -42,13 +41,7 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
     if zoo is not None:
         spec = dataclasses.replace(spec, zoo=zoo)
     if steps_per_teammate is not None:
-        try:
-            n = parse_steps(steps_per_teammate)
-        except ValueError as exc:
-            raise ConcordError(f"--steps-per-teammate: {exc}") from None
-        if n <= 0:
-            raise ConcordError(f"--steps-per-teammate must be positive, got {steps_per_teammate}")
-        spec = dataclasses.replace(spec, steps_per_teammate=n)
+        spec = dataclasses.replace(spec, steps_per_teammate=steps_option(steps_per_teammate, "--steps-per-teammate"))
     overrides = parse_set(set_)
     label = algo
     if no_human_critic:

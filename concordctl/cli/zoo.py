@@ -170,23 +170,13 @@ def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m
     """Train a DOP team on a combat map and keep three of its snapshots as poor / medium / expert
     teammates (ids <map>/dop-<seed>/poor|medium|expert) with their measured win rates."""
     from concordctl.envs.combat.maps import get_map
-    from concordctl.learners.budget import parse_steps
+    from concordctl.learners.budget import steps_option
     from concordctl.zoo import combat_teams
     from concordctl.zoo.store import Zoo, ZooWriter
 
     m = get_map(map_name)
-
-    def count(text: str, option: str) -> int:
-        try:
-            n = parse_steps(text)
-        except ValueError as exc:
-            raise ConcordError(f"{option}: {exc}") from None
-        if n <= 0:
-            raise ConcordError(f"{option} must be positive, got {text!r}")
-        return n
-
-    n_steps = combat_teams.DEFAULT_STEPS[m.name] if steps == "default" else count(steps, "--steps")
-    every = count(eval_every, "--eval-every")
+    n_steps = combat_teams.DEFAULT_STEPS[m.name] if steps == "default" else steps_option(steps, "--steps")
+    every = steps_option(eval_every, "--eval-every")
     if n_steps < 3 * every:
         raise ConcordError(f"--steps {n_steps:,} leaves fewer than three trained snapshots at --eval-every {every:,}; "
                            "lower --eval-every or raise --steps")

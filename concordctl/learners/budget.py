@@ -18,3 +18,16 @@ def parse_steps(text: str | int) -> int:
     if not value.is_integer():
         raise ValueError(f"not a whole number of steps: {text!r}")
     return int(value)
+
+
+def steps_option(text: str, option: str) -> int:
+    """A positive step count given on the command line as ``option``; one clear error otherwise."""
+    from concordctl.errors import ConcordError
+
+    try:
+        n = parse_steps(text)
+    except ValueError as exc:
+        raise ConcordError(f"{option}: {exc}") from None
+    if n <= 0:
+        raise ConcordError(f"{option} must be positive, got {text}")
+    return n
