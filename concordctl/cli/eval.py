@@ -53,8 +53,9 @@ def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by 
     rows = list(zip(result["teammates"], result["P"]))
     if "extra" in result:
         rows += [(f"{n} (outside)", p) for n, p in zip(result["extra"]["teammates"], result["extra"]["P"])]
+    cell = "{:.2f}" if result["metric"] == "win_rate" else "{:.1f}"  # win rates are fractions
     for name, row in rows:
-        table.add_row(name, *("-" if v is None else f"{v:.1f}" for v in row))
+        table.add_row(name, *("-" if v is None else cell.format(v) for v in row))
     console.print(table)
     m = result["metrics"]
     fmt = lambda v: "n/a" if v is None else f"{v:.2f}"
