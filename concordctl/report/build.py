@@ -145,7 +145,8 @@ def _write_figures(rep: Report) -> None:
         square = [(algo_name(a), np.stack([r.max_forgetting for r in rep.groups[(stream, a)]])) for a in algos
                   if all(np.isfinite(r.max_forgetting).all() for r in rep.groups[(stream, a)])]
         if square:
-            bars.append(figures.forgetting_bars(stream, square, metric, fig_dir / f"forgetting_{slug}.png"))
+            bars.append(figures.forgetting_bars(stream, square, metric, fig_dir / f"forgetting_{slug}.png",
+                                                rep.groups[(stream, algos[0])][0].teammates))
         else:
             rep.notes.append(f"{stream}: no square P matrix, no forgetting bar chart.")
 

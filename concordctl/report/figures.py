@@ -103,9 +103,11 @@ def learning_curves(stream: str, panels: Sequence[tuple[str, list[tuple[int, lis
     return save_figure(fig, path)
 
 
-def forgetting_bars(stream: str, bars: Sequence[tuple[str, np.ndarray]], metric: str, path: Path) -> Path:
+def forgetting_bars(stream: str, bars: Sequence[tuple[str, np.ndarray]], metric: str, path: Path,
+                    labels: Sequence[str] | None = None) -> Path:
     """Per teammate, the highest test score from its task on minus the final one, mean over seeds with the
-    std as error bar, one bar colour per algorithm ``(name, values [seeds, N])`` (the paper's Fig. 4b)."""
+    std as error bar, one bar colour per algorithm ``(name, values [seeds, N])`` (the paper's Fig. 4b);
+    ``labels`` name the teammates on the x axis (P&P, P&E, ... on 4m)."""
     import pandas as pd
     import seaborn as sns
 
@@ -115,7 +117,11 @@ def forgetting_bars(stream: str, bars: Sequence[tuple[str, np.ndarray]], metric:
     fig, ax = plt.subplots(figsize=(max(6.0, 0.45 * n * len(bars) + 2.5), 4.5))
     sns.barplot(data=pd.DataFrame(rows, columns=["teammate", "algorithm", "value"]), x="teammate", y="value",
                 hue="algorithm", errorbar="sd", ax=ax)
-    ax.set_ylabel(f"best {metric} from its task on - final", fontsize=9)
+    if labels is not None and len(labels) == n:
+        ax.set_xticks(range(n))
+        ax.set_xticklabels([f"{i + 1}. {t}" for i, t in enumerate(labels)], rotation=30 if n > 6 else 0,
+                           ha="right" if n > 6 else "center", fontsize=8)
+    ax.set_ylabel(f"best {metric.replace('_', ' ')} from its task on - final", fontsize=9)
     ax.set_xlabel("teammate")
     ax.set_title(f"{stream}: forgetting per teammate\n(mean over seeds, error bar: std)", fontsize=10)
     return save_figure(fig, path)
