@@ -5,6 +5,7 @@ learner end to end on a tiny 3m stream (train, evaluate win rates, report)."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -290,6 +291,21 @@ def test_every_learner_trains_and_reports_win_rates_on_4m(combat_zoo, tmp_path, 
     assert r.exit_code == 0, r.output
     curves = [json.loads(l) for l in (run / "curves.jsonl").read_text().splitlines()]
     assert all(0.0 <= c["win_rate"] <= 1.0 and np.isfinite(c["loss_critic"]) for c in curves)
+    # the budget counts the env steps battles ran (padding after a battle's end is not counted)
+    lengths = [c["episode_length"] * 4 for c in curves]
+    assert [c["task_steps"] for c in curves if c["stage"] == 1] == \
+        list(np.cumsum([round(x) for x, c in zip(lengths, curves) if c["stage"] == 1]))
+
+    # an interrupted run (killed after the first pair) resumes to the same numbers
+    cut = tmp_path / "cut"
+    shutil.copytree(run, cut)
+    shutil.rmtree(cut / "checkpoints" / "task-02")
+    (cut / "state.json").write_text(json.dumps({"finished_tasks": 1, "total_tasks": 2, "complete": False}))
+    r = _cli("train", "--stream", str(stream), "--algo", algo, "--seed", "0", "--out", str(cut), "--resume", "--quiet")
+    assert r.exit_code == 0, r.output
+    with np.load(run / "checkpoints" / "task-02" / "weights.npz") as a, \
+            np.load(cut / "checkpoints" / "task-02" / "weights.npz") as b:
+        assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files)
     r = _cli("eval", "matrix", "--run", str(run))
     assert r.exit_code == 0, r.output
     m = json.loads((run / "eval" / "matrix.json").read_text())
