@@ -267,20 +267,25 @@ def test_budget_forms(raw, want):
 
 def test_combat_family(tmp_path, combat_zoo):
     data = {"env": {"family": "combat", "layout": "3m", "horizon": 60}, "zoo": str(combat_zoo),
-            "teammates": [{"ids": ["3m/dop-P/final", "3m/dop-M/final"], "label": "P&M"}, "3m/dop-E/final"],
-            "steps_per_teammate": "1M"}
+            "teammates": [{"id": "3m/dop-P/final", "label": "P"}, "3m/dop-E/final"], "steps_per_teammate": "1M"}
     spec = load_stream(write(tmp_path, data))
     assert spec.env == EnvSpec("combat", "3m", 60)
-    assert spec.tasks == (TaskSpec("P&M", ("3m/dop-P/final", "3m/dop-M/final")), TaskSpec("dop-E", ("3m/dop-E/final",)))
-    unlabelled = copy.deepcopy(data)
-    del unlabelled["teammates"][0]["label"]
-    assert load_stream(write(tmp_path, unlabelled)).labels[0] == "dop-P+dop-M"
-    data["env"]["layout"] = "2z1s"  # the paper's other spelling
-    assert load_stream(write(tmp_path, data), resolve=False).env.layout == "2s1z"
+    assert spec.tasks == (TaskSpec("P", ("3m/dop-P/final",)), TaskSpec("dop-E", ("3m/dop-E/final",)))
+    # 3m has one teammate unit: a pair is refused when the spec is read, naming the task
+    pair = copy.deepcopy(data)
+    pair["teammates"][0] = {"ids": ["3m/dop-P/final", "3m/dop-M/final"], "label": "P&M"}
+    msg = error_of(write(tmp_path, pair))
+    assert "teammates[0]" in msg and "map 3m has 1 teammate unit" in msg
+    # 4m has two: a pair is one task, and its default label joins the two
+    four = {"env": {"family": "combat", "layout": "4m", "horizon": 60}, "zoo": str(combat_zoo),
+            "teammates": [{"ids": ["3m/dop-P/final", "3m/dop-M/final"]}], "steps_per_teammate": "1M"}
+    assert load_stream(write(tmp_path, four), resolve=False).labels[0] == "dop-P+dop-M"
+    data["env"]["layout"] = "2z1s"  # the paper's other spelling is its own map (1 stalker, 2 zealots)
+    assert load_stream(write(tmp_path, data), resolve=False).env.layout == "2z1s"
     data["env"]["layout"] = "3m"
-    data["teammates"] = [{"ids": ["3m/dop-P/final", "4m/dop-P/final"]}]
+    data["teammates"] = [{"ids": ["4m/dop-P/final"]}]
     msg = error_of(write(tmp_path, data))
-    assert "teammates[0].ids[1]" in msg and "layout '4m'" in msg and "'3m'" in msg
+    assert "teammates[0]" in msg and "layout '4m'" in msg and "'3m'" in msg
 
 
 def test_to_dict_from_dict_round_trip(tmp_path, ring_zoo):
@@ -479,4 +484,4 @@ def test_the_examples_in_the_docs_parse(tmp_path):
     assert len(blocks) >= 2
     specs = [load_stream(write(tmp_path, b, f"example{i}.yaml"), resolve=False) for i, b in enumerate(blocks)]
     assert specs[0].env.layout == LAYOUT and specs[0].steps_per_teammate == 5_000_000
-    assert specs[1].env == EnvSpec("combat", "3m", 60) and specs[1].labels == ["P&E", "dop-M"]
+    assert specs[1].env == EnvSpec("combat", "4m", 60) and specs[1].labels == ["P&P", "P&E"]

@@ -28,8 +28,9 @@ import concordctl
 from concordctl.errors import ConcordError
 
 FAMILIES = ("overcooked", "combat")
-COMBAT_MAPS = ("3m", "4m", "2s1z")
-COMBAT_ALIASES = {"2z1s": "2s1z"}  # the paper writes both
+# the simulator's maps; 2s1z (sec. 4.2: 2 stalkers, 1 zealot) and 2z1s (App. C.1: 2 zealots, 1
+# stalker) are two maps there, since the paper spells the mixed map both ways
+COMBAT_MAPS = ("3m", "4m", "2s1z", "2z1s")
 DEFAULT_HORIZON = {"overcooked": 400}  # combat maps: no default, the spec must say (FACTS 5: 3m 60)
 SPEC_SUFFIXES = (".yaml", ".yml")
 BUILTIN_DIR = Path(concordctl.__file__).resolve().parents[1] / "stream_specs"
@@ -276,7 +277,6 @@ def _env(ctx: _Ctx, raw: Any) -> EnvSpec:
     if family == "overcooked":
         layout = _overcooked_layout(ctx, layout)
     else:
-        layout = COMBAT_ALIASES.get(layout, layout)
         if layout not in COMBAT_MAPS:
             raise ctx.error("env.layout", f"unknown combat map {env['layout']!r}; allowed: {', '.join(COMBAT_MAPS)}")
     if "horizon" in env:
@@ -489,6 +489,14 @@ def _parse(data: Any, source: str, path: Path | None, default_name: str | None,
         raise ctx.error(tasks_field, "the stream has zero tasks; list at least one teammate")
     wheres = [f"{tasks_field}[{i}]" for i in range(len(raw_tasks))]
     tasks = [_task(ctx, t, w, env.family) for t, w in zip(raw_tasks, wheres)]
+    if env.family == "combat":
+        from concordctl.envs.combat.maps import get_map
+
+        units = get_map(env.layout).teammate_units
+        for t, w in zip(tasks, wheres):
+            if isinstance(t, TaskSpec) and len(t.ids) != len(units):
+                raise ctx.error(w, f"{len(t.ids)} teammate(s), but map {env.layout} has {len(units)} teammate "
+                                f"unit(s) (ally {', '.join(map(str, units))}); give one zoo id per unit")
     return StreamSpec(name=name, path=path, env=env, zoo=zoo, tasks=_finish_labels(ctx, tasks, wheres, env.family),
                       steps_per_teammate=steps, eval=ev_spec, learner=learner, description=description.strip())
 
@@ -571,7 +579,7 @@ def _layout_of(prov: dict[str, Any], family: str) -> str:
                 return get_layout(lay).name
         except ConcordError:
             pass
-    return COMBAT_ALIASES.get(lay, lay) if family == "combat" else lay
+    return lay
 
 
 def resolve(spec: StreamSpec, zoo_override: Path | str | None = None) -> StreamSpec:
