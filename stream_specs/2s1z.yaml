@@ -14,4 +14,8 @@ teammates:
   - {id: 2s1z/dop-0/expert, label: E}
 steps_per_teammate: 1.5M
 eval: {test_episodes: 64, recognition_episodes: 2}
-learner: {reward_scale: 1.0, lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, actor_chunk: 120}
+# The critic settings are the quick start's (docs/learners.md); a BPTT piece covers a whole battle.
+# The reward keeps the default scale of 0.1 (at most 2 per battle): unscaled, the actor's
+# advantages dwarf the entropy bonus and its policy turned deterministic within the first pair
+# (docs/combat.md).
+learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, actor_chunk: 120}

@@ -13,6 +13,8 @@ teammates:
   - {id: 3m/dop-0/expert, label: E}
 steps_per_teammate: 3M
 eval: {test_episodes: 64, recognition_episodes: 2}
-# The SMAC reward is already scaled to at most 20 per battle, so it is not scaled down again; the
-# critic settings are the quick start's (docs/learners.md); a BPTT piece covers a whole battle.
-learner: {reward_scale: 1.0, lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, actor_chunk: 60}
+# The critic settings are the quick start's (docs/learners.md); a BPTT piece covers a whole battle.
+# The reward keeps the default scale of 0.1 (at most 2 per battle): unscaled, the actor's
+# advantages dwarf the entropy bonus and its policy turned deterministic within the first pair
+# (docs/combat.md).
+learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, actor_chunk: 60}

@@ -15,4 +15,8 @@ teammates:
   - {ids: [4m/dop-0/expert, 4m/dop-0/expert], label: E&E}
 steps_per_teammate: 2M
 eval: {test_episodes: 64, recognition_episodes: 2}
-learner: {reward_scale: 1.0, lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, actor_chunk: 60}
+# The critic settings are the quick start's (docs/learners.md); a BPTT piece covers a whole battle.
+# The reward keeps the default scale of 0.1 (at most 2 per battle): unscaled, the actor's
+# advantages dwarf the entropy bonus and its policy turned deterministic within the first pair
+# (docs/combat.md).
+learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, actor_chunk: 60}
