@@ -16,5 +16,6 @@ eval: {test_episodes: 64, recognition_episodes: 2}
 # The critic settings are the quick start's (docs/learners.md); a BPTT piece covers a whole battle.
 # The reward keeps the default scale of 0.1 (at most 2 per battle): unscaled, the actor's
 # advantages dwarf the entropy bonus and its policy turned deterministic within the first pair
-# (docs/combat.md).
-learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, actor_chunk: 60}
+# (docs/combat.md). Concord's hyper-network takes the quick start's Adam rate (2e-4): at Table 1's
+# 1e-3 its generated actor turned deterministic within the first pair on 4m.
+learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 2.0e-4, actor_chunk: 60}
