@@ -44,6 +44,11 @@ class Batch:
     def episodes(self) -> int:
         return self.records.shape[1]
 
+    def head(self, T: int) -> "Batch":
+        """The first ``T`` steps of every episode."""
+        return Batch(self.records[:T], self.ai_actions[:T], self.tm_actions[:T], self.reward[:T], self.sparse[:T],
+                     self.members)
+
     def take(self, idx: np.ndarray) -> "Batch":
         return Batch(self.records[:, idx], self.ai_actions[:, idx], self.tm_actions[:, idx], self.reward[:, idx],
                      self.sparse[:, idx], self.members[idx])
@@ -333,11 +338,8 @@ class Learner:
     @staticmethod
     def _trim(env, records: np.ndarray) -> int:
         """How many leading steps of a batch hold any running episode (all of them without masks)."""
-        valid = env.masks(records[:, :1])[0]
-        if valid is None:
-            return records.shape[0]
         valid = env.masks(records)[0]
-        return max(1, int(valid.sum(0).max()))
+        return records.shape[0] if valid is None else max(1, int(valid.sum(0).max()))
 
     # ------------------------------------------------------------------ learning
     def _critic_terms(self, net: DecomposedCritic, state: torch.Tensor, actions: torch.Tensor):
@@ -361,9 +363,7 @@ class Learner:
         """The updates of one iteration on a new batch (already in the buffer)."""
         cfg = self.cfg
         T = self._trim(env, batch.records)
-        if T < batch.reward.shape[0]:
-            batch = Batch(batch.records[:T], batch.ai_actions[:T], batch.tm_actions[:T], batch.reward[:T],
-                          batch.sparse[:T], batch.members)
+        batch = batch.head(T)
         B = batch.reward.shape[1]
         obs, state = env.decode(batch.records, np.arange(T)[:, None])
         valid, avail = env.masks(batch.records)
@@ -477,8 +477,7 @@ class Learner:
         else:
             sample = buffer.sample(n, self.rng)
         T = self._trim(env, sample.records)
-        sample = Batch(sample.records[:T], sample.ai_actions[:T], sample.tm_actions[:T], sample.reward[:T],
-                       sample.sparse[:T], sample.members)
+        sample = sample.head(T)
         obs, state = env.decode(sample.records, np.arange(T)[:, None])
         valid, avail = env.masks(sample.records)
         actions = torch.from_numpy(np.concatenate([sample.ai_actions, sample.tm_actions], -1))
