@@ -7,7 +7,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from concordctl.learners.core import Batch, EpisodeBuffer, Learner, masked_mean
+from concordctl.learners.core import Batch, EpisodeBuffer, Learner
 from concordctl.learners.nets import ActorParams, HyperActor, Recogniser
 
 
@@ -43,13 +43,7 @@ class OnlineEWC(Learner):
         n_batches = self.cfg.ewc_batches
         for _ in range(n_batches):
             b = buffer.sample(min(self.cfg.batch_episodes, buffer.size), self.rng)
-            T = b.reward.shape[0]
-            obs, _ = env.decode(b.records, np.arange(T)[:, None])
-            valid, avail = env.masks(b.records)
-            a = torch.from_numpy(b.ai_actions)
-            pi = self._policy(obs, a, b.members, 0.0, self.actor_params(task), avail)
-            ll = masked_mean(torch.log(pi.gather(-1, a.unsqueeze(-1)).squeeze(-1).clamp_min(1e-8)),
-                             None if valid is None else valid.unsqueeze(-1))
+            ll = self.log_likelihood(env, b, self.actor_params(task))
             self.actor.zero_grad()
             ll.backward()
             for n, p in self.actor.named_parameters():
@@ -100,14 +94,7 @@ class Clear(Learner):
         cfg = self.cfg
         n = max(1, int(round(cfg.batch_episodes * cfg.clear_replay_fraction / cfg.actor_minibatches)))
         idx = self.rng.integers(self.replay.episodes, size=n)
-        b = self.replay.take(idx)
-        T = b.reward.shape[0]
-        obs, state = env.decode(b.records, np.arange(T)[:, None])
-        valid, avail = env.masks(b.records)
-        a = torch.from_numpy(b.ai_actions)
-        pi = self._policy(obs, a, b.members, 0.0, self.actor_params(self.task), avail)
-        clone = -masked_mean(torch.log(pi.gather(-1, a.unsqueeze(-1)).squeeze(-1).clamp_min(1e-8)),
-                             None if valid is None else valid.unsqueeze(-1))
+        clone = -self.log_likelihood(env, self.replay.take(idx), self.actor_params(self.task))
         return self.cfg.clear_clone_weight * clone
 
     def after_task(self, task: int, buffer: EpisodeBuffer, env_factory) -> dict:

@@ -359,6 +359,17 @@ class Learner:
         logits = actor_sequence(params, self._sequence_inputs(obs, ai_actions, members))
         return mixed_probs(logits.view(T, B, self.n_ai, -1), eps, avail)
 
+    def log_likelihood(self, env, b: Batch, params: ActorParams) -> torch.Tensor:
+        """Mean log-probability under the actor ``params`` (without epsilon) of the actions the
+        AI agents took in ``b``, over the steps its episodes ran (EWC's Fisher, CLEAR's cloning)."""
+        T = b.reward.shape[0]
+        obs, _ = env.decode(b.records, np.arange(T)[:, None])
+        valid, avail = env.masks(b.records)
+        a = torch.from_numpy(b.ai_actions)
+        pi = self._policy(obs, a, b.members, 0.0, params, avail)
+        return masked_mean(torch.log(pi.gather(-1, a.unsqueeze(-1)).squeeze(-1).clamp_min(1e-8)),
+                           None if valid is None else valid.unsqueeze(-1))
+
     def learn(self, env, batch: Batch, buffer: EpisodeBuffer, eps: float) -> dict:
         """The updates of one iteration on a new batch (already in the buffer)."""
         cfg = self.cfg
