@@ -219,12 +219,12 @@ def test_resolution_in_zoo_order(tmp_path, ring_zoo):
     spec = load_stream(write(tmp_path, data))
     assert spec.teammate_ids == [f"{LAYOUT}/mep-{m}/mid" for m in range(8)] + \
         [f"{LAYOUT}/hsp-{k}/final" for k in range(4)] + [f"{LAYOUT}/lazy"]
-    assert spec.labels[-1] == f"{LAYOUT}/lazy"  # not layout/member/checkpoint: the id is the label
+    assert spec.labels[-1] == "lazy"  # layout/member: the member is the label
     assert "cramped_room/mep-0/final" not in spec.teammate_ids
 
 
 def test_default_labels_fall_back_to_the_id_when_they_collide(tmp_path, ring_zoo):
-    assert default_label("coordination_ring/mep-3/final") == "mep-3" and default_label("a/b") == "a/b"
+    assert default_label("coordination_ring/mep-3/final") == "mep-3" and default_label("a/b") == "b" and default_label("ab") == "ab"
     data = base(ring_zoo)
     data["teammates"] = [f"{LAYOUT}/mep-0/mid", {"select": {"kind": "mep", "checkpoint": "final", "count": 2}},
                          {"id": f"{LAYOUT}/hsp-0/final", "label": "P&E"}]

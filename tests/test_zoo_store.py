@@ -29,6 +29,7 @@ import torch
 from concordctl.envs.overcooked.engine import ACTION_NAMES, EVENT_NAMES, HSP_EVENT_NAMES
 from concordctl.errors import ConcordError
 from concordctl.zoo import policies
+from concordctl.zoo.scripted import ScriptedPolicy
 from concordctl.zoo.play import PlayResult, Team, play
 from concordctl.zoo.policies import MLPPolicy, UniformPolicy, build, load_arrays, to_arrays
 from concordctl.zoo.store import (
@@ -211,7 +212,7 @@ def test_mlp_architecture_record_fields(built):
     assert built["records"][policy_id("sp", "uniform")].architecture == {"class": "uniform", "n_actions": 6}
     assert policies.ARCHITECTURES == {"mlp": MLPPolicy, "uniform": UniformPolicy,
                                       "categorical": policies.CategoricalPolicy, "hsp-cnn": policies.HSPCNNPolicy,
-                                      "dop-gru": policies.RecurrentActorPolicy}
+                                      "dop-gru": policies.RecurrentActorPolicy, "script": ScriptedPolicy}
     assert built["records"][policy_id("sp", "categorical")].architecture == {"class": "categorical", "n_actions": 6}
 
 
@@ -502,7 +503,7 @@ def test_unknown_class_is_refused_even_with_a_matching_digest(zoo_copy):
         g.attrs["sha256"] = doc_digest(g)
     with Zoo(zoo_copy) as z, pytest.raises(ZooError) as exc:
         z.policy(rid)
-    assert names_file(exc, zoo_copy) and "'nope'" in str(exc.value) and "mlp, uniform" in str(exc.value)
+    assert names_file(exc, zoo_copy) and "'nope'" in str(exc.value) and "mlp, script, uniform" in str(exc.value)
 
 
 def test_wrong_shape_is_refused_even_with_a_matching_digest(zoo_copy):
@@ -520,7 +521,7 @@ def test_wrong_shape_is_refused_even_with_a_matching_digest(zoo_copy):
 def test_build_refuses_unknown_classes():
     with pytest.raises(ConcordError) as exc:
         build({"class": "nope"})
-    assert "'nope'" in str(exc.value) and "known: categorical, dop-gru, hsp-cnn, mlp, uniform" in str(exc.value)
+    assert "'nope'" in str(exc.value) and "known: categorical, dop-gru, hsp-cnn, mlp, script, uniform" in str(exc.value)
     for bad in (None, [], {"n_actions": 6}, {"class": 3}):
         with pytest.raises(ConcordError):
             build(bad)

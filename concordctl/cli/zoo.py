@@ -53,6 +53,9 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                                                        help="HSP pairs to train (default 2 x --hsp)."),
           bc_human: bool = typer.Option(False, "--bc-human",
                                         help="Behaviour-cloned proxies of the 2019 human players (one per worker, one pooled)."),
+          scripted: bool = typer.Option(False, "--scripted",
+                                        help="Rule-based teammates with fixed roles: script-onion (only fetches onions), "
+                                             "script-dish (only serves) and script-all (both)."),
           budget: str = typer.Option("quick", help="quick, default, paper, or env steps per member for --mep."),
           seed: int = typer.Option(0),
           force: bool = typer.Option(False, help="Rebuild entries that already exist with the same budget and seed."),
@@ -69,9 +72,10 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     torch.set_num_threads(threads)
     lay = get_layout(layout)
     path = out or default_zoo(lay.name)
-    if not (bc_human or mep or hsp):
-        raise ConcordError("nothing to build: choose --mep N (an MEP population), --hsp M (HSP biased policies) "
-                           "and/or --bc-human (behaviour-cloned proxies of the 2019 human players)")
+    if not (bc_human or mep or hsp or scripted):
+        raise ConcordError("nothing to build: choose --mep N (an MEP population), --hsp M (HSP biased policies), "
+                           "--bc-human (behaviour-cloned proxies of the 2019 human players) and/or --scripted "
+                           "(rule-based teammates with fixed roles)")
     if hsp_candidates is not None and hsp_candidates < hsp:
         raise ConcordError(f"--hsp-candidates {hsp_candidates} is fewer than --hsp {hsp}")
     have = {}
@@ -123,6 +127,14 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                 console.print(f"HSP: {timing['env_steps']:,} env steps, "
                               f"{timing['env_steps_per_s']:,.0f} env steps/s learning included; kept "
                               f"{hsp} of {n_cand} by event-profile diversity")
+        if scripted:
+            from concordctl.zoo import scripted as scripted_mod
+
+            ids = [f"{lay.name}/script-{r}" for r in scripted_mod.ROLES]
+            if any(i not in have or have[i].get("seed") != seed for i in ids) or force:
+                task = progress.add_task(f"scripted teammates on {lay.name}: measuring", total=None)
+                records += scripted_mod.scripted_records(lay.name, seed=seed)
+                progress.remove_task(task)
         if bc_human:
             from concordctl.zoo import bc
 

@@ -345,9 +345,9 @@ def _selector(ctx: _Ctx, raw: Any, where: str) -> Selector:
 
 
 def default_label(entry_id: str) -> str:
-    """``layout/member/checkpoint`` -> ``member``; any other id is its own label."""
+    """``layout/member/checkpoint`` and ``layout/member`` -> ``member``; any other id is its own label."""
     parts = entry_id.split("/")
-    return parts[1] if len(parts) == 3 else entry_id
+    return parts[1] if len(parts) in (2, 3) else entry_id
 
 
 def _task(ctx: _Ctx, raw: Any, where: str, family: str) -> TaskSpec | Selector:

@@ -266,3 +266,7 @@ def load_arrays(net: nn.Module, arrays: dict[str, np.ndarray], where: str = "pol
             raise ConcordError(f"{where}: array {name!r} has shape {tuple(got.shape)}, expected {tuple(ref.shape)}")
     net.load_state_dict({k: torch.as_tensor(np.asarray(v), dtype=expected[k].dtype) for k, v in arrays.items()})
     return net
+
+
+# rule-based teammates register their class too (imported last: it builds on this module)
+from concordctl.zoo import scripted as _scripted  # noqa: E402,F401
