@@ -196,6 +196,8 @@ def test_every_learner_trains_checkpoints_resumes_and_evaluates(tiny, tmp_path, 
     assert config["algo"] == algo and config["learner"]["batch_episodes"] == 4
     curves = _curves(run)
     assert [c["stage"] for c in curves] == [1, 1, 2, 2]
+    # the policy's entropy, in nats, between a deterministic policy and the uniform one
+    assert all(0 < c["entropy"] <= np.log(6) + 1e-6 for c in curves)
 
     # an interrupted run (killed after the first teammate) resumes to the same numbers
     cut = tmp_path / f"{algo}-cut"

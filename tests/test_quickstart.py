@@ -39,7 +39,7 @@ def _finished(run, evaluated: bool):
 
 def test_fresh_quick_start_runs_every_stage(recorded):
     assert CliRunner().invoke(app, ["quickstart"]).exit_code == 0
-    assert recorded[0][:4] == ["zoo", "build", "--layout", "cramped_room"]
+    assert recorded[0] == ["zoo", "build", "--layout", "cramped_room", "--scripted"]
     assert ["train", "--stream", "quickstart", "--algo", "concord", "--seed", "0"] in recorded
     assert ["train", "--stream", "quickstart", "--algo", "vanilla", "--seed", "0"] in recorded
     assert ["eval", "matrix", "--run", os.path.join("results", "quickstart__concord__s0")] in recorded

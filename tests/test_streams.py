@@ -38,7 +38,8 @@ from concordctl.streams import (
 from concordctl.zoo.store import TrajectorySet
 
 LAYOUT = "coordination_ring"
-BUILTINS = ("coord_ring", "asymmetric_advantages", "many_orders", "open_asymmetric_advantages", "quickstart")
+BUILTINS = ("coord_ring", "asymmetric_advantages", "many_orders", "open_asymmetric_advantages", "quickstart",
+            "cramped_room_pop")
 
 
 # --------------------------------------------------------------------------------------------
@@ -90,8 +91,9 @@ def ring_zoo(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def cramped_zoo(tmp_path_factory) -> Path:
-    """What `zoo build --layout cramped_room --mep 1 --hsp 2` names its entries (weights scripted)."""
+    """What `zoo build --layout cramped_room --mep 1 --hsp 2 --scripted` names its entries (weights scripted)."""
     recs = [_record(f"cramped_room/sp-0/{cp}", "sp", "cramped_room", cp) for cp in ("init", "mid", "final")]
+    recs += [_record(f"cramped_room/script-{r}", "scripted", "cramped_room", None) for r in ("onion", "dish", "all")]
     recs += [_record(f"cramped_room/hsp-{k}/{cp}", "hsp", "cramped_room", cp)
              for k in range(2) for cp in ("init", "final")]
     return _write_zoo(tmp_path_factory.mktemp("zoo") / "cramped_room.h5", recs)
@@ -146,7 +148,10 @@ def test_builtin_spec_parses(name):
     assert spec.name == name and spec.path.resolve() == BUILTIN_DIR / f"{name}.yaml"
     assert spec.env.family == "overcooked" and spec.env.horizon == 400
     assert spec.zoo == Path("zoo") / f"{spec.env.layout}.h5"
-    assert all(isinstance(t, Selector) for t in spec.tasks) and not spec.resolved
+    if name == "quickstart":  # zoo ids, resolved without a zoo
+        assert all(isinstance(t, TaskSpec) for t in spec.tasks)
+    else:
+        assert all(isinstance(t, Selector) for t in spec.tasks) and not spec.resolved
     assert spec.description
     assert json.loads(json.dumps(to_dict(spec))) == to_dict(spec)
 
@@ -160,10 +165,14 @@ def test_builtin_spec_contents():
         assert spec.tasks == (Selector(("mep",), ("final",), None, 8), Selector(("hsp",), ("final",), None, 4))
         assert spec.eval == EvalSpec(32, 2)
     q = load_stream("quickstart", resolve=False)
-    assert (q.env.layout, q.steps_per_teammate, q.eval) == ("cramped_room", 500_000, EvalSpec(32, 2))
+    assert (q.env.layout, q.steps_per_teammate, q.eval) == ("cramped_room", 1_000_000, EvalSpec(32, 2))
     assert q.zoo == Path("zoo/cramped_room.h5")
-    assert [t.count for t in q.tasks] == [1, 2]
-    assert "concordctl zoo build --layout cramped_room --mep 1 --hsp 2 --budget quick" in q.description
+    assert [t.ids for t in q.tasks] == [(f"cramped_room/script-{r}",) for r in ("onion", "dish", "all")]
+    assert "concordctl zoo build --layout cramped_room --scripted" in q.description
+    pop = load_stream("cramped_room_pop", resolve=False)
+    assert (pop.env.layout, pop.steps_per_teammate) == ("cramped_room", 500_000)
+    assert [t.count for t in pop.tasks] == [1, 2]
+    assert "concordctl zoo build --layout cramped_room --mep 1 --hsp 2 --budget quick" in pop.description
 
 
 def test_list_and_find_streams(tmp_path, monkeypatch):
@@ -236,9 +245,12 @@ def test_default_labels_fall_back_to_the_id_when_they_collide(tmp_path, ring_zoo
 
 
 def test_builtin_specs_resolve_against_their_zoos(ring_zoo, cramped_zoo):
-    q = load_stream("quickstart", zoo_override=cramped_zoo)
+    q = load_stream("cramped_room_pop", zoo_override=cramped_zoo)
     assert q.teammate_ids == ["cramped_room/sp-0/final", "cramped_room/hsp-0/final", "cramped_room/hsp-1/final"]
     assert q.labels == ["sp-0", "hsp-0", "hsp-1"] and q.zoo == cramped_zoo
+    q = load_stream("quickstart", zoo_override=cramped_zoo)
+    assert q.teammate_ids == [f"cramped_room/script-{r}" for r in ("onion", "dish", "all")]
+    assert q.labels == ["script-onion", "script-dish", "script-all"]
     ring = load_stream("coord_ring", zoo_override=ring_zoo)
     assert len(ring.tasks) == 12
     assert ring.labels == [f"mep-{m}" for m in range(8)] + [f"hsp-{k}" for k in range(4)]

@@ -1,7 +1,7 @@
 """``concordctl quickstart``: the whole pipeline on the built-in default, in minutes.
 
-A quick zoo on cramped_room (one self-play teammate and two HSP teammates), the ``quickstart``
-stream, Concord and Vanilla trained on it, their evaluation matrices, and a report.  Every stage
+A zoo of scripted role teammates on cramped_room (a feeder, a server and an all-rounder, seconds to
+build), the ``quickstart`` stream, Concord and Vanilla trained on it, their evaluation matrices, and a report.  Every stage
 that already exists (the zoo entries, finished runs, evaluated matrices) is reused, so a second
 call only redoes what is missing.
 """
@@ -39,7 +39,7 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
 
     zoo = Path("zoo") / f"{QUICK_LAYOUT}.h5"
     console.rule("[bold]1/4 zoo")
-    _invoke(["zoo", "build", "--layout", QUICK_LAYOUT, "--mep", "1", "--hsp", "2", "--budget", "quick"])
+    _invoke(["zoo", "build", "--layout", QUICK_LAYOUT, "--scripted"])
     spec = load_stream(QUICK_STREAM, zoo_override=zoo)
     console.rule("[bold]2/4 training")
     runs = []

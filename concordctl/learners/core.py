@@ -463,9 +463,10 @@ class Learner:
             adv = q_ai.gather(-1, a_ai).squeeze(-1) - (pi.detach() * q_ai).sum(-1)
             m = None if vc is None else vc[:, sel_t].unsqueeze(-1)  # [L, n, 1]: the steps episodes ran
             loss_a = -masked_mean(k_ai * adv * log_pi, m)
+            neg_entropy = masked_mean((pi * torch.log(pi.clamp_min(1e-30))).sum(-1), m)
             total = loss_a
             if cfg.entropy_coef:
-                total = total + cfg.entropy_coef * masked_mean((pi * torch.log(pi.clamp_min(1e-30))).sum(-1), m)
+                total = total + cfg.entropy_coef * neg_entropy
             extra = self.extra_actor_loss({"env": env})
             if extra is not None:
                 total = total + extra
@@ -473,7 +474,7 @@ class Learner:
             total.backward()
             torch.nn.utils.clip_grad_norm_([p for m in self.actor_modules() for p in m.parameters()], cfg.grad_clip)
             self.opt_actor.step()
-            stats = {"loss_actor": loss_a.item()}
+            stats = {"loss_actor": loss_a.item(), "entropy": -neg_entropy.item()}
             if extra is not None:
                 stats["loss_extra"] = extra.item()
         return stats
