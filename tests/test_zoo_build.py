@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+import torch
 
 from concordctl.errors import ConcordError
 from concordctl.zoo import ppo
@@ -100,7 +101,8 @@ def test_killed_build_leaves_the_zoo_as_it_was(tmp_path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert out.read_bytes() == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["z.h5"]
+    # nothing else but, maybe, the stage's training snapshot for a rerun to continue from
+    assert set(p.name for p in tmp_path.iterdir()) <= {"z.h5", ".z.h5.mep2.resume.npz"}
     with Zoo(out) as z:
         assert len(z.ids()) == 3
 
@@ -219,3 +221,102 @@ def test_hsp_biased_policy_follows_its_hidden_reward():
     res = play("cramped_room", team, np.repeat([0, 2], 8), team, np.repeat([1, 3], 8), seed=1)
     onions = res.hsp_event_counts[:, 0, HSP_EVENT_NAMES.index("pickup_onion_from_O")]
     assert onions[:8].mean() > onions[8:].mean() + 2
+
+
+def test_a_killed_build_keeps_the_stages_it_finished(tmp_path):
+    """Stages land one by one: the scripted teammates (seconds) are in the file while the long MEP
+    stage runs; killing it leaves a valid zoo holding them and no temporary files."""
+    out = tmp_path / "z.h5"
+    proc = subprocess.Popen([sys.executable, "-m", "concordctl.cli.main", "zoo", "build", "--layout", "cramped_room",
+                             "--scripted", "--mep", "2", "--budget", "5000000", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while not out.exists() and time.time() < deadline:
+            time.sleep(0.2)
+        time.sleep(1)
+        assert proc.poll() is None, "the long build ended before it could be killed"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    with Zoo(out) as z:
+        assert z.ids() == [f"cramped_room/script-{r}" for r in ("all", "dish", "onion")]
+    assert set(p.name for p in tmp_path.iterdir()) <= {"z.h5", ".z.h5.mep2.resume.npz"}
+    r = cli("zoo", "build", "--layout", "cramped_room", "--scripted", "--out", str(out))
+    assert r.returncode == 0 and "already built" in r.stdout
+
+
+@pytest.mark.parametrize("hsp", [False, True])
+def test_an_interrupted_population_resumes_from_its_snapshot_to_the_same_numbers(tmp_path, hsp):
+    """Killed after its third update (the snapshot holds the second), a population continues from
+    the snapshot to exactly the weights, checkpoints and curves of an uninterrupted run."""
+    cfg = ppo.PPOConfig(envs_per_member=4, rollout=20, total_steps=80 * 6, eval_every=2, eval_episodes=2,
+                        horizon=40, alpha=0.0 if hsp else 0.01)
+    hidden = [{"pickup_onion_from_O": 10.0, "sparse": 1.0}] if hsp else None
+    members = 0 if hsp else 2
+    want_actors, want, _ = ppo.train_population("cramped_room", members, cfg, seed=5, hidden_rewards=hidden)
+    snap = tmp_path / "pop.resume.npz"
+
+    class Stop(Exception):
+        pass
+
+    calls = []
+
+    def stop_after_three(done, total, info):
+        calls.append(done)
+        if len(calls) == 3:
+            raise Stop
+
+    with pytest.raises(Stop):
+        ppo.train_population("cramped_room", members, cfg, seed=5, hidden_rewards=hidden, snapshot=snap,
+                             progress=stop_after_three)
+    assert snap.exists() and not list(tmp_path.glob("*.tmp"))
+    resumed_at = []
+    got_actors, got, _ = ppo.train_population("cramped_room", members, cfg, seed=5, hidden_rewards=hidden,
+                                              snapshot=snap, progress=lambda d, t, i: resumed_at.append(d))
+    assert resumed_at[0] == 3 * 80  # continued with the third update, the one the kill cut off
+    for a, b in zip(want_actors, got_actors):
+        for (k, v), (k2, w) in zip(a.state_dict().items(), b.state_dict().items()):
+            assert k == k2 and torch.equal(v, w)
+    for r, s in zip(want, got):
+        assert [(c.step, c.sparse_return, c.sparse_std) for c in r.checkpoints] == \
+            [(c.step, c.sparse_return, c.sparse_std) for c in s.checkpoints]
+        for c, d in zip(r.checkpoints, s.checkpoints):
+            assert all(np.array_equal(c.params[k], d.params[k]) for k in c.params)
+        assert r.curve == s.curve
+    # a snapshot of other settings is not used
+    other = ppo.PPOConfig(**{**cfg.to_dict(), "hidden": tuple(cfg.hidden), "lr": 1e-3})
+    seen = []
+    ppo.train_population("cramped_room", members, other, seed=5, hidden_rewards=hidden, snapshot=snap,
+                         progress=lambda d, t, i: seen.append(d))
+    assert seen[0] == 80
+
+
+def test_a_killed_build_continues_from_its_snapshot(tmp_path):
+    """A build killed after its first snapshot is rerun: it says it continues, stores the population,
+    removes the snapshot, and the zoo equals that of a build never interrupted."""
+    args = ["zoo", "build", "--layout", "cramped_room", "--mep", "2", "--budget", "64000"]
+    ref = tmp_path / "ref.h5"
+    assert cli(*args, "--out", str(ref)).returncode == 0
+    out = tmp_path / "z.h5"
+    snap = tmp_path / ".z.h5.mep2.resume.npz"
+    proc = subprocess.Popen([sys.executable, "-m", "concordctl.cli.main", *args, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while not snap.exists() and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the build ended before it could be killed"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert not out.exists() and snap.exists()
+    r = cli(*args, "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "continuing from the snapshot" in r.stdout and not snap.exists()
+    with Zoo(ref) as a, Zoo(out) as b:
+        assert a.ids() == b.ids()
+        for i in a.ids():
+            pa, pb = a.policy(i), b.policy(i)
+            assert pa.stats == pb.stats and pa.provenance == pb.provenance
+            assert all(np.array_equal(pa.params[k], pb.params[k]) for k in pa.params)

@@ -37,6 +37,12 @@ def resolve_zoo(zoo: Optional[Path]) -> Path:
     raise ConcordError(f"several zoo files in {ZOO_DIR}/ ({', '.join(str(f) for f in found)}); name one with --zoo")
 
 
+def snapshot_path(zoo: Path, stage: str) -> Path:
+    """Where a population stage of ``zoo build`` keeps its training snapshot until the stage is stored:
+    a hidden file next to the zoo (``zoo/.cramped_room.h5.mep8.resume.npz``)."""
+    return zoo.with_name(f".{zoo.name}.{stage}.resume.npz")
+
+
 def _progress():
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
@@ -62,8 +68,11 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
           threads: int = typer.Option(1, min=1, help="Torch threads (the small policies gain little from more)."),
           out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/<layout>.h5).")):
     """Train teammates and add them to the zoo.  Entries already built with the same budget and
-    seed are kept, so rerunning an interrupted build only trains what is missing; the zoo file is
-    replaced only when everything of this run is written."""
+    seed are kept, so rerunning an interrupted build only trains what is missing.  Each stage
+    (scripted, MEP, HSP, BC) is written as soon as it is done; the file is replaced atomically every
+    time, so a killed build leaves the zoo as it was after its last finished stage.  The MEP and HSP
+    stages also keep a snapshot of their training next to the zoo (after every checkpoint
+    evaluation): rerun, a cut-off stage continues from it to the numbers of an uninterrupted build."""
     from concordctl.envs.overcooked import get_layout
     from concordctl.zoo.store import Zoo, ZooWriter
 
@@ -87,12 +96,46 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
         return [i for i in ids if force or not (i in have and have[i].get("budget") == budget
                                                   and have[i].get("seed") == seed)]
 
-    records = []
-    with _progress() as progress:
-        if mep:
-            from concordctl.zoo import ppo
+    if bc_human:
+        from concordctl.zoo import bc
 
-            ppo.budget_config(budget)  # a bad budget fails before any work
+        if budget not in bc.BUDGETS:
+            raise ConcordError(f"--budget {budget!r} for --bc-human: allowed values are {', '.join(bc.BUDGETS)}")
+    if mep or hsp:
+        from concordctl.zoo import ppo
+
+        ppo.budget_config(budget)  # a bad budget fails before any work
+    records = []
+
+    def save(recs):
+        """Each stage lands in the zoo as soon as it is done (atomically), so an interrupted build keeps
+        the stages it finished and a rerun trains only the rest."""
+        with ZooWriter(path) as w:
+            for rec in recs:
+                w.put(rec)
+        records.extend(recs)
+
+    def population(label: str, stage: str, train) -> dict:
+        """A population stage: trained with its snapshot next to the zoo (continued from it if one is
+        there), stored, then the snapshot removed; returns the training's timing."""
+        snap = snapshot_path(path, stage)
+        if snap.exists():
+            console.print(f"{label}: continuing from the snapshot {snap} if its settings match")
+        recs, timing = train(snap)
+        save(recs)
+        snap.unlink(missing_ok=True)
+        return timing
+
+    with _progress() as progress:
+        if scripted:
+            from concordctl.zoo import scripted as scripted_mod
+
+            ids = [f"{lay.name}/script-{r}" for r in scripted_mod.ROLES]
+            if any(i not in have or have[i].get("seed") != seed for i in ids) or force:
+                task = progress.add_task(f"scripted teammates on {lay.name}: measuring", total=None)
+                save(scripted_mod.scripted_records(lay.name, seed=seed))
+                progress.remove_task(task)
+        if mep:
             kind = "mep" if mep > 1 else "sp"
             ids = [f"{lay.name}/{kind}-{m}/{tag}" for m in range(mep) for tag in ("init", "mid", "final")]
             if missing(ids):
@@ -104,15 +147,12 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                         f"{kind.upper()} x{mep} on {lay.name}: train return "
                         f"{np.mean(rets) if rets else float('nan'):.1f}"))
 
-                recs, timing = ppo.mep_records(lay.name, mep, budget, seed, alpha, progress=step)
-                records += recs
+                timing = population(kind.upper(), f"{kind}{mep}", lambda snap: ppo.mep_records(
+                    lay.name, mep, budget, seed, alpha, progress=step, snapshot=snap))
                 progress.remove_task(task)
                 console.print(f"{kind.upper()}: {timing['env_steps']:,} env steps, "
                               f"{timing['env_steps_per_s']:,.0f} env steps/s learning included")
         if hsp:
-            from concordctl.zoo import ppo
-
-            ppo.budget_config(budget)
             ids = [f"{lay.name}/hsp-{k}/{tag}" for k in range(hsp) for tag in ("init", "mid", "final")]
             if missing(ids):
                 n_cand = hsp_candidates or 2 * hsp
@@ -121,25 +161,13 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                 def hsp_step(done, total, info):
                     progress.update(task, completed=done, total=total)
 
-                recs, timing = ppo.hsp_records(lay.name, hsp, n_cand, budget, seed, progress=hsp_step)
-                records += recs
+                timing = population("HSP", f"hsp{n_cand}", lambda snap: ppo.hsp_records(
+                    lay.name, hsp, n_cand, budget, seed, progress=hsp_step, snapshot=snap))
                 progress.remove_task(task)
                 console.print(f"HSP: {timing['env_steps']:,} env steps, "
                               f"{timing['env_steps_per_s']:,.0f} env steps/s learning included; kept "
                               f"{hsp} of {n_cand} by event-profile diversity")
-        if scripted:
-            from concordctl.zoo import scripted as scripted_mod
-
-            ids = [f"{lay.name}/script-{r}" for r in scripted_mod.ROLES]
-            if any(i not in have or have[i].get("seed") != seed for i in ids) or force:
-                task = progress.add_task(f"scripted teammates on {lay.name}: measuring", total=None)
-                records += scripted_mod.scripted_records(lay.name, seed=seed)
-                progress.remove_task(task)
         if bc_human:
-            from concordctl.zoo import bc
-
-            if budget not in bc.BUDGETS:
-                raise ConcordError(f"--budget {budget!r} for --bc-human: allowed values are {', '.join(bc.BUDGETS)}")
             # the proxies are written together, so the pooled one stands for the set
             if missing([f"{lay.name}/bc-pooled/final"]):
                 task = progress.add_task(f"BC proxies of {lay.name} ({budget}): reading the human data", total=None)
@@ -148,14 +176,11 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                     progress.update(task, description=f"BC proxies of {lay.name} ({budget}): {name}, epoch "
                                                       f"{epoch}, validation loss {val_loss:.3f}")
 
-                records += bc.build_bc_proxies(lay.name, budget=budget, seed=seed, progress=bc_step)
+                save(bc.build_bc_proxies(lay.name, budget=budget, seed=seed, progress=bc_step))
                 progress.remove_task(task)
     if not records:
         console.print(f"{path}: everything asked is already built (budget {budget}, seed {seed}); --force rebuilds")
         return
-    with ZooWriter(path) as w:
-        for rec in records:
-            w.put(rec)
     table = Table(title=f"{path}: {len(records)} entries built")
     for col in ("id", "self-play return", "held-out accuracy (majority)"):
         table.add_column(col, justify="left" if col == "id" else "right", no_wrap=col == "id")

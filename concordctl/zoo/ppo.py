@@ -13,8 +13,12 @@ Everything is seeded; the same seed and config give the same weights on the same
 
 from __future__ import annotations
 
+import json
+import os
 import time
+import zipfile
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -89,7 +93,8 @@ def _obs_tensor(obs: np.ndarray) -> torch.Tensor:
 
 def train_population(layout: str, members: int, config: PPOConfig, seed: int = 0,
                      progress: Callable[[int, int, dict], None] | None = None,
-                     hidden_rewards: list[dict] | None = None) -> tuple[list[MLPPolicy], list[MemberResult], dict]:
+                     hidden_rewards: list[dict] | None = None,
+                     snapshot: str | Path | None = None) -> tuple[list[MLPPolicy], list[MemberResult], dict]:
     """Train ``members`` policies (self-play each, MEP bonus if ``config.alpha``); returns the final
     actors, per-member checkpoints (evaluated every ``eval_every`` updates, the first at step 0)
     and timing.  ``progress(done_steps, total_steps, info)`` is called after every update.
@@ -98,17 +103,71 @@ def train_population(layout: str, members: int, config: PPOConfig, seed: int = 0
     HSP pairs instead: in pair k's envs chef 1 is a biased policy rewarded with
     ``sum_e w[e] * events_e + w["sparse"] * sparse`` and chef 2 a partner rewarded with the task
     reward; the actors come back as ``[biased_0, partner_0, biased_1, ...]``.
+
+    With ``snapshot`` (a file path) the whole training state is written there after every checkpoint
+    evaluation (atomically), and a run that finds a snapshot of the same layout, population, config,
+    seed and hidden rewards continues from it, to the same weights and numbers as a run that was
+    never interrupted.  A snapshot of other settings is ignored (and overwritten).  The caller
+    removes the file once it has stored the results.
     """
     cfg = config
     threads = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
     try:
-        return _train(layout, members, cfg, seed, progress, hidden_rewards)
+        return _train(layout, members, cfg, seed, progress, hidden_rewards, snapshot)
     finally:
         torch.set_num_threads(threads)
 
 
-def _train(layout, members, cfg, seed, progress, hidden_rewards=None):
+SNAPSHOT_VERSION = 1
+
+
+def _snapshot_key(layout, members, cfg, seed, hidden_rewards) -> dict:
+    return {"version": SNAPSHOT_VERSION, "layout": layout, "members": members, "config": cfg.to_dict(),
+            "seed": seed, "hidden_rewards": hidden_rewards, "torch": torch.__version__}
+
+
+def _write_snapshot(path: Path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
+    """One ``.npz`` (no pickles): the arrays, and the JSON ``meta`` as a byte array."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        np.savez(f, __meta__=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **arrays)
+    os.replace(tmp, path)
+
+
+def _read_snapshot(path: Path, key: dict) -> tuple[dict, dict[str, np.ndarray]] | None:
+    """The snapshot at ``path`` if it was written for ``key``, else None (missing, unreadable or of
+    other settings)."""
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            meta = json.loads(f["__meta__"].tobytes().decode())
+            if meta.get("key") != json.loads(json.dumps(key)):
+                return None
+            return meta, {k: f[k] for k in f.files if k != "__meta__"}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError):
+        return None
+
+
+def _optimizer_arrays(opt: torch.optim.Optimizer, prefix: str) -> tuple[dict[str, np.ndarray], list]:
+    sd = opt.state_dict()
+    arrays = {f"{prefix}/{pid}/{k}": v.detach().cpu().numpy().copy()
+              for pid, st in sd["state"].items() for k, v in st.items()}
+    return arrays, sd["param_groups"]
+
+
+def _load_optimizer(opt: torch.optim.Optimizer, prefix: str, arrays: dict[str, np.ndarray], groups: list) -> None:
+    state: dict[int, dict] = {}
+    for name, v in arrays.items():
+        if name.startswith(prefix + "/"):
+            pid, k = name[len(prefix) + 1:].split("/", 1)
+            state.setdefault(int(pid), {})[k] = torch.from_numpy(v.copy())
+    opt.load_state_dict({"state": state, "param_groups": groups})
+
+
+def _train(layout, members, cfg, seed, progress, hidden_rewards=None, snapshot=None):
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
@@ -166,8 +225,54 @@ def _train(layout, members, cfg, seed, progress, hidden_rewards=None):
             results[m].checkpoints.append(Checkpoint(step, to_arrays(actors[m]), mean, std))
         t_eval += time.perf_counter() - t0
 
-    checkpoint(0)
-    for update in range(updates):
+    snap_path = Path(snapshot) if snapshot is not None else None
+    key = _snapshot_key(layout, members, cfg, seed, hidden_rewards)
+    start = 0
+
+    def save_snapshot(next_update: int) -> None:
+        arrays: dict[str, np.ndarray] = {}
+        groups = []
+        for m in range(M):
+            for k, v in critics[m].state_dict().items():
+                arrays[f"net/{m}/{k}"] = v.detach().cpu().numpy().copy()
+            a, g = _optimizer_arrays(opts[m], f"opt/{m}")
+            arrays.update(a)
+            groups.append(g)
+            for i, cp in enumerate(results[m].checkpoints):
+                for k, v in cp.params.items():
+                    arrays[f"cp/{m}/{i}/{k}"] = v
+        env_arrays, env_extra = env.snapshot()
+        arrays.update({f"env/{k}": v for k, v in env_arrays.items()})
+        arrays["gen"] = gen.get_state().numpy()
+        meta = {"key": key, "update": next_update, "steps_done": steps_done, "rng": rng.bit_generator.state,
+                "env": env_extra, "optimizer_groups": groups, "ep_returns": [r[-E:] for r in ep_returns],
+                "curves": [r.curve for r in results],
+                "checkpoints": [[{"step": c.step, "sparse_return": c.sparse_return, "sparse_std": c.sparse_std}
+                                 for c in r.checkpoints] for r in results],
+                "timing": [t_rollout, t_learn, t_eval]}
+        _write_snapshot(snap_path, meta, arrays)
+
+    found = _read_snapshot(snap_path, key) if snap_path is not None else None
+    if found is not None:
+        meta, arrays = found
+        for m in range(M):
+            critics[m].load_state_dict({k[len(f"net/{m}/"):]: torch.from_numpy(v.copy()) for k, v in arrays.items()
+                                        if k.startswith(f"net/{m}/")})
+            _load_optimizer(opts[m], f"opt/{m}", arrays, meta["optimizer_groups"][m])
+            results[m].curve = meta["curves"][m]
+            results[m].checkpoints = [
+                Checkpoint(c["step"], {k.split("/", 3)[3]: v for k, v in arrays.items()
+                                       if k.startswith(f"cp/{m}/{i}/")}, c["sparse_return"], c["sparse_std"])
+                for i, c in enumerate(meta["checkpoints"][m])]
+        obs = env.restore({k[4:]: v for k, v in arrays.items() if k.startswith("env/")}, meta["env"])
+        gen.set_state(torch.from_numpy(arrays["gen"].copy()))
+        rng.bit_generator.state = meta["rng"]
+        ep_returns = [list(r) for r in meta["ep_returns"]]
+        steps_done, start = int(meta["steps_done"]), int(meta["update"])
+        t_rollout, t_learn, t_eval = meta["timing"]
+    else:
+        checkpoint(0)
+    for update in range(start, updates):
         frac = steps_done / max(cfg.shaping_horizon, 1)
         shaping = max(0.0, 1.0 - frac)
         if cfg.lr_anneal:
@@ -270,6 +375,8 @@ def _train(layout, members, cfg, seed, progress, hidden_rewards=None):
             results[m].curve.append({"step": steps_done, "shaping": shaping, **info_m[m]})
         if (update + 1) % cfg.eval_every == 0 or update == updates - 1:
             checkpoint(steps_done)
+            if snap_path is not None:
+                save_snapshot(update + 1)
         if progress is not None:
             progress(steps_done, updates * E * T, {"train_return": [i["train_return"] for i in info_m]})
     timing = {"rollout_s": t_rollout, "learn_s": t_learn, "eval_s": t_eval,
@@ -341,10 +448,12 @@ def _checkpoint_records(layout: str, actor: MLPPolicy, res: MemberResult, cfg: P
 
 
 def mep_records(layout: str, members: int, budget: str = "quick", seed: int = 0, alpha: float = 0.01,
-                progress=None):
-    """Train an MEP population and return its zoo records: init / mid / final of each member."""
+                progress=None, snapshot: str | Path | None = None):
+    """Train an MEP population and return its zoo records: init / mid / final of each member
+    (``snapshot``: see :func:`train_population`)."""
     cfg = budget_config(budget, alpha=alpha if members > 1 else 0.0)
-    actors, results, timing = train_population(layout, members, cfg, seed=seed, progress=progress)
+    actors, results, timing = train_population(layout, members, cfg, seed=seed, progress=progress,
+                                               snapshot=snapshot)
     kind = "mep" if members > 1 else "sp"
     records = []
     for m, res in enumerate(results):
@@ -387,7 +496,7 @@ def select_diverse(profiles: np.ndarray, k: int) -> list[int]:
 
 
 def hsp_records(layout: str, keep: int, candidates: int | None = None, budget: str = "quick", seed: int = 0,
-                progress=None):
+                progress=None, snapshot: str | Path | None = None):
     """Train ``candidates`` HSP pairs (default 2 x ``keep``), each with hidden-reward weights drawn for
     its seed, keep the ``keep`` biased policies whose event profiles (with their partner) are most
     diverse, and return their zoo records (init / mid / final)."""
@@ -398,7 +507,8 @@ def hsp_records(layout: str, keep: int, candidates: int | None = None, budget: s
     rng = np.random.default_rng(seed)
     weights = [sample_hidden_reward(rng) for _ in range(candidates)]
     cfg = budget_config(budget, alpha=0.0)
-    actors, results, timing = train_population(layout, 0, cfg, seed=seed, progress=progress, hidden_rewards=weights)
+    actors, results, timing = train_population(layout, 0, cfg, seed=seed, progress=progress, hidden_rewards=weights,
+                                               snapshot=snapshot)
     # event profile of each biased policy playing with its partner (HSP's old-format events)
     team = Team(actors, ["lossless"] * len(actors))
     eps = 8

@@ -888,6 +888,30 @@ class OvercookedVecEnv:
         self._counter_dishes[:] = (self.cell[:, self.counter_cells] == DISH).sum(1)
         return self._observe()
 
+    # ------------------------------------------------------------------ snapshots
+    _SNAPSHOT_ARRAYS = ("pos", "ori", "hand", "cell", "timestep", "ep_sparse", "ep_sparse_agent", "ep_shaped",
+                        "ep_counts", "ep_stay", "ep_move", "_code", "_counter_dishes")
+
+    def snapshot(self) -> tuple[dict[str, np.ndarray], dict]:
+        """The batch's whole mutable state, for a training run that must resume exactly: copies of the
+        raw arrays (episode statistics included, unlike :meth:`get_state_dicts`) and a JSON-able dict
+        (the random-start generator's state).  Only :meth:`restore` of an env built with the same
+        arguments reads it back."""
+        arrays = {k: getattr(self, k).copy() for k in self._SNAPSHOT_ARRAYS}
+        return arrays, {"loose_soups_cook": bool(self._loose_soups_cook), "rng": self.rng.bit_generator.state}
+
+    def restore(self, arrays: dict[str, np.ndarray], extra: dict) -> np.ndarray | None:
+        """Put back what :meth:`snapshot` took; returns the observations."""
+        for k in self._SNAPSHOT_ARRAYS:
+            dst, src = getattr(self, k), np.asarray(arrays[k])
+            if src.shape != dst.shape or src.dtype != dst.dtype:
+                raise ConcordError(f"snapshot array {k!r} is {src.dtype}{list(src.shape)}, this env needs "
+                                   f"{dst.dtype}{list(dst.shape)}")
+            dst[...] = src  # in place: the flat views stay valid
+        self._loose_soups_cook = bool(extra["loose_soups_cook"])
+        self.rng.bit_generator.state = extra["rng"]
+        return self._observe()
+
     # ------------------------------------------------------------------ helpers
     def render_text(self, b: int = 0) -> str:
         """A plain-text picture of env ``b``: objects as o/t/d/s, chefs as arrows of their heading."""
