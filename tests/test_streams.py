@@ -165,9 +165,9 @@ def test_builtin_spec_contents():
         assert spec.tasks == (Selector(("mep",), ("final",), None, 8), Selector(("hsp",), ("final",), None, 4))
         assert spec.eval == EvalSpec(32, 2)
     q = load_stream("quickstart", resolve=False)
-    assert (q.env.layout, q.steps_per_teammate, q.eval) == ("cramped_room", 1_000_000, EvalSpec(32, 2))
+    assert (q.env.layout, q.steps_per_teammate, q.eval) == ("cramped_room", 2_000_000, EvalSpec(32, 2))
     assert q.zoo == Path("zoo/cramped_room.h5")
-    assert [t.ids for t in q.tasks] == [(f"cramped_room/script-{r}",) for r in ("onion", "dish", "all")]
+    assert [t.ids for t in q.tasks] == [(f"cramped_room/script-{r}",) for r in ("onion", "dish")]
     assert "concordctl zoo build --layout cramped_room --scripted" in q.description
     pop = load_stream("cramped_room_pop", resolve=False)
     assert (pop.env.layout, pop.steps_per_teammate) == ("cramped_room", 500_000)
@@ -249,8 +249,8 @@ def test_builtin_specs_resolve_against_their_zoos(ring_zoo, cramped_zoo):
     assert q.teammate_ids == ["cramped_room/sp-0/final", "cramped_room/hsp-0/final", "cramped_room/hsp-1/final"]
     assert q.labels == ["sp-0", "hsp-0", "hsp-1"] and q.zoo == cramped_zoo
     q = load_stream("quickstart", zoo_override=cramped_zoo)
-    assert q.teammate_ids == [f"cramped_room/script-{r}" for r in ("onion", "dish", "all")]
-    assert q.labels == ["script-onion", "script-dish", "script-all"]
+    assert q.teammate_ids == [f"cramped_room/script-{r}" for r in ("onion", "dish")]
+    assert q.labels == ["script-onion", "script-dish"]
     ring = load_stream("coord_ring", zoo_override=ring_zoo)
     assert len(ring.tasks) == 12
     assert ring.labels == [f"mep-{m}" for m in range(8)] + [f"hsp-{k}" for k in range(4)]

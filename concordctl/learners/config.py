@@ -42,6 +42,8 @@ class LearnerConfig:
     target_update_episodes: int = 200  # in episodes, as PyMARL counts it (DOP uses 600 with far more updates)
     actor_hidden: int = 64
     critic_hidden: int = 256
+    critic_reset: bool = False  # a fresh critic (and target) for every teammate after the first, so the last
+    # teammate's values do not steer the actor (docs/learners.md); not for Oracle, whose stages repeat
     human_critic: bool = True  # individual Q's for the teammates in the decomposed critic
     reward_scale: float = 0.1  # the critic learns values of reward * reward_scale (a soup is 20 points)
     shaped_weight: float = 1.0  # training reward = sparse + shaped_weight * the AI agents' shaped reward

@@ -226,6 +226,9 @@ class Learner:
         torch.manual_seed(s)
         self.gen.manual_seed(s)
         self.rng = np.random.default_rng(s)
+        if self.cfg.critic_reset and task > 0 and not self.multitask:  # Oracle's stages meet the same teammates
+            self.critic = DecomposedCritic(self.state_dim, self.n_critic, self.n_actions, self.cfg.critic_hidden,
+                                           bf16=self.cfg.resolved().bf16 == "true")
         self.target.load_state_dict(self.critic.state_dict())
         self.opt_critic = torch.optim.RMSprop(self.critic.parameters(), lr=self.cfg.lr_critic, alpha=self.cfg.rms_alpha,
                                               eps=self.cfg.rms_eps)
