@@ -157,6 +157,38 @@ def test_actor_pieces_start_from_the_states_the_whole_episode_reaches(algo, L):
     assert torch.allclose(pieces, want, atol=1e-5)
 
 
+@pytest.mark.parametrize("algo", ["vanilla", "concord", "oracle"])
+def test_critic_reset_gives_a_fresh_critic_for_later_teammates_only(algo):
+    """``critic_reset``: from the second teammate on, a new critic (and target) drawn for (seed, task),
+    so a resumed run gets the same one; the first teammate and Oracle's stages keep theirs."""
+    info = {"obs_dim": 7, "state_dim": 7, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+
+    def critic_after(reset: bool, tasks: list[int]) -> dict:
+        """The critic at the start of the last of ``tasks`` (checked equal to the target there)."""
+        learner = LEARNERS[algo](LearnerConfig(critic_hidden=8, critic_reset=reset), info, n_tasks=3, seed=1)
+        for i, t in enumerate(tasks):
+            if i:
+                with torch.no_grad():  # stands for what the critic learned on the last teammate
+                    for p in learner.critic.parameters():
+                        p.add_(0.5)
+            learner.before_task(t)
+        got = {k: v.clone() for k, v in learner.critic.state_dict().items()}
+        assert all(torch.equal(learner.target.state_dict()[k], v) for k, v in got.items())
+        return got, learner
+
+    kept, _ = critic_after(False, [0, 1])
+    fresh, learner = critic_after(True, [0, 1])
+    if algo == "oracle":
+        assert all(torch.equal(kept[k], fresh[k]) for k in kept)
+    else:
+        assert not any(torch.equal(kept[k], fresh[k]) for k in kept if kept[k].dtype.is_floating_point)
+        again, _ = critic_after(True, [0, 1])
+        assert all(torch.equal(again[k], fresh[k]) for k in again)
+    first, _ = critic_after(True, [0])
+    first_kept, _ = critic_after(False, [0])
+    assert all(torch.equal(first[k], first_kept[k]) for k in first)
+
+
 def test_regulariser_estimate_samples_earlier_teammates_without_bias():
     cfg = LearnerConfig(critic_hidden=8, reg_sample=2)
     info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}

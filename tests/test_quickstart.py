@@ -20,9 +20,12 @@ def recorded(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     calls: list[list[str]] = []
     monkeypatch.setattr(qs, "_invoke", lambda args: calls.append(list(args)))
+    monkeypatch.setattr(qs, "_train_parallel", lambda jobs, workers, total: calls.extend(
+        list(args) + [f"parallel x{workers} of {total}"] for _, args in jobs))
     import concordctl.streams
 
-    monkeypatch.setattr(concordctl.streams, "load_stream", lambda *a, **k: SimpleNamespace(name="quickstart"))
+    monkeypatch.setattr(concordctl.streams, "load_stream",
+                        lambda *a, **k: SimpleNamespace(name="quickstart", steps_per_teammate=10, tasks=[1, 2]))
     return calls
 
 
@@ -38,12 +41,21 @@ def _finished(run, evaluated: bool):
 
 
 def test_fresh_quick_start_runs_every_stage(recorded):
-    assert CliRunner().invoke(app, ["quickstart"]).exit_code == 0
+    assert CliRunner().invoke(app, ["quickstart", "--jobs", "2"]).exit_code == 0
     assert recorded[0] == ["zoo", "build", "--layout", "cramped_room", "--scripted"]
-    assert ["train", "--stream", "quickstart", "--algo", "concord", "--seed", "0"] in recorded
-    assert ["train", "--stream", "quickstart", "--algo", "vanilla", "--seed", "0"] in recorded
+    # the two runs side by side, one torch thread each, their bars sized for 2 teammates x 10 steps
+    for algo in ("concord", "vanilla"):
+        assert ["train", "--stream", "quickstart", "--algo", algo, "--seed", "0", "--threads", "1",
+                "parallel x2 of 20"] in recorded
     assert ["eval", "matrix", "--run", os.path.join("results", "quickstart__concord__s0")] in recorded
     assert recorded[-1][:3] == ["report", "--runs", "results/quickstart__*"]
+
+
+def test_one_job_trains_the_runs_one_after_another(recorded):
+    assert CliRunner().invoke(app, ["quickstart", "--jobs", "1"]).exit_code == 0
+    trains = [c for c in recorded if c[0] == "train"]
+    assert trains == [["train", "--stream", "quickstart", "--algo", a, "--seed", "0", "--threads", "1"]
+                      for a in ("concord", "vanilla")]
 
 
 def test_existing_runs_are_reused_interrupted_ones_resumed_and_force_redoes(recorded, tmp_path):
@@ -53,11 +65,61 @@ def test_existing_runs_are_reused_interrupted_ones_resumed_and_force_redoes(reco
     (interrupted / "config.json").write_text("{}")
     assert CliRunner().invoke(app, ["quickstart"]).exit_code == 0
     trains = [c for c in recorded if c[0] == "train"]
-    assert trains == [["train", "--stream", "quickstart", "--algo", "vanilla", "--seed", "0", "--resume"]]
+    assert trains == [["train", "--stream", "quickstart", "--algo", "vanilla", "--seed", "0", "--threads", "1",
+                       "--resume"]]
     evals = [c for c in recorded if c[0] == "eval"]
     assert evals == [["eval", "matrix", "--run", os.path.join("results", "quickstart__vanilla__s0")]]
     recorded.clear()
-    assert CliRunner().invoke(app, ["quickstart", "--force"]).exit_code == 0
+    assert CliRunner().invoke(app, ["quickstart", "--force", "--jobs", "2"]).exit_code == 0
     trains = [c for c in recorded if c[0] == "train"]
-    assert len(trains) == 2 and all(c[-1] == "--force" for c in trains)
+    assert len(trains) == 2 and all("--force" in c for c in trains)
     assert len([c for c in recorded if c[0] == "eval"]) == 2
+
+
+def _tiny_stream(tmp_path):
+    import yaml
+
+    from concordctl.zoo.policies import CategoricalPolicy, to_arrays
+    from concordctl.zoo.store import PolicyRecord, ZooWriter
+
+    with ZooWriter(tmp_path / "z.h5") as w:
+        for name, logits in (("mover", [2.0, 2.0, 2.0, 2.0, -2.0, 0.0]), ("sitter", [-2.0, -2.0, -2.0, -2.0, 3.0, 1.0])):
+            net = CategoricalPolicy(logits=logits)
+            w.put(PolicyRecord(f"cramped_room/{name}/final", net.architecture(), "lossless", to_arrays(net),
+                               {"kind": "scripted", "layout": "cramped_room", "checkpoint": "final"}))
+    spec = {"name": "tinyqs", "env": {"family": "overcooked", "layout": "cramped_room", "horizon": 20},
+            "zoo": str(tmp_path / "z.h5"), "teammates": ["cramped_room/mover/final", "cramped_room/sitter/final"],
+            "steps_per_teammate": 160, "eval": {"test_episodes": 2, "recognition_episodes": 2},
+            "learner": {"batch_episodes": 4, "minibatches": 2, "recogniser_train_episodes": 3,
+                        "recogniser_val_episodes": 1, "recogniser_epochs": 3, "critic_hidden": 32,
+                        "buffer_episodes": 16, "rollout_batches": 1}}
+    path = tmp_path / "tinyqs.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+def test_parallel_training_runs_the_commands_side_by_side(tmp_path, monkeypatch):
+    """Two real runs as two processes: both finish and equal a run trained in this process; a
+    failing run stops the others with one error naming its log."""
+    monkeypatch.chdir(tmp_path)
+    stream = _tiny_stream(tmp_path)
+    runs = [tmp_path / "results" / f"tinyqs__{a}__s0" for a in ("vanilla", "concord")]
+    jobs = [(r, ["train", "--stream", str(stream), "--algo", a, "--threads", "1", "--out", str(r)])
+            for r, a in zip(runs, ("vanilla", "concord"))]
+    qs._train_parallel(jobs, 2, 320)
+    for r in runs:
+        assert json.loads((r / "state.json").read_text())["complete"]
+        assert (tmp_path / "results" / ".logs" / f"{r.name}.log").exists()
+    here = tmp_path / "here"
+    assert CliRunner().invoke(app, ["train", "--stream", str(stream), "--algo", "vanilla", "--threads", "1",
+                                    "--out", str(here), "--quiet"]).exit_code == 0
+    import numpy as np
+
+    ck = "checkpoints/task-02/weights.npz"
+    with np.load(runs[0] / ck, allow_pickle=False) as a, np.load(here / ck, allow_pickle=False) as b:
+        assert sorted(a.files) == sorted(b.files) and all(np.array_equal(a[k], b[k]) for k in a.files)
+    from concordctl.errors import ConcordError
+
+    bad = [(tmp_path / "results" / "bad", ["train", "--stream", str(stream), "--algo", "nope"])]
+    with pytest.raises(ConcordError, match=r"training .*bad failed .*results/.logs/bad.log"):
+        qs._train_parallel(bad, 2, 320)

@@ -9,6 +9,7 @@ call only redoes what is missing.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import typer
@@ -26,12 +27,75 @@ def _invoke(args: list[str]) -> None:
     app(args, standalone_mode=False)
 
 
+def _last_curve(run: Path) -> dict:
+    """The last complete line of a run's curves.jsonl ({} while there is none)."""
+    try:
+        lines = (run / "curves.jsonl").read_text().splitlines()
+    except OSError:
+        return {}
+    for line in reversed(lines):
+        try:
+            return json.loads(line)
+        except ValueError:
+            continue
+    return {}
+
+
+def _train_parallel(jobs: list[tuple[Path, list[str]]], workers: int, total_steps: int) -> None:
+    """Run the ``train`` commands of ``jobs`` as ``workers`` processes at a time (one torch thread
+    each: on a small machine two single-thread runs side by side beat one two-thread run), with one
+    progress bar per run read from its curves.  Each run's output goes to ``results/.logs/``."""
+    import subprocess
+    import sys
+    import time
+
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from concordctl.errors import ConcordError
+
+    logs = Path("results") / ".logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    pending, running = list(jobs), {}
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), console=console) as progress:
+        bars = {run: progress.add_task(f"{run.name}: waiting", total=total_steps) for run, _ in jobs}
+        while pending or running:
+            while pending and len(running) < workers:
+                run, args = pending.pop(0)
+                log_path = logs / f"{run.name}.log"
+                log = log_path.open("w")
+                proc = subprocess.Popen([sys.executable, "-m", "concordctl.cli.main", *args, "--quiet"],
+                                        stdout=log, stderr=subprocess.STDOUT)
+                running[run] = (proc, log, log_path)
+            time.sleep(1.0)
+            for run, (proc, log, log_path) in list(running.items()):
+                c = _last_curve(run)
+                if c:
+                    progress.update(bars[run], completed=c.get("total_steps", 0), description=(
+                        f"{run.name}: teammate {c.get('task')} ({c.get('teammate')}), return "
+                        f"{c.get('train_return', float('nan')):.1f}, {c.get('steps_per_s', 0):,.0f} steps/s"))
+                if proc.poll() is None:
+                    continue
+                log.close()
+                del running[run]
+                if proc.returncode != 0:
+                    for other, (p, lg, _) in running.items():
+                        p.terminate()
+                        lg.close()
+                    tail = log_path.read_text().strip().splitlines()[-1:] or [""]
+                    raise ConcordError(f"training {run} failed (exit code {proc.returncode}): {tail[0]} "
+                                       f"(whole output in {log_path}); rerun `concordctl quickstart` to resume")
+                progress.update(bars[run], completed=total_steps, description=f"{run.name}: trained")
+
+
 def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
                                                help="Learners to train and compare (repeatable)."),
                seeds: int = typer.Option(1, "--seeds", min=1, help="Seeds per learner (0, 1, ...)."),
                out: Path = typer.Option(Path("results/quickstart-report"), "--out", help="Report folder."),
                force: bool = typer.Option(False, "--force", help="Retrain and re-evaluate the runs even where they exist "
                                                                  "(the zoo is still reused)."),
+               jobs: int = typer.Option(0, "--jobs", min=0, help="Runs trained at once, one torch thread each "
+                                                                 "(0: one per core, at most 2)."),
                ) -> None:
     """Zoo, training, evaluation and report on the built-in default; prints the report's path."""
     from concordctl.learners.run import read_json, run_name
@@ -42,7 +106,7 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
     _invoke(["zoo", "build", "--layout", QUICK_LAYOUT, "--scripted"])
     spec = load_stream(QUICK_STREAM, zoo_override=zoo)
     console.rule("[bold]2/4 training")
-    runs = []
+    runs, todo = [], []
     for algo in algos:
         for seed in range(seeds):
             run = Path("results") / run_name(spec.name, algo, seed)
@@ -51,11 +115,19 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
             if not force and state.exists() and read_json(state).get("complete"):
                 console.print(f"{run}: already trained, reused")
                 continue
-            args = ["train", "--stream", QUICK_STREAM, "--algo", algo, "--seed", str(seed)]
+            # one thread per run whether runs go one by one or side by side, so the numbers do not
+            # depend on the machine's cores
+            args = ["train", "--stream", QUICK_STREAM, "--algo", algo, "--seed", str(seed), "--threads", "1"]
             if force:
                 args.append("--force")
             elif (run / "config.json").exists():  # an interrupted run continues (same settings required)
                 args.append("--resume")
+            todo.append((run, args))
+    workers = jobs or min(2, os.cpu_count() or 1)
+    if workers > 1 and len(todo) > 1:
+        _train_parallel(todo, workers, spec.steps_per_teammate * len(spec.tasks))
+    else:
+        for _, args in todo:
             _invoke(args)
     console.rule("[bold]3/4 evaluation")
     for run in runs:
