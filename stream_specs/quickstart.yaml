@@ -12,7 +12,11 @@ teammates:
   - cramped_room/script-onion
   - cramped_room/script-dish
 steps_per_teammate: 2M
-eval: {test_episodes: 32, recognition_episodes: 2}
+# The agents are evaluated as they act at the end of training, with 5% random actions (the
+# learners' final exploration). Without them the nearly deterministic policies often block the
+# scripted partner in the narrow kitchen for the rest of the game: Vanilla seed 2 delivered 33 a
+# game with the feeder, against 187 in its last training batches.
+eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
 # Settings for a budget of minutes (docs/learners.md has the measurements):
 # - the paper's Table 1 critic rate (1e-4) and DOP's TD(lambda) of 0.8 learn too slowly, so the
 #   critic's rate is 1e-3 and lambda 0.95, and exploration ends within 200k steps of each teammate;
@@ -20,8 +24,9 @@ eval: {test_episodes: 32, recognition_episodes: 2}
 #   after about 500k steps instead of 1.1M;
 # - a fresh critic for the second teammate: with the first teammate's values the agent's policy
 #   stayed a deterministic server and never found the onions in 1M steps;
-# - the hyper-network's Adam rate is 1e-4 (Table 1: 1e-3). A generated actor weight is the sum of
+# - the hyper-network's Adam rate is 3e-5 (Table 1: 1e-3). A generated actor weight is the sum of
 #   about 20 hyper-network weights times their inputs, so one Adam step moves it some 20 times as
-#   far as a step on a plain actor weight; at 2e-4 Concord's return rose and fell back to 0.
-learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 1.0e-4, updates_per_batch: 2,
+#   far as a step on a plain actor weight. At 2e-4 and at 1e-4 Concord's return rose and then fell
+#   to 0 for good, within the first or the second teammate, depending on the seed.
+learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, updates_per_batch: 2,
           lr_actor: 1.0e-3, critic_reset: true}

@@ -258,6 +258,10 @@ def test_every_learner_trains_checkpoints_resumes_and_evaluates(tiny, tmp_path, 
     assert m["metrics"]["average"] == pytest.approx((m["P"][0][1] + m["P"][1][1]) / 2)
     assert (run / "eval" / "matrix.csv").read_text().startswith("teammate,after_1,after_2")
     assert (run / "eval" / "embeddings.json").exists() == algo.startswith("concord")
+    assert m["settings"]["epsilon"] == 0.0  # the stream's eval.epsilon, unset
+    res = _cli("eval", "matrix", "--run", str(run), "--json", "--epsilon", "0.5")
+    assert res.exit_code == 0 and json.loads(res.output)["settings"]["epsilon"] == 0.5
+    assert _cli("eval", "matrix", "--run", str(run), "--epsilon", "2").exit_code == 2
 
 
 def test_same_seed_same_numbers_and_another_seed_differs(tiny, tmp_path):

@@ -165,7 +165,7 @@ def test_builtin_spec_contents():
         assert spec.tasks == (Selector(("mep",), ("final",), None, 8), Selector(("hsp",), ("final",), None, 4))
         assert spec.eval == EvalSpec(32, 2)
     q = load_stream("quickstart", resolve=False)
-    assert (q.env.layout, q.steps_per_teammate, q.eval) == ("cramped_room", 2_000_000, EvalSpec(32, 2))
+    assert (q.env.layout, q.steps_per_teammate, q.eval) == ("cramped_room", 2_000_000, EvalSpec(32, 2, 0.05))
     assert q.zoo == Path("zoo/cramped_room.h5")
     assert [t.ids for t in q.tasks] == [(f"cramped_room/script-{r}",) for r in ("onion", "dish")]
     assert "concordctl zoo build --layout cramped_room --scripted" in q.description
@@ -357,6 +357,8 @@ SCHEMA_ERRORS = [
     ("eval.test_episodes", 0, "eval.test_episodes", ["positive integer, got 0"]),
     ("eval.recognition_episodes", "two", "eval.recognition_episodes", ["a string"]),
     ("eval", [1], "eval", ["a list"]),
+    ("eval.epsilon", 1.5, "eval.epsilon", ["a number from 0 to 1", "1.5"]),
+    ("eval.epsilon", "some", "eval.epsilon", ["a number from 0 to 1", "a string"]),
     ("env.horizon", -1, "env.horizon", ["positive integer, got -1"]),
     ("env.horizon", 1.5, "env.horizon", ["a number"]),
     ("env.family", "starcraft", "env.family", ["'starcraft'", "overcooked, combat"]),

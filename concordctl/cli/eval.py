@@ -24,6 +24,10 @@ def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by 
            zero_shot: bool = typer.Option(False, "--zero-shot", help="Concord: recognise within the test episode instead."),
            extra: list[str] = typer.Option([], "--extra", help="A zoo policy outside the stream to evaluate with too (repeatable)."),
            seed: int = typer.Option(12345, "--seed", help="Seed of the evaluation episodes."),
+           epsilon: Optional[float] = typer.Option(None, "--epsilon", min=0.0, max=1.0,
+                                                   help="Share of uniformly random actions mixed into the AI "
+                                                        "agents' policy (default: the stream's eval.epsilon, 0 "
+                                                        "unless set)."),
            as_json: bool = typer.Option(False, "--json", help="Print the matrix record as one JSON object."),
            ) -> None:
     """P_i(t) for every checkpoint t and teammate i; writes RUN/eval/matrix.json, matrix.csv (and
@@ -42,7 +46,8 @@ def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by 
         def show(done: int, total: int) -> None:
             bar.update(task, completed=done, total=total)
 
-        result = evaluate_run(run, episodes, recognition_episodes, zero_shot, extra, seed, progress=show)
+        result = evaluate_run(run, episodes, recognition_episodes, zero_shot, extra, seed, progress=show,
+                              epsilon=epsilon)
     if as_json:
         print(json.dumps(result))
         return

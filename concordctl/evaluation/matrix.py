@@ -70,20 +70,21 @@ def _combat_team(spec, extra: Sequence[str]):
 
 
 @torch.no_grad()
-def _recognise(learner: Concord, spec, team: Team, n_players: int, rec_eps: int, t: int, seed: int):
+def _recognise(learner: Concord, spec, team: Team, n_players: int, rec_eps: int, t: int, seed: int,
+               eps: float = 0.0):
     """Recognition episodes with every player; returns the mean prediction per player ``[P, emb]`` and
     every episode's prediction ``[P * rec_eps, emb]``."""
     members = np.repeat(np.arange(n_players), rec_eps)
     env = make_env(spec, team, members.size, seed)
     prior = learner.embeddings[:t].mean(0)
-    batch, _ = learner.rollout(env, members, eps=0.0, params=learner.params_for(prior))
+    batch, _ = learner.rollout(env, members, eps=eps, params=learner.params_for(prior))
     preds = learner.recognise(env, batch.records, batch.tm_actions)
     per = preds.view(n_players, rec_eps, -1)
     return per.mean(1), preds
 
 
 @torch.no_grad()
-def _zero_shot_rollout(learner: Concord, env, members: np.ndarray, t: int):
+def _zero_shot_rollout(learner: Concord, env, members: np.ndarray, t: int, eps: float = 0.0):
     """Test episodes in which the recogniser's running prediction picks the actor at every step."""
     from concordctl.learners.core import mixed_probs
     from concordctl.learners.nets import actor_step
@@ -105,7 +106,7 @@ def _zero_shot_rollout(learner: Concord, env, members: np.ndarray, t: int):
             params = {k: v.repeat_interleave(n, 0) for k, v in params.items()}
         logits, h = actor_step(params, learner.actor_inputs(obs[:, :n], prev, None), h)
         avail = env.masks(record)[1]
-        probs = mixed_probs(logits, 0.0, None if avail is None else avail.reshape(B * n, -1))
+        probs = mixed_probs(logits, eps, None if avail is None else avail.reshape(B * n, -1))
         a = torch.multinomial(probs, 1, generator=learner.gen).squeeze(-1)
         tm, _, _, done, info = env.step(a.view(B, n).numpy())
         x = learner.recogniser_inputs(env, record, tm, timestep=step)
@@ -119,7 +120,7 @@ def _zero_shot_rollout(learner: Concord, env, members: np.ndarray, t: int):
 
 def evaluate_run(run_dir: Path, episodes: int | None = None, recognition_episodes: int | None = None,
                  zero_shot: bool = False, extra_ids: Sequence[str] = (), seed: int = 12345,
-                 progress: Callable[[int, int], None] | None = None) -> dict:
+                 progress: Callable[[int, int], None] | None = None, epsilon: float | None = None) -> dict:
     """Compute the matrix of a run folder; writes ``eval/matrix.json``, ``eval/matrix.csv`` and, for
     Concord, ``eval/embeddings.json``; returns the matrix record."""
     run_dir = Path(run_dir)
@@ -129,15 +130,18 @@ def evaluate_run(run_dir: Path, episodes: int | None = None, recognition_episode
     R = int(recognition_episodes if recognition_episodes is not None else spec.eval.recognition_episodes)
     if E <= 0 or R <= 0:
         raise ConcordError(f"--episodes and --recognition-episodes must be positive, got {E} and {R}")
+    eps = float(epsilon if epsilon is not None else spec.eval.epsilon)
+    if not 0 <= eps <= 1:
+        raise ConcordError(f"--epsilon must be from 0 to 1, got {eps}")
     threads_before = torch.get_num_threads()
     torch.set_num_threads(max(1, int(config["learner"].get("threads", 1))))
     try:
-        return _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress)
+        return _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress, eps)
     finally:
         torch.set_num_threads(threads_before)
 
 
-def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress) -> dict:
+def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress, eps=0.0) -> dict:
     team, ids = _team(spec, extra_ids)
     N, X = len(spec.tasks), len(extra_ids)
     players = N + X
@@ -158,11 +162,11 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress)
         members = np.repeat(np.arange(players), E)
         env = make_env(spec, team, members.size, seed + t)
         if isinstance(learner, Concord) and zero_shot:
-            ep = _zero_shot_rollout(learner, env, members, t)
+            ep = _zero_shot_rollout(learner, env, members, t, eps)
         else:
             params, extra = None, None
             if isinstance(learner, Concord):
-                z_hat, preds = _recognise(learner, spec, team, players, R, t, seed + 1000 + t)
+                z_hat, preds = _recognise(learner, spec, team, players, R, t, seed + 1000 + t, eps)
                 if learner.told_identity:
                     z_hat[:N] = learner.embeddings[:N].detach()
                 params = learner.params_for(z_hat[torch.from_numpy(members)])
@@ -174,7 +178,7 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress)
                 onehot = torch.nn.functional.one_hot(torch.from_numpy(np.minimum(members, N - 1)), N).float()
                 onehot[torch.from_numpy(members >= N)] = 1.0 / N
                 extra = onehot
-            _, ep = learner.rollout(env, members, eps=0.0, params=params, extra=extra)
+            _, ep = learner.rollout(env, members, eps=eps, params=params, extra=extra)
         order = np.argsort(ep["env_ids"])
         ret = ep[probe.metric][order]
         for i in range(players):
@@ -191,7 +195,7 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress)
         "teammate_ids": ids[:N], "checkpoints": list(range(1, N + 1)),
         "P": P[:N], "episodes": returns[:N], "complete": complete, "missing_checkpoints": missing,
         "metrics": metrics,
-        "settings": {"episodes": E, "recognition_episodes": R, "zero_shot": zero_shot, "seed": seed},
+        "settings": {"episodes": E, "recognition_episodes": R, "zero_shot": zero_shot, "seed": seed, "epsilon": eps},
     }
     if X:
         result["extra"] = {"teammates": list(extra_ids), "P": P[N:], "episodes": returns[N:]}

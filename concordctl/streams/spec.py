@@ -40,7 +40,7 @@ _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 _ID = re.compile(r"^[A-Za-z0-9_.+-]+(/[A-Za-z0-9_.+-]+)*$")  # as concordctl.zoo.store.check_id
 _TOP_KEYS = ("name", "description", "env", "zoo", "teammates", "steps_per_teammate", "eval", "learner")
 _ENV_KEYS = ("family", "layout", "horizon")
-_EVAL_KEYS = ("test_episodes", "recognition_episodes")
+_EVAL_KEYS = ("test_episodes", "recognition_episodes", "epsilon")
 _TASK_KEYS = ("id", "ids", "label", "select")
 _SELECT_KEYS = ("kind", "checkpoint", "match", "count")
 _SUFFIX = {"": 1, "k": 10**3, "m": 10**6, "g": 10**9, "b": 10**9}
@@ -66,6 +66,7 @@ class EnvSpec:
 class EvalSpec:
     test_episodes: int = 32
     recognition_episodes: int = 2
+    epsilon: float = 0.0  # share of uniformly random actions mixed into the evaluated policy
 
 
 @dataclass(frozen=True)
@@ -477,8 +478,14 @@ def _parse(data: Any, source: str, path: Path | None, default_name: str | None,
     steps = parse_budget(top["steps_per_teammate"], "steps_per_teammate", source)
     ev_raw = top.get("eval")
     ev = _mapping(ctx, {} if ev_raw is None else ev_raw, "eval", _EVAL_KEYS,
-                  "a mapping with test_episodes and recognition_episodes")
-    ev_spec = EvalSpec(**{k: _positive_int(ctx, ev[k], f"eval.{k}") for k in _EVAL_KEYS if k in ev})
+                  "a mapping with test_episodes, recognition_episodes and epsilon")
+    ev_args: dict[str, Any] = {k: _positive_int(ctx, ev[k], f"eval.{k}") for k in _EVAL_KEYS[:2] if k in ev}
+    if "epsilon" in ev:
+        e = ev["epsilon"]
+        if isinstance(e, bool) or not isinstance(e, (int, float)) or not 0 <= e <= 1:
+            raise ctx.error("eval.epsilon", f"expected a number from 0 to 1, got {_type_name(e)} ({e!r})")
+        ev_args["epsilon"] = float(e)
+    ev_spec = EvalSpec(**ev_args)
     learner = _learner(ctx, top.get("learner"))
     raw_tasks = top.get(tasks_field)
     if raw_tasks is None:
@@ -692,7 +699,9 @@ def to_dict(spec: StreamSpec) -> dict[str, Any]:
         "zoo": str(spec.zoo),
         "tasks": tasks,
         "steps_per_teammate": spec.steps_per_teammate,
-        "eval": {"test_episodes": spec.eval.test_episodes, "recognition_episodes": spec.eval.recognition_episodes},
+        "eval": {"test_episodes": spec.eval.test_episodes, "recognition_episodes": spec.eval.recognition_episodes,
+                 # written only when set, so the records of runs from before the field stay the same
+                 **({"epsilon": spec.eval.epsilon} if spec.eval.epsilon else {})},
         "learner": _copy(spec.learner),
         "resolved": spec.resolved,
     }
