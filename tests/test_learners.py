@@ -189,6 +189,26 @@ def test_critic_reset_gives_a_fresh_critic_for_later_teammates_only(algo):
     assert all(torch.equal(first[k], first_kept[k]) for k in first)
 
 
+@pytest.mark.parametrize("algo", ["vanilla", "concord"])
+def test_lr_anneal_scales_every_optimiser_from_its_start_rate(algo):
+    info = {"obs_dim": 7, "state_dim": 7, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+    cfg = LearnerConfig(critic_hidden=8, lr_anneal=True, lr_actor=4e-4, lr_critic=2e-4, lr_hyper=1e-4)
+    learner = LEARNERS[algo](cfg, info, n_tasks=2, seed=0)
+    learner.before_task(0)
+    start = {"critic": 2e-4, "actor": 1e-4 if algo == "concord" else 4e-4}
+    for frac in (1.0, 0.5, 0.25, 0.0, -0.1):
+        learner.anneal(frac)
+        for name, opt in (("critic", learner.opt_critic), ("actor", learner.opt_actor)):
+            assert all(g["lr"] == pytest.approx(start[name] * max(frac, 0.0)) for g in opt.param_groups)
+    learner.before_task(1)  # a new teammate starts from the configured rates again
+    learner.anneal(0.5)
+    assert learner.opt_critic.param_groups[0]["lr"] == pytest.approx(1e-4)
+    off = LEARNERS[algo](LearnerConfig(critic_hidden=8), info, n_tasks=2, seed=0)
+    off.before_task(0)
+    off.anneal(0.1)
+    assert off.opt_critic.param_groups[0]["lr"] == pytest.approx(LearnerConfig().lr_critic)
+
+
 def test_regulariser_estimate_samples_earlier_teammates_without_bias():
     cfg = LearnerConfig(critic_hidden=8, reg_sample=2)
     info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}

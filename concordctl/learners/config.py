@@ -42,6 +42,8 @@ class LearnerConfig:
     target_update_episodes: int = 200  # in episodes, as PyMARL counts it (DOP uses 600 with far more updates)
     actor_hidden: int = 64
     critic_hidden: int = 256
+    lr_anneal: bool = False  # decay every optimiser's rate linearly to 0 over each teammate's steps, so a
+    # teammate's last updates are small (docs/learners.md)
     critic_reset: bool = False  # a fresh critic (and target) for every teammate after the first, so the last
     # teammate's values do not steer the actor (docs/learners.md); not for Oracle, whose stages repeat
     human_critic: bool = True  # individual Q's for the teammates in the decomposed critic

@@ -234,6 +234,16 @@ class Learner:
                                               eps=self.cfg.rms_eps)
         self.opt_actor = self.make_actor_optimizer()
 
+    def anneal(self, fraction_left: float) -> None:
+        """With ``lr_anneal``: every optimiser's rate at ``fraction_left`` of the rate it started the
+        teammate with (the optimisers are new for every teammate, so a resumed run anneals alike)."""
+        if not self.cfg.lr_anneal:
+            return
+        for opt in (self.opt_critic, self.opt_actor):
+            for g in opt.param_groups:
+                g.setdefault("start_lr", g["lr"])
+                g["lr"] = g["start_lr"] * max(0.0, fraction_left)
+
     def after_task(self, task: int, buffer: EpisodeBuffer, env_factory) -> dict:
         """Called when training on ``task`` ends, before the checkpoint; returns stats to log."""
         return {}

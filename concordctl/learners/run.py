@@ -229,6 +229,7 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
         while task_steps < spec.steps_per_teammate:
             t0 = time.perf_counter()
             eps = epsilon_at(cfg, task_steps)
+            learner.anneal(1.0 - task_steps / spec.steps_per_teammate)
             if learner.multitask:
                 members = learner.rng.permutation(np.arange(B) % N)
             else:
