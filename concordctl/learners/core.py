@@ -179,12 +179,16 @@ class Learner:
                     row[a - 1] = 1.0
                 row[self.n_actions + i] = 1.0
         self.build_actor()
-        self.critic = DecomposedCritic(self.state_dim, self.n_critic, self.n_actions, cfg.critic_hidden,
-                                       bf16=cfg.resolved().bf16 == "true")
+        self.critic = self._new_critic()
         self.target = copy.deepcopy(self.critic)
         self.task = 0  # 0-based index of the task being learned
         self.episodes_since_target = 0
         self.rng = np.random.default_rng(seed)
+
+    def _new_critic(self) -> DecomposedCritic:
+        """A freshly initialised decomposed critic (from the global torch generator)."""
+        return DecomposedCritic(self.state_dim, self.n_critic, self.n_actions, self.cfg.critic_hidden,
+                                bf16=self.cfg.resolved().bf16 == "true")
 
     # ------------------------------------------------------------------ hooks a strategy overrides
     def extra_dim(self) -> int:
@@ -227,8 +231,7 @@ class Learner:
         self.gen.manual_seed(s)
         self.rng = np.random.default_rng(s)
         if self.cfg.critic_reset and task > 0 and not self.multitask:  # Oracle's stages meet the same teammates
-            self.critic = DecomposedCritic(self.state_dim, self.n_critic, self.n_actions, self.cfg.critic_hidden,
-                                           bf16=self.cfg.resolved().bf16 == "true")
+            self.critic = self._new_critic()
         self.target.load_state_dict(self.critic.state_dict())
         self.opt_critic = torch.optim.RMSprop(self.critic.parameters(), lr=self.cfg.lr_critic, alpha=self.cfg.rms_alpha,
                                               eps=self.cfg.rms_eps)
