@@ -99,7 +99,8 @@ def _terrain(obs0: np.ndarray) -> _Terrain:
 
 
 def plan(obs: np.ndarray, role: str) -> np.ndarray:
-    """The planned action ``[B]`` of chef 0 of each observation ``[B, W, H, 26]`` (its own view)."""
+    """The planned action ``[B]`` of chef 0 of each observation ``[B, W, H, 26]`` (its own view).
+    The batch is one layout (as every batch of the engine is): the terrain is read from the first."""
     B, W, H, C = obs.shape
     if C != 26:
         raise ConcordError(f"scripted policy: needs the 26-channel lossless encoding, got {C} channels")
