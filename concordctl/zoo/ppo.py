@@ -14,7 +14,6 @@ Everything is seeded; the same seed and config give the same weights on the same
 from __future__ import annotations
 
 import json
-import os
 import time
 import zipfile
 from dataclasses import asdict, dataclass, field
@@ -128,12 +127,14 @@ def _snapshot_key(layout, members, cfg, seed, hidden_rewards) -> dict:
 
 
 def _write_snapshot(path: Path, meta: dict, arrays: dict[str, np.ndarray]) -> None:
-    """One ``.npz`` (no pickles): the arrays, and the JSON ``meta`` as a byte array."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        np.savez(f, __meta__=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **arrays)
-    os.replace(tmp, path)
+    """One ``.npz`` (no pickles), written atomically: the arrays, and the JSON ``meta`` as a byte array."""
+    from concordctl.fileio import write_atomic
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:  # a file object, so numpy adds no ".npz" to the temporary name
+            np.savez(f, __meta__=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **arrays)
+
+    write_atomic(path, write)
 
 
 def _read_snapshot(path: Path, key: dict) -> tuple[dict, dict[str, np.ndarray]] | None:
