@@ -27,6 +27,10 @@ eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
 # - the hyper-network's Adam rate is 3e-5 (Table 1: 1e-3). A generated actor weight is the sum of
 #   about 20 hyper-network weights times their inputs, so one Adam step moves it some 20 times as
 #   far as a step on a plain actor weight. At 2e-4 and at 1e-4 Concord's return rose and then fell
-#   to 0 for good, within the first or the second teammate, depending on the seed.
+#   to 0 for good, within the first or the second teammate, depending on the seed (and with
+#   lr_anneal at 1e-4, one seed of two never learned the feeder);
+# - every optimiser's rate decays linearly to 0 over each teammate (lr_anneal): now and then a
+#   single update halved the return, and when it was a teammate's last one the checkpoint kept the
+#   damage (Vanilla seed 2 delivered 63 with the feeder after training at 187).
 learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, updates_per_batch: 2,
-          lr_actor: 1.0e-3, critic_reset: true}
+          lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true}
