@@ -26,12 +26,21 @@ def recorded(tmp_path, monkeypatch):
 
     monkeypatch.setattr(concordctl.streams, "load_stream",
                         lambda *a, **k: SimpleNamespace(name="quickstart", steps_per_teammate=10, tasks=[1, 2]))
+    import concordctl.learners.run
+
+    monkeypatch.setattr(concordctl.learners.run, "run_config", lambda spec, algo, seed, overrides: _config(algo, seed))
     return calls
 
 
-def _finished(run, evaluated: bool):
+def _config(algo: str, seed: int, **learner) -> dict:
+    """A stand-in for the configuration the quick start's spec gives a run."""
+    return {"stream": {"name": "quickstart"}, "algo": algo, "seed": seed, "learner": {"threads": 1, **learner}}
+
+
+def _finished(run, evaluated: bool, **learner):
     (run / "eval").mkdir(parents=True)
-    (run / "config.json").write_text("{}")
+    algo, seed = run.name.split("__")[1], int(run.name.split("__s")[-1])
+    (run / "config.json").write_text(json.dumps(_config(algo, seed, **learner)))
     (run / "state.json").write_text(json.dumps({"finished_tasks": 3, "total_tasks": 3, "complete": True}))
     if evaluated:
         time.sleep(0.01)
@@ -62,7 +71,7 @@ def test_existing_runs_are_reused_interrupted_ones_resumed_and_force_redoes(reco
     _finished(tmp_path / "results" / "quickstart__concord__s0", evaluated=True)
     interrupted = tmp_path / "results" / "quickstart__vanilla__s0"
     interrupted.mkdir(parents=True)
-    (interrupted / "config.json").write_text("{}")
+    (interrupted / "config.json").write_text(json.dumps(_config("vanilla", 0)))
     assert CliRunner().invoke(app, ["quickstart"]).exit_code == 0
     trains = [c for c in recorded if c[0] == "train"]
     assert trains == [["train", "--stream", "quickstart", "--algo", "vanilla", "--seed", "0", "--threads", "1",
@@ -73,6 +82,22 @@ def test_existing_runs_are_reused_interrupted_ones_resumed_and_force_redoes(reco
     assert CliRunner().invoke(app, ["quickstart", "--force", "--jobs", "2"]).exit_code == 0
     trains = [c for c in recorded if c[0] == "train"]
     assert len(trains) == 2 and all("--force" in c for c in trains)
+    assert len([c for c in recorded if c[0] == "eval"]) == 2
+
+
+def test_runs_made_with_other_settings_are_trained_again(recorded, tmp_path):
+    """A finished run whose recorded settings are not what the spec gives now (an older
+    quickstart.yaml) is trained again from scratch, and so is an interrupted one."""
+    _finished(tmp_path / "results" / "quickstart__concord__s0", evaluated=True, lr_anneal=False)
+    stale = tmp_path / "results" / "quickstart__vanilla__s0"
+    stale.mkdir(parents=True)
+    (stale / "config.json").write_text(json.dumps(_config("vanilla", 1)))
+    result = CliRunner().invoke(app, ["quickstart", "--jobs", "1"])
+    assert result.exit_code == 0, result.output
+    trains = [c for c in recorded if c[0] == "train"]
+    assert trains == [["train", "--stream", "quickstart", "--algo", a, "--seed", "0", "--threads", "1", "--force"]
+                      for a in ("concord", "vanilla")]
+    assert "(learner differ)" in result.output and "(seed differ)" in result.output
     assert len([c for c in recorded if c[0] == "eval"]) == 2
 
 

@@ -1,9 +1,9 @@
 """``concordctl quickstart``: the whole pipeline on the built-in default, in minutes.
 
 A zoo of scripted role teammates on cramped_room (a feeder, a server and an all-rounder, seconds to
-build), the ``quickstart`` stream, Concord and Vanilla trained on it, their evaluation matrices, and a report.  Every stage
-that already exists (the zoo entries, finished runs, evaluated matrices) is reused, so a second
-call only redoes what is missing.
+build), the ``quickstart`` stream, Concord and Vanilla trained on it, their evaluation matrices,
+and a report.  Every stage that already exists (the zoo entries, finished runs made with the spec's
+current settings, evaluated matrices) is reused, so a second call only redoes what is missing.
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
                                                                  "(0: one per core, at most 2)."),
                ) -> None:
     """Zoo, training, evaluation and report on the built-in default; prints the report's path."""
-    from concordctl.learners.run import read_json, run_name
+    from concordctl.learners.run import config_differences, read_json, run_config, run_name
     from concordctl.streams import load_stream
 
     zoo = Path("zoo") / f"{QUICK_LAYOUT}.h5"
@@ -111,16 +111,22 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
         for seed in range(seeds):
             run = Path("results") / run_name(spec.name, algo, seed)
             runs.append(run)
-            state = run / "state.json"
-            if not force and state.exists() and read_json(state).get("complete"):
-                console.print(f"{run}: already trained, reused")
-                continue
             # one thread per run whether runs go one by one or side by side, so the numbers do not
             # depend on the machine's cores
             args = ["train", "--stream", QUICK_STREAM, "--algo", algo, "--seed", str(seed), "--threads", "1"]
-            if force:
+            redo = force
+            if not force and (run / "config.json").exists():
+                # a run made with other settings (an older quickstart.yaml, say) is not reused
+                diff = config_differences(read_json(run / "config.json"), run_config(spec, algo, seed, {"threads": 1}))
+                if diff:
+                    console.print(f"{run}: trained with other settings ({', '.join(diff)} differ), trained again")
+                    redo = True
+                elif (run / "state.json").exists() and read_json(run / "state.json").get("complete"):
+                    console.print(f"{run}: already trained, reused")
+                    continue
+            if redo:
                 args.append("--force")
-            elif (run / "config.json").exists():  # an interrupted run continues (same settings required)
+            elif (run / "config.json").exists():  # an interrupted run continues
                 args.append("--resume")
             todo.append((run, args))
     workers = jobs or min(2, os.cpu_count() or 1)
@@ -130,9 +136,10 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
         for _, args in todo:
             _invoke(args)
     console.rule("[bold]3/4 evaluation")
+    trained = {run for run, _ in todo}
     for run in runs:
         m = run / "eval" / "matrix.json"
-        if not force and m.exists() and m.stat().st_mtime >= (run / "state.json").stat().st_mtime \
+        if run not in trained and m.exists() and m.stat().st_mtime >= (run / "state.json").stat().st_mtime \
                 and json.loads(m.read_text())["complete"]:
             console.print(f"{run}: already evaluated, reused")
             continue

@@ -139,23 +139,31 @@ def _resolved_config(spec: StreamSpec, algo: str, seed: int, cfg: LearnerConfig,
             "label": label, "seed": seed, "learner": cfg.to_dict()}
 
 
+def run_config(spec: StreamSpec, algo: str, seed: int, overrides: dict[str, Any], label: str | None = None) -> dict:
+    """The configuration a run of ``algo`` on ``spec`` records in its config.json."""
+    if algo not in LEARNERS:
+        raise ConcordError(f"unknown algorithm {algo!r}; allowed: {', '.join(LEARNERS)}")
+    cfg = LearnerConfig.from_overrides(dict(spec.learner), f"{spec.path or spec.name}: field 'learner'")
+    cfg.update(overrides, "--set")
+    return _resolved_config(spec, algo, seed, cfg.resolved(), label or algo)
+
+
+def config_differences(old: dict, new: dict) -> list[str]:
+    """The fields (stream, algo, seed, learner) in which two run configurations differ."""
+    return [k for k in ("stream", "algo", "seed", "learner") if old.get(k) != new.get(k)]
+
+
 def prepare_run(spec: StreamSpec, algo: str, seed: int, overrides: dict[str, Any], out: Path | None,
                 resume: bool, force: bool, label: str | None = None) -> tuple[Path, dict]:
     """The run folder and its configuration, after checking a resumed run has the same configuration."""
-    if algo not in LEARNERS:
-        raise ConcordError(f"unknown algorithm {algo!r}; allowed: {', '.join(LEARNERS)}")
     label = label or algo
-    cfg = LearnerConfig.from_overrides(dict(spec.learner), f"{spec.path or spec.name}: field 'learner'")
-    cfg.update(overrides, "--set")
-    cfg = cfg.resolved()
+    config = run_config(spec, algo, seed, overrides, label)
     run_dir = Path(out) if out is not None else Path("results") / run_name(spec.name, label, seed)
-    config = _resolved_config(spec, algo, seed, cfg, label)
     if (run_dir / "config.json").exists():
         old = read_json(run_dir / "config.json")
         if resume:
-            if old.get("stream") != config["stream"] or old.get("algo") != config["algo"] or \
-                    old.get("seed") != config["seed"] or old.get("learner") != config["learner"]:
-                diff = [k for k in ("stream", "algo", "seed", "learner") if old.get(k) != config.get(k)]
+            diff = config_differences(old, config)
+            if diff:
                 raise ConcordError(f"{run_dir}: --resume with a different configuration ({', '.join(diff)} differ); "
                                    "use the same stream and settings, or --force to start over")
         elif force:
