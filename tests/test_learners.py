@@ -209,6 +209,63 @@ def test_lr_anneal_scales_every_optimiser_from_its_start_rate(algo):
     assert off.opt_critic.param_groups[0]["lr"] == pytest.approx(LearnerConfig().lr_critic)
 
 
+def test_reg_step_separate_gives_the_regulariser_its_own_adam_that_pulls_back():
+    """``reg_step: separate``: the regulariser has an Adam of its own over the hyper-network (none at
+    the default, joint), annealed with the others; its step brings the earlier teammates' generated
+    actors back towards the ones remembered."""
+    info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+    joint = Concord(LearnerConfig(critic_hidden=8), info, n_tasks=3, seed=0)
+    joint.before_task(1)
+    assert joint.opt_extra is None
+    c = Concord(LearnerConfig(critic_hidden=8, reg_step="separate", lr_anneal=True, lr_hyper=1e-3), info, n_tasks=3,
+                seed=0)
+    c.before_task(0)
+    assert c.extra_step(None) is None  # nothing to remember at the first teammate
+    c.before_task(2)
+    assert isinstance(c.opt_extra, torch.optim.Adam)
+    assert {id(p) for g in c.opt_extra.param_groups for p in g["params"]} == {id(p) for p in c.hyper.parameters()}
+    c.anneal(0.5)
+    assert c.opt_extra.param_groups[0]["lr"] == pytest.approx(5e-4)
+    c.anneal(1.0)
+    with torch.no_grad():
+        for p in c.hyper.parameters():
+            p.add_(0.01 * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
+    z = c.embeddings.detach().clone()
+    losses = [c.extra_step(None).item() for _ in range(20)]
+    assert losses[0] > 0 and losses[-1] < 0.5 * losses[0]
+    with pytest.raises(Exception, match="'reg_step' must be joint or separate, got 'both'"):
+        LearnerConfig.from_overrides({"reg_step": "both"}, "test")
+    assert torch.equal(c.embeddings.detach(), z)  # the embeddings are the regulariser's fixed inputs
+    for setting in (LEARNERS["vanilla"], LEARNERS["ewc"]):
+        other = setting(LearnerConfig(critic_hidden=8, reg_step="separate"), info, n_tasks=3, seed=0)
+        other.before_task(1)
+        assert other.opt_extra is None  # EWC's penalty stays in its actor step
+
+
+def test_critic_task_input_tells_oracles_critic_the_teammate(tiny, tmp_path):
+    """``critic_task_input``: Oracle's critic reads the state and the teammate's one-hot (the other
+    learners, which are not told the teammate in training, ignore the setting); a run with it trains
+    and evaluates."""
+    info = {"obs_dim": 7, "state_dim": 7, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+    cfg = LearnerConfig(critic_hidden=8, critic_task_input=True)
+    oracle = LEARNERS["oracle"](cfg, info, n_tasks=3, seed=0)
+    state = torch.randn(5, 4, 7)
+    x = oracle.critic_state(state, np.array([0, 2, 1, 2]))
+    assert x.shape == (5, 4, 10) and torch.equal(x[..., :7], state)
+    assert torch.equal(x[3, :, 7:], torch.eye(3)[[0, 2, 1, 2]])
+    q, k, b = oracle.critic(x)  # the critic is built for the wider input
+    assert q.shape[:2] == (5, 4)
+    plain = LEARNERS["oracle"](LearnerConfig(critic_hidden=8), info, n_tasks=3, seed=0)
+    assert plain.critic_state(state, np.array([0, 2, 1, 2])) is state
+    for algo in ("vanilla", "concord"):
+        assert LEARNERS[algo](cfg, info, n_tasks=3, seed=0).critic_state(state, np.zeros(4, int)) is state
+    run = tmp_path / "oracle_cti"
+    assert _cli("train", "--stream", str(tiny / "tiny.yaml"), "--algo", "oracle", "--out", str(run), "--quiet",
+                "--set", "critic_task_input=true").exit_code == 0
+    assert json.loads((run / "config.json").read_text())["learner"]["critic_task_input"] is True
+    assert _cli("eval", "matrix", "--run", str(run), "--json").exit_code == 0
+
+
 def test_regulariser_estimate_samples_earlier_teammates_without_bias():
     cfg = LearnerConfig(critic_hidden=8, reg_sample=2)
     info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}

@@ -7,9 +7,10 @@ per checkpoint.  How the agent knows whom it plays with depends on the learner:
 * Oracle: told the teammate (its one-hot input); a teammate outside the stream gets the mean one-hot;
 * Concord (ID): told the teammate (its learned embedding); outside the stream it recognises, as Concord;
 * Concord: plays ``recognition_episodes`` with each teammate first, with the actor of the mean of the
-  embeddings learned so far; the recogniser's last-step prediction from each episode, averaged,
-  generates the actor for the test episodes.  With ``zero_shot`` it recognises within the test
-  episode instead: after every step the recogniser's running prediction generates the next action's actor.
+  embeddings learned so far (or at random, with ``recognition_probe: random``); the recogniser's
+  last-step prediction from each episode, averaged, generates the actor for the test episodes.  With
+  ``zero_shot`` it recognises within the test episode instead: after every step the recogniser's
+  running prediction generates the next action's actor.
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ def _recognise(learner: Concord, spec, team: Team, n_players: int, rec_eps: int,
     members = np.repeat(np.arange(n_players), rec_eps)
     env = make_env(spec, team, members.size, seed)
     prior = learner.embeddings[:t].mean(0)
-    batch, _ = learner.rollout(env, members, eps=eps, params=learner.params_for(prior))
+    batch, _ = learner.rollout(env, members, eps=learner.probe_epsilon(eps), params=learner.params_for(prior))
     preds = learner.recognise(env, batch.records, batch.tm_actions)
     per = preds.view(n_players, rec_eps, -1)
     return per.mean(1), preds

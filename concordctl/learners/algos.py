@@ -118,7 +118,7 @@ class Clear(Learner):
 
 class Oracle(Learner):
     """Multi-task DOP: every batch plays all teammates at once, and the actor is told the teammate
-    (a one-hot input) in training and at test."""
+    (a one-hot input) in training and at test; with ``critic_task_input`` the critic is told it too."""
 
     algo = "oracle"
     told_identity = True
@@ -129,6 +129,9 @@ class Oracle(Learner):
 
     def actor_extra(self, members: np.ndarray) -> torch.Tensor | None:
         return F.one_hot(torch.as_tensor(np.asarray(members), dtype=torch.long), self.n_tasks).float()
+
+    def critic_extra_dim(self) -> int:
+        return self.n_tasks if self.cfg.critic_task_input else 0
 
 
 class Concord(Learner):
@@ -160,6 +163,13 @@ class Concord(Learner):
     def make_actor_optimizer(self) -> torch.optim.Optimizer:
         return torch.optim.Adam([{"params": list(self.hyper.parameters())}, {"params": [self.embeddings]}],
                                 lr=self.cfg.lr_hyper)
+
+    def make_extra_optimizer(self) -> torch.optim.Optimizer | None:
+        # reg_step separate: the regulariser has its own Adam, so its gradients, large next to a
+        # new teammate's actor gradients, do not fill the actor's Adam statistics
+        if self.cfg.reg_step != "separate":
+            return None
+        return torch.optim.Adam(self.hyper.parameters(), lr=self.cfg.lr_hyper)
 
     def actor_params(self, task: int | None = None) -> ActorParams:
         t = self.task if task is None else task
@@ -213,8 +223,8 @@ class Concord(Learner):
         cfg = self.cfg
         n = cfg.recogniser_train_episodes + cfg.recogniser_val_episodes
         env = env_factory(n)
-        batch, _ = self.rollout(env, np.full(n, task), eps=0.0, params={k: v.detach() for k, v in
-                                                                         self.actor_params(task).items()})
+        batch, _ = self.rollout(env, np.full(n, task), eps=self.probe_epsilon(0.0),
+                                params={k: v.detach() for k, v in self.actor_params(task).items()})
         self.rec_buffer[f"records.{task}"] = batch.records
         self.rec_buffer[f"tm_actions.{task}"] = batch.tm_actions.astype(np.int8)
         return self.train_recogniser(env, task)
@@ -264,6 +274,11 @@ class Concord(Learner):
         self.recogniser.eval()
         self.recogniser_trained = True
         return {"recogniser_train_loss": loss.item(), "recogniser_val_loss": best}
+
+    def probe_epsilon(self, eps: float) -> float:
+        """The share of random actions in the episodes the recogniser reads: ``eps`` with the actor
+        probe, 1 (uniformly random actions) with ``recognition_probe: random``."""
+        return 1.0 if self.cfg.recognition_probe == "random" else eps
 
     @torch.no_grad()
     def recognise(self, env, records: np.ndarray, tm_actions: np.ndarray) -> torch.Tensor:

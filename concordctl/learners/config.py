@@ -46,6 +46,8 @@ class LearnerConfig:
     # teammate's last updates are small (docs/learners.md)
     critic_reset: bool = False  # a fresh critic (and target) for every teammate after the first, so the last
     # teammate's values do not steer the actor (docs/learners.md); not for Oracle, whose stages repeat
+    critic_task_input: bool = False  # Oracle: the critic also sees the teammate's one-hot, as its actor does,
+    # so one critic can value two teammates whose best responses conflict (docs/learners.md)
     human_critic: bool = True  # individual Q's for the teammates in the decomposed critic
     reward_scale: float = 0.1  # the critic learns values of reward * reward_scale (a soup is 20 points)
     shaped_weight: float = 1.0  # training reward = sparse + shaped_weight * the AI agents' shaped reward
@@ -57,6 +59,11 @@ class LearnerConfig:
     embedding_init: str = "random"  # a new teammate's embedding: random (N(0, 1)) or previous (the last one's,
     embedding_init_noise: float = 0.5  # plus this much noise), so that its actor starts as the last one
     reg_sample: int = 4  # earlier teammates in each step's estimate of the regulariser's sum
+    reg_step: str = "joint"  # joint: one Adam step on actor loss + regulariser (the paper); separate: the
+    # actor loss's Adam step, then the regulariser's own Adam step (docs/learners.md)
+    recognition_probe: str = "actor"  # how the agent plays the episodes the recogniser reads, in its buffer and
+    # at test: actor (its own actor in the buffer, the mean embedding's at test) or random (uniform
+    # random actions in both, so test episodes look like the training ones; docs/learners.md)
     recogniser_hidden: int = 64
     recogniser_dropout: float = 0.3
     recogniser_lambda: float = 0.994
@@ -111,6 +118,11 @@ class LearnerConfig:
         if self.embedding_init not in ("random", "previous"):
             raise ConcordError(f"{where}: learner setting 'embedding_init' must be random or previous, got "
                                f"{self.embedding_init!r}")
+        if self.recognition_probe not in ("actor", "random"):
+            raise ConcordError(f"{where}: learner setting 'recognition_probe' must be actor or random, got "
+                               f"{self.recognition_probe!r}")
+        if self.reg_step not in ("joint", "separate"):
+            raise ConcordError(f"{where}: learner setting 'reg_step' must be joint or separate, got {self.reg_step!r}")
         if self.bf16 not in ("auto", "true", "false"):
             raise ConcordError(f"{where}: learner setting 'bf16' must be auto, true or false, got {self.bf16!r}")
         positive = ("batch_episodes", "rollout_batches", "minibatches", "actor_minibatches", "actor_chunk", "updates_per_batch", "buffer_episodes", "tb_steps", "target_update_episodes",

@@ -187,13 +187,25 @@ class Learner:
 
     def _new_critic(self) -> DecomposedCritic:
         """A freshly initialised decomposed critic (from the global torch generator)."""
-        return DecomposedCritic(self.state_dim, self.n_critic, self.n_actions, self.cfg.critic_hidden,
-                                bf16=self.cfg.resolved().bf16 == "true")
+        return DecomposedCritic(self.state_dim + self.critic_extra_dim(), self.n_critic, self.n_actions,
+                                self.cfg.critic_hidden, bf16=self.cfg.resolved().bf16 == "true")
 
     # ------------------------------------------------------------------ hooks a strategy overrides
     def extra_dim(self) -> int:
         """Width of extra actor input (Oracle: a one-hot of the teammate)."""
         return 0
+
+    def critic_extra_dim(self) -> int:
+        """Width of extra critic input (Oracle with ``critic_task_input``: the teammate's one-hot)."""
+        return 0
+
+    def critic_state(self, state: torch.Tensor, members: np.ndarray) -> torch.Tensor:
+        """The critic's input ``[T, B, state_dim + critic_extra_dim]`` for the states of episodes
+        whose envs played the tasks ``members [B]``."""
+        if not self.critic_extra_dim():
+            return state
+        extra = F.one_hot(torch.as_tensor(np.asarray(members), dtype=torch.long), self.n_tasks).to(state.dtype)
+        return torch.cat([state, extra.expand(state.shape[0], -1, -1)], -1)
 
     def build_actor(self) -> None:
         self.actor = Actor(self.actor_in, self.cfg.actor_hidden, self.n_actions, self.gen)
@@ -216,6 +228,11 @@ class Learner:
     def extra_actor_loss(self, batch_stats: dict) -> torch.Tensor | None:
         return None
 
+    def make_extra_optimizer(self) -> torch.optim.Optimizer | None:
+        """An optimiser of its own for ``extra_actor_loss``, stepped after the actor's step (None: the
+        extra loss is added to the actor loss and stepped with it)."""
+        return None
+
     def replay_batch(self, n: int) -> Batch | None:
         """Episodes of earlier teammates mixed into the critic's off-policy batch (CLEAR)."""
         return None
@@ -236,13 +253,16 @@ class Learner:
         self.opt_critic = torch.optim.RMSprop(self.critic.parameters(), lr=self.cfg.lr_critic, alpha=self.cfg.rms_alpha,
                                               eps=self.cfg.rms_eps)
         self.opt_actor = self.make_actor_optimizer()
+        self.opt_extra = self.make_extra_optimizer()
 
     def anneal(self, fraction_left: float) -> None:
         """With ``lr_anneal``: every optimiser's rate at ``fraction_left`` of the rate it started the
         teammate with (the optimisers are new for every teammate, so a resumed run anneals alike)."""
         if not self.cfg.lr_anneal:
             return
-        for opt in (self.opt_critic, self.opt_actor):
+        for opt in (self.opt_critic, self.opt_actor, self.opt_extra):
+            if opt is None:
+                continue
             for g in opt.param_groups:
                 g.setdefault("start_lr", g["lr"])
                 g["lr"] = g["start_lr"] * max(0.0, fraction_left)
@@ -393,6 +413,7 @@ class Learner:
         batch = batch.head(T)
         B = batch.reward.shape[1]
         obs, state = env.decode(batch.records, np.arange(T)[:, None])
+        state = self.critic_state(state, batch.members)
         valid, avail = env.masks(batch.records)
         actions = torch.from_numpy(np.concatenate([batch.ai_actions, batch.tm_actions], -1))
         reward = torch.from_numpy(batch.reward) * cfg.reward_scale
@@ -483,17 +504,32 @@ class Learner:
             total = loss_a
             if cfg.entropy_coef:
                 total = total + cfg.entropy_coef * neg_entropy
-            extra = self.extra_actor_loss({"env": env})
+            extra = self.extra_actor_loss({"env": env}) if self.opt_extra is None else None
             if extra is not None:
                 total = total + extra
+            actor_params = [p for m in self.actor_modules() for p in m.parameters()]
             self.opt_actor.zero_grad()
             total.backward()
-            torch.nn.utils.clip_grad_norm_([p for m in self.actor_modules() for p in m.parameters()], cfg.grad_clip)
+            torch.nn.utils.clip_grad_norm_(actor_params, cfg.grad_clip)
             self.opt_actor.step()
+            if self.opt_extra is not None:
+                extra = self.extra_step(env)
             stats = {"loss_actor": loss_a.item(), "entropy": -neg_entropy.item()}
             if extra is not None:
                 stats["loss_extra"] = extra.item()
         return stats
+
+    def extra_step(self, env) -> torch.Tensor | None:
+        """One step of ``opt_extra`` on ``extra_actor_loss`` at the current parameters (after the
+        actor's step); returns the loss it stepped on."""
+        extra = self.extra_actor_loss({"env": env})
+        if extra is not None:
+            params = [p for m in self.actor_modules() for p in m.parameters()]
+            self.opt_extra.zero_grad()
+            extra.backward()
+            torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip)
+            self.opt_extra.step()
+        return extra
 
     def _off_policy_targets(self, env, buffer: EpisodeBuffer, n: int, eps: float):
         """``n`` replayed episodes (CLEAR mixes in old ones) with their tree-backup targets from the
@@ -507,6 +543,7 @@ class Learner:
         T = self._trim(env, sample.records)
         sample = sample.head(T)
         obs, state = env.decode(sample.records, np.arange(T)[:, None])
+        state = self.critic_state(state, sample.members)
         valid, avail = env.masks(sample.records)
         actions = torch.from_numpy(np.concatenate([sample.ai_actions, sample.tm_actions], -1))
         with torch.no_grad():
