@@ -32,5 +32,14 @@ eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
 # - every optimiser's rate decays linearly to 0 over each teammate (lr_anneal): now and then a
 #   single update halved the return, and when it was a teammate's last one the checkpoint kept the
 #   damage (Vanilla seed 2 delivered 63 with the feeder after training at 187).
+# - Concord's regulariser takes its own Adam step after the actor's (reg_step: separate). In one
+#   joint step its gradients, far larger than the new teammate's actor gradients, filled Adam's
+#   statistics, and the second teammate was never learned (return 0 in 2M steps; separate: 126);
+# - the recogniser reads episodes played with random actions, in its buffer and at test
+#   (recognition_probe: random). Probed with the mean embedding's actor, episodes with the feeder
+#   looked like none the recogniser had seen, and the agent played the server's role with it (0;
+#   random probe: 178);
+# - Oracle's critic is told the teammate, as its actor is (critic_task_input; others ignore it).
 learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, updates_per_batch: 2,
-          lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true}
+          lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true, reg_step: separate, recognition_probe: random,
+          critic_task_input: true}

@@ -280,6 +280,31 @@ def test_regulariser_estimate_samples_earlier_teammates_without_bias():
     assert np.std(estimates) > 0  # it does sample
 
 
+@pytest.mark.parametrize("probe", ["actor", "random"])
+def test_recognition_probe_random_makes_the_recognisers_episodes_independent_of_the_actor(tiny, probe):
+    """``recognition_probe: random``: the episodes stored for the recogniser (and the recognition
+    episodes at test) are played with uniformly random actions, so two agents that act differently
+    store the same episodes; with the actor probe they do not."""
+    from concordctl.learners.run import env_info, load_team, make_env
+
+    spec = load_stream(tiny / "tiny.yaml")
+    team = load_team(spec)
+    info = env_info(make_env(spec, team, 1, 0))
+    cfg = LearnerConfig.from_overrides({**TINY_LEARNER, "recognition_probe": probe}, "test")
+    stored = []
+    for shift in (0.0, 3.0):
+        c = Concord(cfg, info, n_tasks=2, seed=0)
+        with torch.no_grad():  # the second agent's generated actor strongly prefers one action
+            c.hyper.mlps["fc2"][-1].bias[-6] += shift * 10  # fc2.bias comes last: action 0's logit
+        c.before_task(0)
+        c.after_task(0, None, lambda n: make_env(spec, team, n, 7))
+        stored.append(c.rec_buffer["records.0"].copy())  # the states: where the agent went
+        assert c.probe_epsilon(0.05) == (1.0 if probe == "random" else 0.05)
+    assert np.array_equal(stored[0], stored[1]) == (probe == "random")
+    with pytest.raises(Exception, match="'recognition_probe' must be actor or random"):
+        LearnerConfig.from_overrides({"recognition_probe": "mean"}, "test")
+
+
 def test_buffer_stores_codes_compactly(tiny):
     spec = load_stream(tiny / "tiny.yaml")
     from concordctl.learners.run import load_team, make_env
