@@ -266,6 +266,30 @@ def test_critic_task_input_tells_oracles_critic_the_teammate(tiny, tmp_path):
     assert _cli("eval", "matrix", "--run", str(run), "--json").exit_code == 0
 
 
+def test_uniform_entropy_form_revives_an_action_the_policy_dropped():
+    """``entropy_form: uniform``: the bonus is minus the uniform distribution's cross-entropy to the
+    unmixed policy; by hand, and its gradient on an action of probability ~0 stays 1/A where the
+    entropy's vanishes; masked actions do not count."""
+    from concordctl.learners.core import uniform_cross_entropy
+
+    logits = torch.tensor([[5.0, 0.0, 0.0, -30.0, 0.0, 0.0]], requires_grad=True)
+    ce = uniform_cross_entropy(logits, None, None)
+    want = -torch.log_softmax(logits.detach(), -1).mean()
+    assert ce.item() == pytest.approx(want.item())
+    ce.backward()
+    assert logits.grad[0, 3].item() == pytest.approx(-1 / 6, rel=1e-4)  # descending it raises the dead logit
+    dead = logits.detach().clone().requires_grad_(True)
+    p = torch.softmax(dead, -1)
+    (p * torch.log(p)).sum().backward()
+    assert abs(dead.grad[0, 3].item()) < 1e-9
+    avail = torch.tensor([[True, True, True, False, True, True]])
+    masked = uniform_cross_entropy(logits.detach(), avail, None)
+    keep = torch.log_softmax(logits.detach()[avail].view(1, -1), -1)
+    assert masked.item() == pytest.approx(-keep.mean().item(), rel=1e-5)
+    with pytest.raises(Exception, match="'entropy_form' must be entropy or uniform"):
+        LearnerConfig.from_overrides({"entropy_form": "kl"}, "test")
+
+
 def test_regulariser_estimate_samples_earlier_teammates_without_bias():
     cfg = LearnerConfig(critic_hidden=8, reg_sample=2)
     info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}

@@ -31,6 +31,9 @@ class LearnerConfig:
     updates_per_batch: int = 1  # passes over the batch's minibatches
     entropy_coef: float = 0.01  # entropy bonus for the actor (DOP has none; without it the short runs
     # this machine affords collapse onto one action before the critic has learned anything)
+    entropy_form: str = "entropy"  # the bonus: entropy (of the mixed policy) or uniform (minus the
+    # cross-entropy of the uniform distribution to the policy, whose gradient revives an action the
+    # policy has dropped; docs/learners.md)
     buffer_episodes: int = 5000  # off-policy buffer (cleared when the teammate changes)
     off_policy: bool = True  # tree-backup critic updates on replayed episodes
     epsilon_start: float = 0.5
@@ -121,6 +124,9 @@ class LearnerConfig:
         if self.recognition_probe not in ("actor", "random"):
             raise ConcordError(f"{where}: learner setting 'recognition_probe' must be actor or random, got "
                                f"{self.recognition_probe!r}")
+        if self.entropy_form not in ("entropy", "uniform"):
+            raise ConcordError(f"{where}: learner setting 'entropy_form' must be entropy or uniform, got "
+                               f"{self.entropy_form!r}")
         if self.reg_step not in ("joint", "separate"):
             raise ConcordError(f"{where}: learner setting 'reg_step' must be joint or separate, got {self.reg_step!r}")
         if self.bf16 not in ("auto", "true", "false"):

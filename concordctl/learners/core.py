@@ -108,6 +108,19 @@ def mixed_probs(logits: torch.Tensor, eps: float, avail: torch.Tensor | None = N
     return (1 - eps) * torch.softmax(logits.masked_fill(~avail, -1e9), -1) + eps * a / a.sum(-1, keepdim=True)
 
 
+def uniform_cross_entropy(logits: torch.Tensor, avail: torch.Tensor | None, mask: torch.Tensor | None) -> torch.Tensor:
+    """Mean cross-entropy ``-mean_a log pi(a)`` of the uniform distribution over the available
+    actions to the (unmixed) policy of ``logits`` ``[..., A]``, over the steps ``mask`` keeps.
+
+    As a penalty it keeps every action alive: its gradient on an action's logit is
+    ``pi(a) - 1/A``, which does not vanish as ``pi(a)`` goes to 0, where the entropy's does."""
+    if avail is None:
+        return masked_mean(-torch.log_softmax(logits, -1).mean(-1), mask)
+    logp = torch.log_softmax(logits.masked_fill(~avail, -1e9), -1)
+    a = avail.to(logits.dtype)
+    return masked_mean(-(logp * a).sum(-1) / a.sum(-1).clamp_min(1.0), mask)
+
+
 def masked_mean(x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
     """Mean of ``x``; with ``mask`` (0/1, broadcast to ``x``) the mean over the entries it keeps."""
     if mask is None:
@@ -503,7 +516,10 @@ class Learner:
             neg_entropy = masked_mean((pi * torch.log(pi.clamp_min(1e-30))).sum(-1), m)
             total = loss_a
             if cfg.entropy_coef:
-                total = total + cfg.entropy_coef * neg_entropy
+                bonus = neg_entropy if cfg.entropy_form == "entropy" else \
+                    uniform_cross_entropy(logits.view(L, len(sel), self.n_ai, -1),
+                                          None if avc is None else avc[:, sel_t], m)
+                total = total + cfg.entropy_coef * bonus
             extra = self.extra_actor_loss({"env": env}) if self.opt_extra is None else None
             if extra is not None:
                 total = total + extra
