@@ -133,6 +133,12 @@ class Oracle(Learner):
     def critic_extra_dim(self) -> int:
         return self.n_tasks if self.cfg.critic_task_input else 0
 
+    def critic_state(self, state: torch.Tensor, members: np.ndarray) -> torch.Tensor:
+        if not self.cfg.critic_task_input:
+            return state
+        onehot = self.actor_extra(members).to(state.dtype)  # [B, N], the same for every step
+        return torch.cat([state, onehot.expand(state.shape[0], -1, -1)], -1)
+
 
 class Concord(Learner):
     """Concord: a hyper-network generates the actor from a learned embedding of the teammate; a

@@ -214,11 +214,8 @@ class Learner:
 
     def critic_state(self, state: torch.Tensor, members: np.ndarray) -> torch.Tensor:
         """The critic's input ``[T, B, state_dim + critic_extra_dim]`` for the states of episodes
-        whose envs played the tasks ``members [B]``."""
-        if not self.critic_extra_dim():
-            return state
-        extra = F.one_hot(torch.as_tensor(np.asarray(members), dtype=torch.long), self.n_tasks).to(state.dtype)
-        return torch.cat([state, extra.expand(state.shape[0], -1, -1)], -1)
+        whose envs played the tasks ``members [B]`` (the state itself, unless overridden)."""
+        return state
 
     def build_actor(self) -> None:
         self.actor = Actor(self.actor_in, self.cfg.actor_hidden, self.n_actions, self.gen)
