@@ -39,11 +39,15 @@ eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
 #   (recognition_probe: random). Probed with the mean embedding's actor, episodes with the feeder
 #   looked like none the recogniser had seen, and the agent played the server's role with it (0;
 #   random probe: 178);
-# - Oracle's critic is told the teammate, as its actor is (critic_task_input; others ignore it);
+# - Oracle has an actor and a critic of its own for every teammate (oracle_actor, oracle_critic:
+#   per_teammate; the other learners ignore both). With one actor told the teammate by a one-hot,
+#   and one critic (told it too or not), Oracle served for the feeder and never fed the server
+#   (0-3 in 3 seeds); with an actor each and one critic the server's actor still hardly learned
+#   (18-111 at 4M steps): the critic's statistics were the feeder's. With a critic each it learns both;
 # - the entropy bonus is minus the uniform distribution's cross-entropy to the policy
 #   (entropy_form: uniform). With the entropy itself, Vanilla's policy dropped two actions (down
 #   and interact) early at the server, for good, as the entropy's gradient vanishes with their
 #   probability, and it never delivered (3 of 3 seeds; uniform: 126 at 1.5M steps).
 learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, updates_per_batch: 2,
           lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true, reg_step: separate, recognition_probe: random,
-          critic_task_input: true, entropy_form: uniform}
+          entropy_form: uniform, oracle_actor: per_teammate, oracle_critic: per_teammate}

@@ -266,6 +266,128 @@ def test_critic_task_input_tells_oracles_critic_the_teammate(tiny, tmp_path):
     assert _cli("eval", "matrix", "--run", str(run), "--json").exit_code == 0
 
 
+def test_oracle_per_teammate_actor_learns_only_from_its_teammates_episodes(tiny):
+    """``oracle_actor: per_teammate``: every teammate has its own actor; a batch's episodes teach
+    the actor of the teammate who played them (an actor whose teammate is absent is untouched),
+    each env plays with its teammate's actor, and an outside teammate's episodes go to the
+    stream teammates' actors in turn."""
+    info = {"obs_dim": 7, "state_dim": 7, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+    cfg = LearnerConfig(critic_hidden=8, oracle_actor="per_teammate", batch_episodes=4, minibatches=2)
+    oracle = LEARNERS["oracle"](cfg, info, n_tasks=3, seed=0)
+    assert oracle.extra_dim() == 0 and oracle.actor_extra(np.array([0, 1])) is None
+    with pytest.raises(Exception, match="test: learner setting 'oracle_actor' must be shared, heads or per_teammate"):
+        LearnerConfig.from_overrides({"oracle_actor": "each"}, "test")
+    p0, p1 = oracle.actor_params(0), oracle.actor_params(1)
+    assert not torch.equal(p0["fc1.weight"], p1["fc1.weight"])  # initialised apart
+    groups = oracle.actor_groups(np.array([2, 0, 2, 0]))
+    assert [(t, i.tolist()) for t, i in groups] == [(0, [1, 3]), (2, [0, 2])]
+    stacked = oracle.rollout_params(np.array([2, 0, 1]))
+    for b, t in enumerate([2, 0, 1]):
+        for k, v in oracle.actor_params(t).items():
+            assert torch.equal(stacked[k][b], v)
+    params, extra = oracle.test_inputs(np.array([0, 1, 2, 3, 3, 3, 3]))  # player 3 is outside the stream
+    assert extra is None
+    for b, t in enumerate([0, 1, 2, 0, 1, 2, 0]):
+        assert torch.equal(params["fc2.weight"][b], oracle.actor_params(t)["fc2.weight"])
+    shared = LEARNERS["oracle"](LearnerConfig(critic_hidden=8), info, n_tasks=3, seed=0)
+    _, onehot = shared.test_inputs(np.array([1, 3]))
+    assert torch.allclose(onehot, torch.tensor([[0.0, 1.0, 0.0], [1 / 3, 1 / 3, 1 / 3]]))
+
+    # one learning step on a batch played only with teammates 0 and 2 of the tiny stream's env
+    spec = load_stream(str(tiny / "tiny.yaml"))
+    from concordctl.learners.run import env_info, load_team, make_env
+
+    team = load_team(spec)
+    env = make_env(spec, team, 4, 0)
+    learner = LEARNERS["oracle"](LearnerConfig(critic_hidden=8, oracle_actor="per_teammate", batch_episodes=4,
+                                               minibatches=2, actor_minibatches=2, buffer_episodes=8),
+                                 env_info(env), n_tasks=2, seed=0)
+    learner.before_task(0)
+    members = np.array([0, 0, 0, 0])
+    before = {t: {k: v.detach().clone() for k, v in learner.actor_params(t).items()} for t in range(2)}
+    batch, _ = learner.rollout(env, members, eps=0.3)
+    buf = EpisodeBuffer(8, spec.env.horizon, env.record_shape, env.code_dtype, env.n_ai, env.n_teammates)
+    buf.add(batch)
+    learner.learn(env, batch, buf, eps=0.3)
+    assert any(not torch.equal(before[0][k], v) for k, v in learner.actor_params(0).items())
+    assert all(torch.equal(before[1][k], v) for k, v in learner.actor_params(1).items())
+
+
+def test_oracle_critic_per_teammate_values_each_teammates_states_with_its_own_critic():
+    """``oracle_critic: per_teammate``: the critic input's one-hot picks the teammate's critic, which
+    reads the state alone; a step on one teammate's episodes leaves the other critics untouched."""
+    info = {"obs_dim": 7, "state_dim": 7, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+    oracle = LEARNERS["oracle"](LearnerConfig(critic_hidden=8, oracle_critic="per_teammate"), info, n_tasks=3, seed=0)
+    assert len(oracle.critic.critics) == 3
+    state, members = torch.randn(5, 4, 7), np.array([0, 2, 1, 2])
+    q, k, b = oracle.critic(oracle.critic_state(state, members))
+    assert q.shape == (5, 4, 2, 6) and k.shape == (5, 4, 2) and b.shape == (5, 4)
+    for col, m in enumerate(members):
+        qm, km, bm = oracle.critic.critics[m](state[:, col])
+        assert torch.allclose(q[:, col], qm) and torch.allclose(k[:, col], km) and torch.allclose(b[:, col], bm)
+    oracle.before_task(0)
+    before = [{k: v.clone() for k, v in c.state_dict().items()} for c in oracle.critic.critics]
+    x = oracle.critic_state(state, np.array([1, 1, 1, 1]))
+    actions = torch.zeros(5, 4, 2, dtype=torch.long)
+    oracle._critic_step(x, actions, torch.ones(5, 4), None)
+    moved = [any(not torch.equal(before[i][k], v) for k, v in c.state_dict().items())
+             for i, c in enumerate(oracle.critic.critics)]
+    assert moved == [False, True, False]
+    with pytest.raises(Exception, match="'oracle_critic' must be shared or per_teammate"):
+        LearnerConfig.from_overrides({"oracle_critic": "many"}, "test")
+
+
+def test_oracle_heads_share_a_trunk_and_give_each_teammate_an_output_layer(tiny):
+    """``oracle_actor: heads``: one fc1 + GRU trunk, an output layer per teammate; a batch played
+    only with teammate 0 moves the trunk and head 0, not head 1."""
+    from concordctl.learners.run import env_info, load_team, make_env
+
+    spec = load_stream(str(tiny / "tiny.yaml"))
+    env = make_env(spec, load_team(spec), 4, 0)
+    learner = LEARNERS["oracle"](LearnerConfig(critic_hidden=8, oracle_actor="heads", batch_episodes=4,
+                                               minibatches=2, actor_minibatches=2, buffer_episodes=8),
+                                 env_info(env), n_tasks=2, seed=0)
+    p0, p1 = learner.actor_params(0), learner.actor_params(1)
+    assert p0["fc1.weight"] is p1["fc1.weight"] and not torch.equal(p0["fc2.weight"], p1["fc2.weight"])
+    assert set(learner.arrays()) >= {"heads.weight", "heads.bias", "actor.p.fc1__weight"}
+    assert not any(k.startswith("actor.p.fc2") for k in learner.arrays())
+    learner.before_task(0)
+    before = {t: {k: v.detach().clone() for k, v in learner.actor_params(t).items()} for t in range(2)}
+    batch, _ = learner.rollout(env, np.zeros(4, dtype=np.int64), eps=0.3)
+    buf = EpisodeBuffer(8, spec.env.horizon, env.record_shape, env.code_dtype, env.n_ai, env.n_teammates)
+    buf.add(batch)
+    learner.learn(env, batch, buf, eps=0.3)
+    after0, after1 = learner.actor_params(0), learner.actor_params(1)
+    assert not torch.equal(before[0]["fc1.weight"], after0["fc1.weight"])  # the shared trunk learned
+    assert not torch.equal(before[0]["fc2.weight"], after0["fc2.weight"])
+    assert torch.equal(before[1]["fc2.weight"], after1["fc2.weight"]) and torch.equal(before[1]["fc2.bias"],
+                                                                                      after1["fc2.bias"])
+
+
+@pytest.mark.parametrize("kind, critic, keys", [
+    ("per_teammate", "per_teammate", {"actors.0.p.fc1__weight", "actors.1.p.fc2__bias", "critic.critics.1.b.bias"}),
+    ("heads", "shared", {"actor.p.fc1__weight", "heads.weight", "critic.b.bias"})])
+def test_oracle_variants_train_resume_and_evaluate_from_the_command_line(tiny, tmp_path, kind, critic, keys):
+    """An Oracle run with an actor (or a head), and a critic, per teammate saves them all, resumes
+    to the same weights and evaluates with the stream's teammates and one outside it."""
+    full, part = tmp_path / "full", tmp_path / "part"
+    args = ("--stream", str(tiny / "tiny.yaml"), "--algo", "oracle", "--quiet", "--set", f"oracle_actor={kind}",
+            "--set", f"oracle_critic={critic}")
+    assert _cli("train", *args, "--out", str(full)).exit_code == 0
+    w = _weights(full, 2)
+    assert keys <= set(w)
+    shutil.copytree(full, part)  # as if killed after the first stage
+    shutil.rmtree(part / "checkpoints" / "task-02")
+    (part / "state.json").write_text(json.dumps({"finished_tasks": 1, "total_tasks": 2, "complete": False}))
+    assert _cli("train", *args, "--out", str(part), "--resume").exit_code == 0
+    w2 = _weights(part, 2)
+    assert all(np.array_equal(w[k], w2[k]) for k in w)
+    res = _cli("eval", "matrix", "--run", str(full), "--json", "--extra", "cramped_room/sitter/final")
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert len(out["P"]) == 2 and len(out["extra"]["P"]) == 1
+
+
 def test_uniform_entropy_form_revives_an_action_the_policy_dropped():
     """``entropy_form: uniform``: the bonus is minus the uniform distribution's cross-entropy to the
     unmixed policy; by hand, and its gradient on an action of probability ~0 stays 1/A where the
@@ -455,10 +577,34 @@ def test_existing_run_needs_resume_or_force_and_resume_needs_the_same_config(tin
     before = (run / "config.json").read_text()
     res = _cli(*base)
     assert res.exit_code != 0 and "--resume" in str(res.exception)
-    res = _cli(*base, "--resume", "--set", "beta_reg=1.0")
-    assert res.exit_code != 0 and "different configuration" in str(res.exception)
+    res = _cli(*base, "--resume", "--set", "lr_actor=1e-3")
+    assert res.exit_code != 0 and "different configuration (learner (lr_actor) differ)" in str(res.exception)
     assert (run / "config.json").read_text() == before  # nothing already written is damaged
+    # a setting Vanilla does not read (Concord's beta_reg) leaves it the same run
+    assert _cli(*base, "--resume", "--set", "beta_reg=1.0").exit_code == 0
     assert _cli(*base, "--force").exit_code == 0
+
+
+def test_config_differences_count_only_what_the_learner_reads():
+    """Two run records differ for training in the stream (its learner block aside), algo, seed and
+    the settings the learner reads; a setting an older record lacks counts as its default."""
+    from concordctl.learners.run import config_differences, run_config
+
+    spec = load_stream("quickstart")
+    new = run_config(spec, "vanilla", 0, {"threads": 1})
+    old = json.loads(json.dumps(new))
+    assert config_differences(old, new) == []
+    old["learner"]["beta_reg"] = 9.0  # Concord's
+    old["learner"].pop("oracle_critic")  # Oracle's, and missing: an older record
+    old["stream"]["learner"] = {}  # the resolved settings are what counts
+    assert config_differences(old, new) == []
+    concord_old, concord_new = {**old, "algo": "concord"}, {**new, "algo": "concord"}
+    assert config_differences(concord_old, concord_new) == ["learner (beta_reg)"]
+    older = json.loads(json.dumps(new))
+    older["learner"].pop("entropy_form")  # missing, so the default (entropy); the spec says uniform
+    older["seed"] = 1
+    older["stream"]["steps_per_teammate"] = 5
+    assert config_differences(older, new) == ["stream", "seed", "learner (entropy_form)"]
 
 
 def test_every_registered_learner_is_tested():

@@ -88,7 +88,7 @@ def test_existing_runs_are_reused_interrupted_ones_resumed_and_force_redoes(reco
 def test_runs_made_with_other_settings_are_trained_again(recorded, tmp_path):
     """A finished run whose recorded settings are not what the spec gives now (an older
     quickstart.yaml) is trained again from scratch, and so is an interrupted one."""
-    _finished(tmp_path / "results" / "quickstart__concord__s0", evaluated=True, lr_anneal=False)
+    _finished(tmp_path / "results" / "quickstart__concord__s0", evaluated=True, lr_anneal=True)
     stale = tmp_path / "results" / "quickstart__vanilla__s0"
     stale.mkdir(parents=True)
     (stale / "config.json").write_text(json.dumps(_config("vanilla", 1)))
@@ -97,7 +97,8 @@ def test_runs_made_with_other_settings_are_trained_again(recorded, tmp_path):
     trains = [c for c in recorded if c[0] == "train"]
     assert trains == [["train", "--stream", "quickstart", "--algo", a, "--seed", "0", "--threads", "1", "--force"]
                       for a in ("concord", "vanilla")]
-    assert "(learner differ)" in result.output and "(seed differ)" in result.output
+    said = " ".join(result.output.split())  # the console wraps long lines
+    assert "(learner (lr_anneal) differ)" in said and "(seed differ)" in said
     assert len([c for c in recorded if c[0] == "eval"]) == 2
 
 

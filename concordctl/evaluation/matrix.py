@@ -4,7 +4,8 @@ Every teammate (the stream's, and any others from the zoo) plays its test episod
 per checkpoint.  How the agent knows whom it plays with depends on the learner:
 
 * Vanilla, EWC, CLEAR: one actor for everyone, nothing to know;
-* Oracle: told the teammate (its one-hot input); a teammate outside the stream gets the mean one-hot;
+* Oracle: told the teammate (its one-hot input, or with an actor per teammate that teammate's actor);
+  a teammate outside the stream gets the mean one-hot, or the stream teammates' actors in turn;
 * Concord (ID): told the teammate (its learned embedding); outside the stream it recognises, as Concord;
 * Concord: plays ``recognition_episodes`` with each teammate first, with the actor of the mean of the
   embeddings learned so far (or at random, with ``recognition_probe: random``); the recogniser's
@@ -176,9 +177,7 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress,
                                   "predicted": [{"teammate": int(p // R), "checkpoint": t, "episode": int(p % R),
                                                  "z": preds[p].tolist()} for p in range(preds.shape[0])]}
             elif isinstance(learner, Oracle):
-                onehot = torch.nn.functional.one_hot(torch.from_numpy(np.minimum(members, N - 1)), N).float()
-                onehot[torch.from_numpy(members >= N)] = 1.0 / N
-                extra = onehot
+                params, extra = learner.test_inputs(members)
             _, ep = learner.rollout(env, members, eps=eps, params=params, extra=extra)
         order = np.argsort(ep["env_ids"])
         ret = ep[probe.metric][order]

@@ -8,7 +8,8 @@ import torch
 import torch.nn.functional as F
 
 from concordctl.learners.core import Batch, EpisodeBuffer, Learner
-from concordctl.learners.nets import ActorParams, HyperActor, Recogniser
+from concordctl.learners.nets import (Actor, ActorParams, DecomposedCritic, HyperActor, Recogniser, TaskCritics,
+                                     init_actor_params)
 
 
 class Vanilla(Learner):
@@ -117,26 +118,122 @@ class Clear(Learner):
 
 
 class Oracle(Learner):
-    """Multi-task DOP: every batch plays all teammates at once, and the actor is told the teammate
-    (a one-hot input) in training and at test; with ``critic_task_input`` the critic is told it too."""
+    """Multi-task DOP: every batch plays all teammates at once, and the agent is told the teammate in
+    training and at test. With ``oracle_actor: shared`` one actor reads the teammate as a one-hot
+    input; with ``per_teammate`` every teammate has an actor of its own, all learned together from
+    one critic. With ``critic_task_input`` the critic is told the teammate too."""
 
     algo = "oracle"
     told_identity = True
     multitask = True
 
+    @property
+    def per_teammate(self) -> bool:
+        """Whether the teammates' actors differ in parameters (an actor or a head per teammate)."""
+        return self.cfg.oracle_actor in ("per_teammate", "heads")
+
     def extra_dim(self) -> int:
-        return self.n_tasks
+        return 0 if self.per_teammate else self.n_tasks
+
+    def build_actor(self) -> None:
+        kind = self.cfg.oracle_actor
+        if kind == "shared":
+            return super().build_actor()
+        if kind == "per_teammate":
+            self.actors = torch.nn.ModuleList(
+                [Actor(self.actor_in, self.cfg.actor_hidden, self.n_actions, self.gen) for _ in range(self.n_tasks)])
+            return
+        # heads: one trunk (fc1, GRU), an output layer per teammate
+        self.actor = Actor(self.actor_in, self.cfg.actor_hidden, self.n_actions, self.gen)
+        self.actor.p.pop("fc2__weight")
+        self.actor.p.pop("fc2__bias")
+        heads = [init_actor_params(self.actor_in, self.cfg.actor_hidden, self.n_actions, self.gen)
+                 for _ in range(self.n_tasks)]
+        self.heads = torch.nn.ParameterDict({
+            "weight": torch.nn.Parameter(torch.stack([h["fc2.weight"] for h in heads])),
+            "bias": torch.nn.Parameter(torch.stack([h["fc2.bias"] for h in heads]))})
+
+    def actor_modules(self) -> list[torch.nn.Module]:
+        kind = self.cfg.oracle_actor
+        return [self.actors] if kind == "per_teammate" else [self.actor, self.heads] if kind == "heads" else [self.actor]
+
+    def modules(self) -> dict[str, torch.nn.Module]:
+        kind = self.cfg.oracle_actor
+        if kind == "per_teammate":
+            return {"actors": self.actors, "critic": self.critic}
+        if kind == "heads":
+            return {"actor": self.actor, "heads": self.heads, "critic": self.critic}
+        return super().modules()
+
+    def actor_params(self, task: int | None = None) -> ActorParams:
+        t = self.task if task is None else task
+        kind = self.cfg.oracle_actor
+        if kind == "per_teammate":
+            return self.actors[t].params()
+        if kind == "heads":
+            return {**self.actor.params(), "fc2.weight": self.heads["weight"][t], "fc2.bias": self.heads["bias"][t]}
+        return self.actor.params()
 
     def actor_extra(self, members: np.ndarray) -> torch.Tensor | None:
+        if self.per_teammate:
+            return None
         return F.one_hot(torch.as_tensor(np.asarray(members), dtype=torch.long), self.n_tasks).float()
 
+    def actor_groups(self, members: np.ndarray) -> list[tuple[int, np.ndarray | None]]:
+        if not self.per_teammate:
+            return super().actor_groups(members)
+        members = np.asarray(members)
+        return [(int(m), np.flatnonzero(members == m)) for m in np.unique(members)]
+
+    def stacked_params(self, actor_of_env: np.ndarray) -> ActorParams:
+        """One actor per env (a leading batch axis): env b gets the actor of task ``actor_of_env[b]``."""
+        idx = torch.from_numpy(np.asarray(actor_of_env, dtype=np.int64))
+        every = [self.actor_params(t) for t in range(self.n_tasks)]
+        return {k: torch.stack([p[k] for p in every])[idx] for k in every[0]}
+
+    def rollout_params(self, members: np.ndarray) -> ActorParams:
+        if not self.per_teammate:
+            return super().rollout_params(members)
+        return self.stacked_params(members)
+
+    def test_inputs(self, members: np.ndarray) -> tuple[ActorParams | None, torch.Tensor | None]:
+        """``(params, extra)`` for a test batch whose env b plays player ``members[b]``; players
+        ``>= n_tasks`` are teammates outside the stream, whose identity Oracle cannot be told. The
+        shared actor gets the mean one-hot for them; with an actor per teammate, their episodes
+        are shared out in turn among the stream teammates' actors (a uniform mixture of them)."""
+        members = np.asarray(members)
+        N = self.n_tasks
+        outside = members >= N
+        if not self.per_teammate:
+            onehot = F.one_hot(torch.from_numpy(np.minimum(members, N - 1)), N).float()
+            onehot[torch.from_numpy(outside)] = 1.0 / N
+            return None, onehot
+        actor = members.copy()
+        for m in np.unique(members[outside]):
+            where = np.flatnonzero(members == m)
+            actor[where] = np.arange(len(where)) % N
+        return self.stacked_params(actor), None
+
+    @property
+    def told_critic(self) -> bool:
+        """Whether the critic reads the teammate's one-hot (``critic_task_input``, or to pick the
+        teammate's own critic with ``oracle_critic: per_teammate``)."""
+        return self.cfg.critic_task_input or self.cfg.oracle_critic == "per_teammate"
+
+    def _new_critic(self):
+        if self.cfg.oracle_critic != "per_teammate":
+            return super()._new_critic()
+        # each critic values one teammate's states, so it reads the state alone
+        return TaskCritics([DecomposedCritic(self.state_dim, self.n_critic, self.n_actions, self.cfg.critic_hidden,
+                                             bf16=self.cfg.resolved().bf16 == "true") for _ in range(self.n_tasks)])
+
     def critic_extra_dim(self) -> int:
-        return self.n_tasks if self.cfg.critic_task_input else 0
+        return self.n_tasks if self.told_critic else 0
 
     def critic_state(self, state: torch.Tensor, members: np.ndarray) -> torch.Tensor:
-        if not self.cfg.critic_task_input:
+        if not self.told_critic:
             return state
-        onehot = self.actor_extra(members).to(state.dtype)  # [B, N], the same for every step
+        onehot = F.one_hot(torch.as_tensor(np.asarray(members), dtype=torch.long), self.n_tasks).to(state.dtype)
         return torch.cat([state, onehot.expand(state.shape[0], -1, -1)], -1)
 
 

@@ -51,6 +51,11 @@ class LearnerConfig:
     # teammate's values do not steer the actor (docs/learners.md); not for Oracle, whose stages repeat
     critic_task_input: bool = False  # Oracle: the critic also sees the teammate's one-hot, as its actor does,
     # so one critic can value two teammates whose best responses conflict (docs/learners.md)
+    oracle_actor: str = "shared"  # Oracle's actor: shared (one actor, told the teammate by a one-hot input) or
+    # heads (one trunk, an output layer per teammate) or per_teammate (an actor of its own for every teammate);
+    # all of them trained together
+    oracle_critic: str = "shared"  # Oracle's critic: shared by all teammates, or per_teammate (a critic of its own
+    # for every teammate, with its own optimiser statistics; docs/learners.md)
     human_critic: bool = True  # individual Q's for the teammates in the decomposed critic
     reward_scale: float = 0.1  # the critic learns values of reward * reward_scale (a soup is 20 points)
     shaped_weight: float = 1.0  # training reward = sparse + shaped_weight * the AI agents' shaped reward
@@ -127,6 +132,12 @@ class LearnerConfig:
         if self.entropy_form not in ("entropy", "uniform"):
             raise ConcordError(f"{where}: learner setting 'entropy_form' must be entropy or uniform, got "
                                f"{self.entropy_form!r}")
+        if self.oracle_actor not in ("shared", "heads", "per_teammate"):
+            raise ConcordError(f"{where}: learner setting 'oracle_actor' must be shared, heads or per_teammate, got "
+                               f"{self.oracle_actor!r}")
+        if self.oracle_critic not in ("shared", "per_teammate"):
+            raise ConcordError(f"{where}: learner setting 'oracle_critic' must be shared or per_teammate, got "
+                               f"{self.oracle_critic!r}")
         if self.reg_step not in ("joint", "separate"):
             raise ConcordError(f"{where}: learner setting 'reg_step' must be joint or separate, got {self.reg_step!r}")
         if self.bf16 not in ("auto", "true", "false"):
@@ -141,6 +152,27 @@ class LearnerConfig:
                     "epsilon_start", "epsilon_end", "recogniser_dropout"):
             if not 0.0 <= getattr(self, key) <= 1.0:
                 raise ConcordError(f"{where}: learner setting {key!r} must lie in [0, 1], got {getattr(self, key)}")
+
+
+# Settings only some learners read; every other setting is read by all of them.
+_CONCORD = {"emb_dim", "hyper_hidden", "lr_hyper", "beta_reg", "embedding_init", "embedding_init_noise", "reg_sample",
+            "reg_step", "recognition_probe", "recogniser_hidden", "recogniser_dropout", "recogniser_lambda",
+            "recogniser_lr", "recogniser_train_episodes", "recogniser_val_episodes", "recogniser_epochs"}
+ALGO_SETTINGS: dict[str, set[str]] = {
+    "oracle": {"oracle_actor", "oracle_critic", "critic_task_input"},
+    "concord": _CONCORD, "concord-id": _CONCORD,
+    "ewc": {"ewc_lambda", "ewc_gamma", "ewc_batches"},
+    "clear": {"clear_replay_episodes", "clear_replay_fraction", "clear_clone_weight"},
+}
+
+
+def settings_read_by(algo: str, settings: dict[str, Any]) -> dict[str, Any]:
+    """The learner ``settings`` (a config.json's ``learner`` record) that ``algo`` reads, with the
+    settings the record lacks at their defaults: a record written before a setting existed was
+    trained as its default behaves, since a new setting's default keeps the old behaviour."""
+    others = set().union(*(keys for a, keys in ALGO_SETTINGS.items() if a != algo)) - ALGO_SETTINGS.get(algo, set())
+    full = {**LearnerConfig().to_dict(), **settings}
+    return {k: v for k, v in full.items() if k not in others}
 
 
 def _coerce(value: Any, kind: type, where: str) -> Any:

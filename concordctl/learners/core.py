@@ -231,6 +231,17 @@ class Learner:
         """Extra actor input per env ``[B, extra_dim]`` (None when there is none)."""
         return None
 
+    def actor_groups(self, members: np.ndarray) -> list[tuple[int, np.ndarray | None]]:
+        """Which actor learns from which episodes of a batch whose envs played ``members``: pairs
+        ``(task, episode indices)``; ``None`` for all of them (every learner but Oracle with an
+        actor per teammate: the current task's actor learns from the whole batch)."""
+        return [(self.task, None)]
+
+    def rollout_params(self, members: np.ndarray) -> ActorParams:
+        """The actor that plays in training when env b plays task ``members[b]`` (shared
+        parameters, or one set per env with a leading batch axis)."""
+        return self.actor_params(self.task)
+
     def make_actor_optimizer(self) -> torch.optim.Optimizer:
         return torch.optim.RMSprop([p for m in self.actor_modules() for p in m.parameters()], lr=self.cfg.lr_actor,
                                    alpha=self.cfg.rms_alpha, eps=self.cfg.rms_eps)
@@ -332,7 +343,7 @@ class Learner:
         B, T, n = env.num_envs, env.horizon, self.n_ai
         env.reset(members)
         if params is None:
-            params = self.actor_params(self.task)
+            params = self.rollout_params(members)
         if extra is None:
             extra = self.actor_extra(members)
         if params["fc1.bias"].dim() == 2 and n > 1:
@@ -437,7 +448,12 @@ class Learner:
                 off_mb = None if off is None else tuple(None if x is None else x[:, mb] for x in off)
                 stats.update(self._critic_step(state[:, mb], actions[:, mb], y_on[:, mb], off_mb,
                                                None if valid is None else valid[:, mb]))
-            stats.update(self._actor_steps(env, eps, batch.members, obs, state, actions, valid, avail))
+            for task, idx in self.actor_groups(batch.members):
+                if idx is None:
+                    stats.update(self._actor_steps(env, eps, task, batch.members, obs, state, actions, valid, avail))
+                else:
+                    stats.update(self._actor_steps(env, eps, task, batch.members[idx], *(
+                        None if x is None else x[:, idx] for x in (obs, state, actions, valid, avail))))
         self.episodes_since_target += B
         if self.episodes_since_target >= cfg.target_update_episodes:
             self.target.load_state_dict(self.critic.state_dict())
@@ -465,13 +481,14 @@ class Learner:
         return x[:C * L].reshape(C, L, *x.shape[1:]).transpose(0, 1).reshape(L, C * x.shape[1], *x.shape[2:])
 
     @torch.no_grad()
-    def piece_inputs(self, obs, actions, members, L: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """Actor inputs cut into pieces of L steps, ``[L, C * B * n_ai, in]``, and the GRU state the
-        current actor has at each piece's start, ``[C * B * n_ai, H]`` (from one pass over whole episodes)."""
+    def piece_inputs(self, obs, actions, members, L: int, task: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actor inputs cut into pieces of L steps, ``[L, C * B * n_ai, in]``, and the GRU state
+        task ``task``'s actor (the current one's by default) has at each piece's start,
+        ``[C * B * n_ai, H]`` (from one pass over whole episodes)."""
         T, B = obs.shape[:2]
         C = T // L
         x = self._sequence_inputs(obs, actions[..., :self.n_ai], members)  # [T, B * n_ai, in]
-        p = self.actor_params(self.task)
+        p = self.actor_params(self.task if task is None else task)
         y = F.relu(F.linear(x, p["fc1.weight"], p["fc1.bias"]))
         out, _ = torch._VF.gru(y, x.new_zeros(1, x.shape[1], self.cfg.actor_hidden),
                                [p["gru.weight_ih"], p["gru.weight_hh"], p["gru.bias_ih"], p["gru.bias_hh"]],
@@ -480,8 +497,9 @@ class Learner:
         h0 = h_before[torch.arange(C) * L].reshape(C * B * self.n_ai, -1)  # piece-major, then env, then agent
         return self._chunks(x, T, L), h0
 
-    def _actor_steps(self, env, eps: float, members, obs, state, actions, valid=None, avail=None) -> dict:
-        """``actor_minibatches`` actor steps on the batch, by truncated back-propagation through time.
+    def _actor_steps(self, env, eps: float, task: int, members, obs, state, actions, valid=None, avail=None) -> dict:
+        """``actor_minibatches`` actor steps of task ``task``'s actor on the batch, by truncated
+        back-propagation through time.
 
         The episodes are cut into pieces of ``actor_chunk`` steps, each started from the GRU state the
         current actor reaches there (one forward pass without gradients over whole episodes); each
@@ -492,7 +510,7 @@ class Learner:
         C = T // L
         with torch.no_grad():
             q, k, _ = self.critic(state)
-        xc, h0 = self.piece_inputs(obs, actions, members, L)
+        xc, h0 = self.piece_inputs(obs, actions, members, L, task)
         qc, kc = self._chunks(q[:, :, :self.n_ai], T, L), self._chunks(k[:, :, :self.n_ai], T, L)
         ac = self._chunks(actions[..., :self.n_ai], T, L)  # [L, C * B, n_ai]
         vc = None if valid is None else self._chunks(valid, T, L)  # [L, C * B]
@@ -502,7 +520,7 @@ class Learner:
         for sel in np.array_split(self.rng.permutation(pieces), min(cfg.actor_minibatches, pieces)):
             sel_t = torch.from_numpy(sel)
             rows = (sel_t[:, None] * self.n_ai + torch.arange(self.n_ai)).reshape(-1)  # their agents' rows
-            params = self.actor_params(self.task)
+            params = self.actor_params(task)
             logits = actor_sequence(params, xc[:, rows], h0[rows])
             pi = mixed_probs(logits.view(L, len(sel), self.n_ai, -1), eps, None if avc is None else avc[:, sel_t])
             q_ai, k_ai, a_ai = qc[:, sel_t], kc[:, sel_t], ac[:, sel_t].unsqueeze(-1)
@@ -544,6 +562,19 @@ class Learner:
             self.opt_extra.step()
         return extra
 
+    def _replay_policy(self, obs, ai_actions, members, eps: float, avail) -> torch.Tensor:
+        """The current policy ``[T, B, n_ai, A]`` on replayed episodes: each episode's under the
+        actor that learns from it (``actor_groups``)."""
+        groups = self.actor_groups(members)
+        if len(groups) == 1 and groups[0][1] is None:
+            return self._policy(obs, ai_actions, members, eps, self.actor_params(groups[0][0]), avail)
+        pi = obs.new_empty(obs.shape[0], obs.shape[1], self.n_ai, self.n_actions)
+        for task, idx in groups:
+            i = torch.from_numpy(np.arange(len(members)) if idx is None else idx)
+            pi[:, i] = self._policy(obs[:, i], ai_actions[:, i], members[i.numpy()], eps, self.actor_params(task),
+                                    None if avail is None else avail[:, i])
+        return pi
+
     def _off_policy_targets(self, env, buffer: EpisodeBuffer, n: int, eps: float):
         """``n`` replayed episodes (CLEAR mixes in old ones) with their tree-backup targets from the
         target critic and the current policy: ``(state, actions, targets)``, time first."""
@@ -560,7 +591,7 @@ class Learner:
         valid, avail = env.masks(sample.records)
         actions = torch.from_numpy(np.concatenate([sample.ai_actions, sample.tm_actions], -1))
         with torch.no_grad():
-            pi = self._policy(obs, actions[..., :self.n_ai], sample.members, eps, self.actor_params(self.task), avail)
+            pi = self._replay_policy(obs, actions[..., :self.n_ai], sample.members, eps, avail)
             tq, tk, tb, tq_tot = self._critic_terms(self.target, state, actions)
             tq_taken = tq.gather(-1, actions[..., :self.n_critic].unsqueeze(-1)).squeeze(-1)
             v_ai = (pi * tq[..., :self.n_ai, :]).sum(-1)  # expected AI values under the current policy

@@ -192,6 +192,34 @@ class DecomposedCritic(nn.Module):
         return q, self.k(h).abs(), self.b(h).squeeze(-1)
 
 
+class TaskCritics(nn.Module):
+    """One decomposed critic per task behind the interface of one: the last ``n_tasks`` entries of
+    its input are the task's one-hot, which picks the critic that values the rest (the state).
+    Each critic has parameters (and so optimiser statistics) of its own."""
+
+    def __init__(self, critics: list[DecomposedCritic]):
+        super().__init__()
+        self.critics = nn.ModuleList(critics)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        n = len(self.critics)
+        lead = x.shape[:-1]
+        flat = x.reshape(-1, x.shape[-1])
+        task = flat[:, -n:].argmax(-1)
+        state = flat[:, :-n]
+        parts = {}
+        for t in torch.unique(task).tolist():
+            rows = torch.nonzero(task == t).squeeze(-1)
+            parts[t] = (rows, self.critics[t](state[rows]))
+        first = next(iter(parts.values()))[1]
+        q = first[0].new_empty(flat.shape[0], *first[0].shape[1:])
+        k = first[1].new_empty(flat.shape[0], *first[1].shape[1:])
+        b = first[2].new_empty(flat.shape[0])
+        for rows, (qt, kt, bt) in parts.values():
+            q[rows], k[rows], b[rows] = qt, kt, bt
+        return q.reshape(*lead, *q.shape[1:]), k.reshape(*lead, k.shape[-1]), b.reshape(lead)
+
+
 def cpu_has_bf16() -> bool:
     """Whether this CPU multiplies bfloat16 matrices in hardware (AVX512-BF16 or AMX on Linux)."""
     try:

@@ -23,7 +23,7 @@ from concordctl.errors import ConcordError
 from concordctl.fileio import write_json, write_text
 from concordctl.learners.algos import LEARNERS, Concord
 from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
-from concordctl.learners.config import LearnerConfig
+from concordctl.learners.config import LearnerConfig, settings_read_by
 from concordctl.learners.core import EpisodeBuffer, Learner, epsilon_at
 from concordctl.learners.teamenv import OvercookedTeamEnv
 from concordctl.streams import StreamSpec, from_dict, to_dict
@@ -149,8 +149,21 @@ def run_config(spec: StreamSpec, algo: str, seed: int, overrides: dict[str, Any]
 
 
 def config_differences(old: dict, new: dict) -> list[str]:
-    """The fields (stream, algo, seed, learner) in which two run configurations differ."""
-    return [k for k in ("stream", "algo", "seed", "learner") if old.get(k) != new.get(k)]
+    """The fields in which two run configurations differ as far as training goes: ``stream`` (its
+    ``learner`` block aside, which the resolved settings already hold), ``algo``, ``seed`` and
+    ``learner``, where only the settings the run's learner reads count (a Concord-only setting does
+    not make two Vanilla runs differ) and a setting an older record lacks counts as its default."""
+    def stream(c: dict) -> dict:
+        return {k: v for k, v in (c.get("stream") or {}).items() if k != "learner"}
+
+    out = ["stream"] if stream(old) != stream(new) else []
+    out += [k for k in ("algo", "seed") if old.get(k) != new.get(k)]
+    algo = new.get("algo", "")
+    a, b = settings_read_by(algo, old.get("learner") or {}), settings_read_by(algo, new.get("learner") or {})
+    changed = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+    if changed:
+        out.append(f"learner ({', '.join(changed)})")
+    return out
 
 
 def prepare_run(spec: StreamSpec, algo: str, seed: int, overrides: dict[str, Any], out: Path | None,
@@ -256,6 +269,10 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
                    "task_steps": task_steps, "total_steps": total_steps,
                    **env.curve_stats(ep),
                    "steps_per_s": n / (time.perf_counter() - t0), "epsilon": eps, **stats}
+            if learner.multitask:  # the batch's sparse return with each teammate, in stream order
+                per_env = batch.sparse.sum(0)
+                rec["train_return_by_teammate"] = [float(per_env[members == i].mean()) if (members == i).any() else None
+                                                   for i in range(N)]
             with curves.open("a") as f:
                 f.write(json.dumps(rec) + "\n")
             if progress:

@@ -1,0 +1,20 @@
+# The paper's Coord. Ring stream at a budget this 2-core machine runs in an evening: the same 12
+# teammates as coord_ring.yaml (the 8 MEP finals, then the 4 HSP finals, in zoo order), 1M env steps
+# each instead of 5M, with the quick start's learner settings (quickstart.yaml explains each; the
+# paper's Table 1 rates learn too slowly for 1M steps). One run is 12M env steps: about 20 minutes
+# on one thread, so two learners side by side take about 40 minutes.
+name: coord_ring_1M
+description: >-
+  Coord. Ring (random1), 8 MEP then 4 HSP teammates, 1M env steps each, with the quick start's
+  learner settings. Build the zoo with
+  `concordctl zoo build --layout coordination_ring --mep 8 --hsp 4 --budget default`.
+env: {family: overcooked, layout: coordination_ring, horizon: 400}
+zoo: zoo/coordination_ring.h5
+teammates:
+  - select: {kind: mep, checkpoint: final, count: 8}
+  - select: {kind: hsp, checkpoint: final, count: 4}
+steps_per_teammate: 1M
+eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
+learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, updates_per_batch: 2,
+          lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true, reg_step: separate, recognition_probe: random,
+          critic_task_input: true, entropy_form: uniform, oracle_actor: per_teammate}
