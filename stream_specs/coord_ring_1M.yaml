@@ -3,6 +3,9 @@
 # each instead of 5M, with the quick start's learner settings (quickstart.yaml explains each; the
 # paper's Table 1 rates learn too slowly for 1M steps). One run is 12M env steps: about 20 minutes
 # on one thread, so two learners side by side take about 40 minutes.
+# Oracle keeps one actor, told the teammate by a one-hot, but has a critic per teammate. An actor
+# per teammate (as in the quick start) makes each batch twelve small actor updates instead of one:
+# half the env steps per second here (measured side by side with other runs: 2.4k against 4.8k).
 name: coord_ring_1M
 description: >-
   Coord. Ring (random1), 8 MEP then 4 HSP teammates, 1M env steps each, with the quick start's
@@ -17,4 +20,4 @@ steps_per_teammate: 1M
 eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
 learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, updates_per_batch: 2,
           lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true, reg_step: separate, recognition_probe: random,
-          critic_task_input: true, entropy_form: uniform, oracle_actor: per_teammate}
+          entropy_form: uniform, oracle_critic: per_teammate}

@@ -10,7 +10,8 @@ them to the off-policy buffer, and makes ``updates_per_batch`` updates:
   where ``pi`` is the epsilon-mixed policy, plus whatever the continual strategy adds.
 
 Strategies (:mod:`concordctl.learners.algos`) override named hooks: ``actor_params``,
-``actor_extra``, ``before_task``, ``after_task``, ``extra_actor_loss``, ``replay_batch``,
+``actor_extra``, ``actor_groups`` / ``rollout_params`` (Oracle's actor per teammate),
+``critic_state``, ``before_task``, ``after_task``, ``extra_actor_loss``, ``replay_batch``,
 ``arrays`` / ``load_arrays``.
 """
 
