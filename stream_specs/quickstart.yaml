@@ -24,13 +24,11 @@ eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
 #   after about 500k steps instead of 1.1M;
 # - a fresh critic for the second teammate: with the first teammate's values the agent's policy
 #   stayed a deterministic server and never found the onions in 1M steps;
-# - the hyper-network's Adam rate is 6e-5 (Table 1: 1e-3). A generated actor weight is the sum of
+# - the hyper-network's Adam rate is 3e-5 (Table 1: 1e-3). A generated actor weight is the sum of
 #   about 20 hyper-network weights times their inputs, so one Adam step moves it some 20 times as
 #   far as a step on a plain actor weight. At 2e-4 and at 1e-4 Concord's return rose and then fell
 #   to 0 for good, within the first or the second teammate, depending on the seed (and with
-#   lr_anneal at 1e-4, one seed of two never learned the feeder). With every setting below, 6e-5
-#   learned the server faster than 3e-5 did (training return at 1.4M steps: 113 and 119 against
-#   65 and 76, seeds 1 and 2);
+#   lr_anneal at 1e-4, one seed of two never learned the feeder);
 # - every optimiser's rate decays linearly to 0 over each teammate (lr_anneal): now and then a
 #   single update halved the return, and when it was a teammate's last one the checkpoint kept the
 #   damage (Vanilla seed 2 delivered 63 with the feeder after training at 187).
@@ -50,6 +48,6 @@ eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
 #   (entropy_form: uniform). With the entropy itself, Vanilla's policy dropped two actions (down
 #   and interact) early at the server, for good, as the entropy's gradient vanishes with their
 #   probability, and it never delivered (3 of 3 seeds; uniform: 126 at 1.5M steps).
-learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 6.0e-5, updates_per_batch: 2,
+learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, updates_per_batch: 2,
           lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true, reg_step: separate, recognition_probe: random,
           entropy_form: uniform, oracle_actor: per_teammate, oracle_critic: per_teammate}
