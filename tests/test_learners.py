@@ -585,13 +585,13 @@ def test_existing_run_needs_resume_or_force_and_resume_needs_the_same_config(tin
     assert _cli(*base, "--force").exit_code == 0
 
 
-def test_config_differences_count_only_what_the_learner_reads():
+def test_config_differences_count_only_what_the_learner_reads(tiny):
     """Two run records differ for training in the stream (its learner block aside), algo, seed and
     the settings the learner reads; a setting an older record lacks counts as its default."""
     from concordctl.learners.run import config_differences, run_config
 
-    spec = load_stream("quickstart")
-    new = run_config(spec, "vanilla", 0, {"threads": 1})
+    spec = load_stream(str(tiny / "tiny.yaml"))
+    new = run_config(spec, "vanilla", 0, {"threads": 1, "entropy_form": "uniform"})
     old = json.loads(json.dumps(new))
     assert config_differences(old, new) == []
     old["learner"]["beta_reg"] = 9.0  # Concord's
@@ -601,7 +601,7 @@ def test_config_differences_count_only_what_the_learner_reads():
     concord_old, concord_new = {**old, "algo": "concord"}, {**new, "algo": "concord"}
     assert config_differences(concord_old, concord_new) == ["learner (beta_reg)"]
     older = json.loads(json.dumps(new))
-    older["learner"].pop("entropy_form")  # missing, so the default (entropy); the spec says uniform
+    older["learner"].pop("entropy_form")  # missing, so the default (entropy); the new record says uniform
     older["seed"] = 1
     older["stream"]["steps_per_teammate"] = 5
     assert config_differences(older, new) == ["stream", "seed", "learner (entropy_form)"]
