@@ -120,8 +120,10 @@ class Clear(Learner):
 class Oracle(Learner):
     """Multi-task DOP: every batch plays all teammates at once, and the agent is told the teammate in
     training and at test. With ``oracle_actor: shared`` one actor reads the teammate as a one-hot
-    input; with ``per_teammate`` every teammate has an actor of its own, all learned together from
-    one critic. With ``critic_task_input`` the critic is told the teammate too."""
+    input; with ``heads`` the teammates share the fc and GRU layers and each has an output layer;
+    with ``per_teammate`` each has an actor of its own. ``oracle_critic: per_teammate`` gives each
+    teammate a critic of its own; with a shared critic, ``critic_task_input`` tells it the teammate.
+    All of them learn together from the same shuffled batches."""
 
     algo = "oracle"
     told_identity = True
