@@ -176,10 +176,12 @@ class Oracle(Learner):
             return {**self.actor.params(), "fc2.weight": self.heads["weight"][t], "fc2.bias": self.heads["bias"][t]}
         return self.actor.params()
 
-    def actor_extra(self, members: np.ndarray) -> torch.Tensor | None:
-        if self.per_teammate:
-            return None
+    def onehot(self, members: np.ndarray) -> torch.Tensor:
+        """The stream teammates' one-hots ``[B, n_tasks]`` for envs that play ``members``."""
         return F.one_hot(torch.as_tensor(np.asarray(members), dtype=torch.long), self.n_tasks).float()
+
+    def actor_extra(self, members: np.ndarray) -> torch.Tensor | None:
+        return None if self.per_teammate else self.onehot(members)
 
     def actor_groups(self, members: np.ndarray) -> list[tuple[int, np.ndarray | None]]:
         if not self.per_teammate:
@@ -207,7 +209,7 @@ class Oracle(Learner):
         N = self.n_tasks
         outside = members >= N
         if not self.per_teammate:
-            onehot = F.one_hot(torch.from_numpy(np.minimum(members, N - 1)), N).float()
+            onehot = self.onehot(np.minimum(members, N - 1))
             onehot[torch.from_numpy(outside)] = 1.0 / N
             return None, onehot
         actor = members.copy()
@@ -235,8 +237,7 @@ class Oracle(Learner):
     def critic_state(self, state: torch.Tensor, members: np.ndarray) -> torch.Tensor:
         if not self.told_critic:
             return state
-        onehot = F.one_hot(torch.as_tensor(np.asarray(members), dtype=torch.long), self.n_tasks).to(state.dtype)
-        return torch.cat([state, onehot.expand(state.shape[0], -1, -1)], -1)
+        return torch.cat([state, self.onehot(members).to(state.dtype).expand(state.shape[0], -1, -1)], -1)
 
 
 class Concord(Learner):

@@ -570,8 +570,8 @@ class Learner:
         if len(groups) == 1 and groups[0][1] is None:
             return self._policy(obs, ai_actions, members, eps, self.actor_params(groups[0][0]), avail)
         pi = obs.new_empty(obs.shape[0], obs.shape[1], self.n_ai, self.n_actions)
-        for task, idx in groups:
-            i = torch.from_numpy(np.arange(len(members)) if idx is None else idx)
+        for task, idx in groups:  # several groups: each names its episodes
+            i = torch.from_numpy(idx)
             pi[:, i] = self._policy(obs[:, i], ai_actions[:, i], members[i.numpy()], eps, self.actor_params(task),
                                     None if avail is None else avail[:, i])
         return pi
