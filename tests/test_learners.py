@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from concordctl.cli.main import app
 from concordctl.learners.algos import LEARNERS, Concord
-from concordctl.learners.config import LearnerConfig
+from concordctl.learners.config import LearnerConfig, settings_read_by
 from concordctl.learners.core import EpisodeBuffer, td_lambda_targets, tree_backup_targets
 from concordctl.learners.nets import DecomposedCritic, HyperActor, actor_sequence, actor_step
 from concordctl.learners.run import prepare_run, train
@@ -646,3 +646,26 @@ def test_embedding_init_previous_starts_the_new_actor_near_the_last_one():
         assert (gap < 1.0) == near, (init, gap)
     with pytest.raises(Exception, match="embedding_init"):
         LearnerConfig.from_overrides({"embedding_init": "zeros"}, "test")
+
+
+def test_lr_embedding_gives_the_embeddings_their_own_rate():
+    """``lr_embedding``: the embeddings' Adam group has its own rate (0, the default, is the
+    hyper-network's, as in the paper), annealed with the rest; only the embeddings' group moves."""
+    info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+
+    def groups(**kw):
+        c = Concord(LearnerConfig(critic_hidden=8, lr_hyper=3e-5, lr_anneal=True, **kw), info, n_tasks=2, seed=0)
+        c.before_task(0)
+        hyper, emb = c.opt_actor.param_groups
+        assert emb["params"] == [c.embeddings] and len(hyper["params"]) == len(list(c.hyper.parameters()))
+        return c, hyper, emb
+
+    _, hyper, emb = groups()
+    assert hyper["lr"] == emb["lr"] == pytest.approx(3e-5)
+    c, hyper, emb = groups(lr_embedding=1e-3)
+    assert hyper["lr"] == pytest.approx(3e-5) and emb["lr"] == pytest.approx(1e-3)
+    c.anneal(0.25)
+    assert hyper["lr"] == pytest.approx(0.75e-5) and emb["lr"] == pytest.approx(2.5e-4)
+    with pytest.raises(Exception, match="'lr_embedding' must be 0 .the hyper-network's rate. or positive, got -0.1"):
+        LearnerConfig.from_overrides({"lr_embedding": -0.1}, "test")
+    assert "lr_embedding" in settings_read_by("concord", {}) and "lr_embedding" not in settings_read_by("vanilla", {})

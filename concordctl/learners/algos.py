@@ -267,7 +267,8 @@ class Concord(Learner):
         return {"hyper": self.hyper, "embeddings": holder, "recogniser": self.recogniser, "critic": self.critic}
 
     def make_actor_optimizer(self) -> torch.optim.Optimizer:
-        return torch.optim.Adam([{"params": list(self.hyper.parameters())}, {"params": [self.embeddings]}],
+        lr_z = self.cfg.lr_embedding or self.cfg.lr_hyper
+        return torch.optim.Adam([{"params": list(self.hyper.parameters())}, {"params": [self.embeddings], "lr": lr_z}],
                                 lr=self.cfg.lr_hyper)
 
     def make_extra_optimizer(self) -> torch.optim.Optimizer | None:

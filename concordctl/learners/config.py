@@ -63,6 +63,7 @@ class LearnerConfig:
     emb_dim: int = 32
     hyper_hidden: int = 20
     lr_hyper: float = 1e-3  # Adam, hyper-network and embeddings
+    lr_embedding: float = 0.0  # the embeddings' own Adam rate; 0: lr_hyper (the paper: one rate for both)
     beta_reg: float = 2.0
     embedding_init: str = "random"  # a new teammate's embedding: random (N(0, 1)) or previous (the last one's,
     embedding_init_noise: float = 0.5  # plus this much noise), so that its actor starts as the last one
@@ -152,10 +153,13 @@ class LearnerConfig:
                     "epsilon_start", "epsilon_end", "recogniser_dropout"):
             if not 0.0 <= getattr(self, key) <= 1.0:
                 raise ConcordError(f"{where}: learner setting {key!r} must lie in [0, 1], got {getattr(self, key)}")
+        if self.lr_embedding < 0:
+            raise ConcordError(f"{where}: learner setting 'lr_embedding' must be 0 (the hyper-network's rate) or "
+                               f"positive, got {self.lr_embedding}")
 
 
 # Settings only some learners read; every other setting is read by all of them.
-_CONCORD = {"emb_dim", "hyper_hidden", "lr_hyper", "beta_reg", "embedding_init", "embedding_init_noise", "reg_sample",
+_CONCORD = {"emb_dim", "hyper_hidden", "lr_hyper", "lr_embedding", "beta_reg", "embedding_init", "embedding_init_noise", "reg_sample",
             "reg_step", "recognition_probe", "recogniser_hidden", "recogniser_dropout", "recogniser_lambda",
             "recogniser_lr", "recogniser_train_episodes", "recogniser_val_episodes", "recogniser_epochs"}
 ALGO_SETTINGS: dict[str, set[str]] = {
