@@ -320,3 +320,35 @@ def test_a_killed_build_continues_from_its_snapshot(tmp_path):
             pa, pb = a.policy(i), b.policy(i)
             assert pa.stats == pb.stats and pa.provenance == pb.provenance
             assert all(np.array_equal(pa.params[k], pb.params[k]) for k in pa.params)
+
+
+def test_mep_and_hsp_in_two_processes_give_the_zoo_of_one(tmp_path):
+    """--jobs 2 trains the HSP stage in a second process while MEP trains: the zoo is the one a
+    build of one process writes (same ids, stats, provenance and weights), and no snapshot is left."""
+    args = ["zoo", "build", "--layout", "cramped_room", "--mep", "2", "--hsp", "1", "--hsp-candidates", "2",
+            "--budget", "12800"]
+    one, two = tmp_path / "one.h5", tmp_path / "two.h5"
+    r1 = cli(*args, "--jobs", "1", "--out", str(one))
+    assert r1.returncode == 0, r1.stderr
+    r2 = cli(*args, "--jobs", "2", "--out", str(two))
+    assert r2.returncode == 0, r2.stderr
+    assert "MEP:" in r2.stdout and "HSP:" in r2.stdout
+    with Zoo(one) as a, Zoo(two) as b:
+        assert a.ids() == b.ids() and len(a.ids()) == 9
+        for i in a.ids():
+            pa, pb = a.policy(i), b.policy(i)
+            assert pa.stats == pb.stats and pa.provenance == pb.provenance
+            assert all(np.array_equal(pa.params[k], pb.params[k]) for k in pa.params)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one.h5", "two.h5"]
+
+
+def test_a_stage_that_fails_in_its_worker_process_is_one_clear_error():
+    from concordctl.zoo.jobs import StageProcess
+
+    worker = StageProcess("HSP", "concordctl.zoo.ppo:hsp_records",
+                          {"layout": "cramped_room", "keep": 1, "budget": "enormous"}, threads=1)
+    worker.poll()  # never raises
+    with pytest.raises(ConcordError, match=r"HSP stage failed in its worker process: ConcordError: --budget "
+                                           r"'enormous': allowed values are quick, default, paper"):
+        worker.result()
+    assert not worker.proc.is_alive()

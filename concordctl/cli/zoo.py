@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Optional
 
@@ -66,13 +67,17 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
           seed: int = typer.Option(0),
           force: bool = typer.Option(False, help="Rebuild entries that already exist with the same budget and seed."),
           threads: int = typer.Option(1, min=1, help="Torch threads (the small policies gain little from more)."),
+          jobs: int = typer.Option(0, min=0, help="Processes for the MEP and HSP stages: 2 trains both at once, "
+                                   "1 one after the other; 0 (default): 2 where the machine has 2 cores or more."),
           out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/<layout>.h5).")):
     """Train teammates and add them to the zoo.  Entries already built with the same budget and
     seed are kept, so rerunning an interrupted build only trains what is missing.  Each stage
     (scripted, MEP, HSP, BC) is written as soon as it is done; the file is replaced atomically every
     time, so a killed build leaves the zoo as it was after its last finished stage.  The MEP and HSP
     stages also keep a snapshot of their training next to the zoo (after every checkpoint
-    evaluation): rerun, a cut-off stage continues from it to the numbers of an uninterrupted build."""
+    evaluation): rerun, a cut-off stage continues from it to the numbers of an uninterrupted build.
+    With both --mep and --hsp and two jobs, the HSP stage trains in a second process while the MEP
+    stage trains in this one (the same records as one after the other; this process writes both)."""
     from concordctl.envs.overcooked import get_layout
     from concordctl.zoo.store import Zoo, ZooWriter
 
@@ -126,6 +131,20 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
         snap.unlink(missing_ok=True)
         return timing
 
+    kind = "mep" if mep > 1 else "sp"
+    mep_todo = bool(mep) and bool(missing([f"{lay.name}/{kind}-{m}/{tag}" for m in range(mep)
+                                           for tag in ("init", "mid", "final")]))
+    hsp_todo = bool(hsp) and bool(missing([f"{lay.name}/hsp-{k}/{tag}" for k in range(hsp)
+                                           for tag in ("init", "mid", "final")]))
+    n_cand = hsp_candidates or 2 * hsp
+    n_jobs = jobs or min(2, os.cpu_count() or 1)
+    hsp_worker = None
+
+    def report_hsp(timing: dict) -> None:
+        console.print(f"HSP: {timing['env_steps']:,} env steps, "
+                      f"{timing['env_steps_per_s']:,.0f} env steps/s learning included; kept "
+                      f"{hsp} of {n_cand} by event-profile diversity")
+
     with _progress() as progress:
         if scripted:
             from concordctl.zoo import scripted as scripted_mod
@@ -135,10 +154,23 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                 task = progress.add_task(f"scripted teammates on {lay.name}: measuring", total=None)
                 save(scripted_mod.scripted_records(lay.name, seed=seed))
                 progress.remove_task(task)
-        if mep:
-            kind = "mep" if mep > 1 else "sp"
-            ids = [f"{lay.name}/{kind}-{m}/{tag}" for m in range(mep) for tag in ("init", "mid", "final")]
-            if missing(ids):
+        if hsp_todo:
+            hsp_task = progress.add_task(f"HSP: {n_cand} pairs on {lay.name} ({budget})", total=None)
+
+            def hsp_step(done, total, info=None):
+                progress.update(hsp_task, completed=done, total=total)
+
+            if mep_todo and n_jobs > 1:
+                from concordctl.zoo.jobs import StageProcess
+
+                hsp_snap = snapshot_path(path, f"hsp{n_cand}")
+                if hsp_snap.exists():
+                    console.print(f"HSP: continuing from the snapshot {hsp_snap} if its settings match")
+                hsp_worker = StageProcess("HSP", "concordctl.zoo.ppo:hsp_records",
+                                          {"layout": lay.name, "keep": hsp, "candidates": n_cand, "budget": budget,
+                                           "seed": seed, "snapshot": str(hsp_snap)}, threads, hsp_step)
+        try:
+            if mep_todo:
                 task = progress.add_task(f"{kind.upper()} population of {mep} on {lay.name} ({budget})", total=None)
 
                 def step(done, total, info):
@@ -146,27 +178,27 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                     progress.update(task, completed=done, total=total, description=(
                         f"{kind.upper()} x{mep} on {lay.name}: train return "
                         f"{np.mean(rets) if rets else float('nan'):.1f}"))
+                    if hsp_worker is not None:
+                        hsp_worker.poll()
 
                 timing = population(kind.upper(), f"{kind}{mep}", lambda snap: ppo.mep_records(
                     lay.name, mep, budget, seed, alpha, progress=step, snapshot=snap))
                 progress.remove_task(task)
                 console.print(f"{kind.upper()}: {timing['env_steps']:,} env steps, "
                               f"{timing['env_steps_per_s']:,.0f} env steps/s learning included")
-        if hsp:
-            ids = [f"{lay.name}/hsp-{k}/{tag}" for k in range(hsp) for tag in ("init", "mid", "final")]
-            if missing(ids):
-                n_cand = hsp_candidates or 2 * hsp
-                task = progress.add_task(f"HSP: {n_cand} pairs on {lay.name} ({budget})", total=None)
-
-                def hsp_step(done, total, info):
-                    progress.update(task, completed=done, total=total)
-
-                timing = population("HSP", f"hsp{n_cand}", lambda snap: ppo.hsp_records(
-                    lay.name, hsp, n_cand, budget, seed, progress=hsp_step, snapshot=snap))
-                progress.remove_task(task)
-                console.print(f"HSP: {timing['env_steps']:,} env steps, "
-                              f"{timing['env_steps_per_s']:,.0f} env steps/s learning included; kept "
-                              f"{hsp} of {n_cand} by event-profile diversity")
+            if hsp_todo:
+                if hsp_worker is not None:
+                    recs, timing = hsp_worker.result()
+                    save(recs)
+                    snapshot_path(path, f"hsp{n_cand}").unlink(missing_ok=True)
+                else:
+                    timing = population("HSP", f"hsp{n_cand}", lambda snap: ppo.hsp_records(
+                        lay.name, hsp, n_cand, budget, seed, progress=hsp_step, snapshot=snap))
+                progress.remove_task(hsp_task)
+                report_hsp(timing)
+        finally:
+            if hsp_worker is not None:
+                hsp_worker.stop()
         if bc_human:
             # the proxies are written together, so the pooled one stands for the set
             if missing([f"{lay.name}/bc-pooled/final"]):
