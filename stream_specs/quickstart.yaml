@@ -29,6 +29,9 @@ eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
 #   far as a step on a plain actor weight. At 2e-4 and at 1e-4 Concord's return rose and then fell
 #   to 0 for good, within the first or the second teammate, depending on the seed (and with
 #   lr_anneal at 1e-4, one seed of two never learned the feeder);
+# - the embeddings have their own rate, 1e-3 (lr_embedding): the new teammate's embedding is the one
+#   part the regulariser does not hold back, and at 3e-5 it moved 0.09 in 2M steps. With 1e-3 the
+#   server's P rose from 86 to 120 (seed 0, same machine); over 3 seeds the average was 132 +- 13;
 # - every optimiser's rate decays linearly to 0 over each teammate (lr_anneal): now and then a
 #   single update halved the return, and when it was a teammate's last one the checkpoint kept the
 #   damage (Vanilla seed 2 delivered 63 with the feeder after training at 187).
@@ -48,6 +51,7 @@ eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
 #   (entropy_form: uniform). With the entropy itself, Vanilla's policy dropped two actions (down
 #   and interact) early at the server, for good, as the entropy's gradient vanishes with their
 #   probability, and it never delivered (3 of 3 seeds; uniform: 126 at 1.5M steps).
-learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, updates_per_batch: 2,
+learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, lr_embedding: 1.0e-3,
+          updates_per_batch: 2,
           lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true, reg_step: separate, recognition_probe: random,
           entropy_form: uniform, oracle_actor: per_teammate, oracle_critic: per_teammate}
