@@ -6,6 +6,8 @@
 # Oracle keeps one actor, told the teammate by a one-hot, but has a critic per teammate. An actor
 # per teammate (as in the quick start) makes each batch twelve small actor updates instead of one:
 # half the env steps per second here (measured side by side with other runs: 2.4k against 4.8k).
+# Concord's embeddings share the hyper-network's rate here (no lr_embedding): the quick start's
+# lr_embedding came after these runs and has not been tried on this stream.
 name: coord_ring_1M
 description: >-
   Coord. Ring (random1), 8 MEP then 4 HSP teammates, 1M env steps each, with the quick start's
