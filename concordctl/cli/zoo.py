@@ -140,11 +140,6 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     n_jobs = jobs or min(2, os.cpu_count() or 1)
     hsp_worker = None
 
-    def report_hsp(timing: dict) -> None:
-        console.print(f"HSP: {timing['env_steps']:,} env steps, "
-                      f"{timing['env_steps_per_s']:,.0f} env steps/s learning included; kept "
-                      f"{hsp} of {n_cand} by event-profile diversity")
-
     with _progress() as progress:
         if scripted:
             from concordctl.zoo import scripted as scripted_mod
@@ -195,7 +190,9 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                     timing = population("HSP", f"hsp{n_cand}", lambda snap: ppo.hsp_records(
                         lay.name, hsp, n_cand, budget, seed, progress=hsp_step, snapshot=snap))
                 progress.remove_task(hsp_task)
-                report_hsp(timing)
+                console.print(f"HSP: {timing['env_steps']:,} env steps, "
+                              f"{timing['env_steps_per_s']:,.0f} env steps/s learning included; kept "
+                              f"{hsp} of {n_cand} by event-profile diversity")
         finally:
             if hsp_worker is not None:
                 hsp_worker.stop()
