@@ -120,16 +120,25 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                 w.put(rec)
         records.extend(recs)
 
-    def population(label: str, stage: str, train) -> dict:
-        """A population stage: trained with its snapshot next to the zoo (continued from it if one is
-        there), stored, then the snapshot removed; returns the training's timing."""
+    def stage_snapshot(label: str, stage: str) -> Path:
+        """Where a population stage keeps its snapshot; says so if the stage will continue from one."""
         snap = snapshot_path(path, stage)
         if snap.exists():
             console.print(f"{label}: continuing from the snapshot {snap} if its settings match")
-        recs, timing = train(snap)
+        return snap
+
+    def store(snap: Path, trained: tuple[list, dict]) -> dict:
+        """A finished population stage: its records stored, then its snapshot removed; returns its timing."""
+        recs, timing = trained
         save(recs)
         snap.unlink(missing_ok=True)
         return timing
+
+    def population(label: str, stage: str, train) -> dict:
+        """A population stage trained here with its snapshot next to the zoo (continued from it if one
+        is there), then stored; returns the training's timing."""
+        snap = stage_snapshot(label, stage)
+        return store(snap, train(snap))
 
     kind = "mep" if mep > 1 else "sp"
     mep_todo = bool(mep) and bool(missing([f"{lay.name}/{kind}-{m}/{tag}" for m in range(mep)
@@ -158,9 +167,7 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
             if mep_todo and n_jobs > 1:
                 from concordctl.zoo.jobs import StageProcess
 
-                hsp_snap = snapshot_path(path, f"hsp{n_cand}")
-                if hsp_snap.exists():
-                    console.print(f"HSP: continuing from the snapshot {hsp_snap} if its settings match")
+                hsp_snap = stage_snapshot("HSP", f"hsp{n_cand}")
                 hsp_worker = StageProcess("HSP", "concordctl.zoo.ppo:hsp_records",
                                           {"layout": lay.name, "keep": hsp, "candidates": n_cand, "budget": budget,
                                            "seed": seed, "snapshot": str(hsp_snap)}, threads, hsp_step)
@@ -183,9 +190,7 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                               f"{timing['env_steps_per_s']:,.0f} env steps/s learning included")
             if hsp_todo:
                 if hsp_worker is not None:
-                    recs, timing = hsp_worker.result()
-                    save(recs)
-                    snapshot_path(path, f"hsp{n_cand}").unlink(missing_ok=True)
+                    timing = store(hsp_snap, hsp_worker.result())
                 else:
                     timing = population("HSP", f"hsp{n_cand}", lambda snap: ppo.hsp_records(
                         lay.name, hsp, n_cand, budget, seed, progress=hsp_step, snapshot=snap))
