@@ -53,6 +53,28 @@ def test_mep_bonus_pushes_members_apart():
     assert spread(1.0) > spread(0.0)
 
 
+def test_mep_bonus_of_a_rollout_is_minus_log_the_population_mean_probability():
+    """The bonus computed after the rollout, in chunks, equals the formula of FACTS 2 applied to
+    each sample on its own: -log of the mean over the members of the taken action's probability."""
+    from concordctl.zoo.policies import MLPPolicy
+
+    torch.manual_seed(0)
+    actors = [MLPPolicy((5, 4, 26)) for _ in range(3)]
+    rng = np.random.default_rng(0)
+    obs = rng.integers(0, 2, (7, 3, 5, 5, 4, 26)).astype(np.uint8)  # T=7 steps, M=3 members, n=5 samples
+    acts = rng.integers(0, 6, (7, 3, 5))
+    with torch.no_grad():
+        probs = [[torch.softmax(a(torch.from_numpy(obs[:, m].reshape(35, -1).astype(np.float32))), -1).numpy()
+                  for a in actors] for m in range(3)]  # [member whose samples][actor] -> [35, 6]
+    own = np.stack([probs[m][m][np.arange(35), acts[:, m].reshape(-1)].reshape(7, 5) for m in range(3)], 1)
+    got = ppo.mep_bonus(actors, obs, acts, own, chunk=4)
+    for m in range(3):
+        a = acts[:, m].reshape(-1)
+        pbar = np.mean([probs[m][j][np.arange(35), a] for j in range(3)], axis=0)
+        np.testing.assert_allclose(got[:, m].reshape(-1), -np.log(pbar), rtol=1e-5)
+    assert got.min() > 0  # a probability below one: the bonus is positive
+
+
 def test_checkpoint_choice_follows_facts():
     """init = step 0, final = last, mid = the checkpoint whose return is closest to half the final."""
     cps = [ppo.Checkpoint(s, {}, r, 0.0) for s, r in [(0, 0.0), (10, 20.0), (20, 55.0), (30, 90.0), (40, 100.0)]]

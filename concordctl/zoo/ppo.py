@@ -292,7 +292,6 @@ def _train(layout, members, cfg, seed, progress, hidden_rewards=None, snapshot=N
                 o = per_agent(obs)
                 buf_obs[t] = o
                 acts = np.empty((M, n), dtype=np.int64)
-                probs_all = []
                 for m in range(M):
                     x = _obs_tensor(o[m])
                     logits, value = critics[m].both(x)
@@ -301,17 +300,7 @@ def _train(layout, members, cfg, seed, progress, hidden_rewards=None, snapshot=N
                     acts[m] = a.numpy()
                     buf_logp[t, m] = torch.log(p.gather(1, a[:, None]).squeeze(1) + 1e-12).numpy()
                     buf_val[t, m] = value.numpy()
-                    if cfg.alpha > 0:
-                        probs_all.append((x, a))
-                if cfg.alpha > 0:  # MEP bonus: -log of the population's mean probability of the taken action
-                    for m, (x, a) in enumerate(probs_all):
-                        pbar = torch.zeros(n)
-                        for j in range(M):
-                            pbar += torch.softmax(actors[j](x), -1).gather(1, a[:, None]).squeeze(1)
-                        bonus = -torch.log(pbar / M + 1e-8)
-                        buf_rew[t, m] = cfg.alpha * bonus.numpy()
-                else:
-                    buf_rew[t] = 0.0
+                buf_rew[t] = 0.0
                 buf_act[t] = acts
                 obs, reward, done, info = env.step(per_env(acts))
                 team = per_agent(np.repeat(reward[:, None], 2, axis=1))
@@ -328,6 +317,8 @@ def _train(layout, members, cfg, seed, progress, hidden_rewards=None, snapshot=N
             o = per_agent(obs)
             for m in range(M):
                 buf_val[T, m] = critics[m].both(_obs_tensor(o[m]))[1].numpy()
+            if cfg.alpha > 0:  # the actors did not change during the rollout: the bonus of all its steps at once
+                buf_rew += cfg.alpha * mep_bonus(actors, buf_obs, buf_act, np.exp(buf_logp))
         t_rollout += time.perf_counter() - t0
         t0 = time.perf_counter()
         # GAE per member
@@ -386,6 +377,31 @@ def _train(layout, members, cfg, seed, progress, hidden_rewards=None, snapshot=N
     return actors, results, timing
 
 
+def mep_bonus(actors: list[nn.Module], obs: np.ndarray, acts: np.ndarray, own_prob: np.ndarray,
+              chunk: int = 1600) -> np.ndarray:
+    """MEP's population-entropy bonus ``-log pbar(a | s)`` of every sample of a rollout: ``obs``
+    ``[T, M, n, ...]`` (member m's observations), ``acts`` ``[T, M, n]`` the actions taken and
+    ``own_prob`` their probabilities under the member that took them (already known from acting);
+    ``pbar`` is the mean over the ``M`` actors of the probability of the taken action.  The other
+    members' probabilities are computed after the rollout, a member's samples in chunks of
+    ``chunk`` rows per actor (a large batch costs about half as much per row as one env step's)."""
+    T, M, n = acts.shape
+    out = np.empty((T, M, n), dtype=np.float32)
+    with torch.no_grad():
+        for m in range(M):
+            X = obs[:, m].reshape(T * n, -1)
+            A = torch.from_numpy(acts[:, m].reshape(-1))
+            pbar = torch.from_numpy(own_prob[:, m].reshape(-1).astype(np.float32))
+            for lo in range(0, T * n, chunk):
+                x = _obs_tensor(X[lo:lo + chunk])
+                a = A[lo:lo + chunk, None]
+                for j in range(M):
+                    if j != m:
+                        pbar[lo:lo + chunk] += torch.softmax(actors[j](x), -1).gather(1, a).squeeze(1)
+            out[:, m] = (-torch.log(pbar / M + 1e-8)).numpy().reshape(T, n)
+    return out
+
+
 def pick_checkpoints(cps: list[Checkpoint]) -> dict[str, Checkpoint]:
     """init (step 0), mid (the return closest to half the final one) and final (the last) - FACTS 2."""
     final = cps[-1]
@@ -398,7 +414,7 @@ def pick_checkpoints(cps: list[Checkpoint]) -> dict[str, Checkpoint]:
 BUDGETS: dict[str, dict] = {
     "quick": {"total_steps": 160_000, "envs_per_member": 32, "shaping_horizon": 160_000, "eval_every": 10,
               "lr": 1e-3, "lr_anneal": False},  # learns something in a minute; for tests and the quick start
-    "default": {"total_steps": 4_000_000, "envs_per_member": 64, "shaping_horizon": 2_500_000, "eval_every": 25},
+    "default": {"total_steps": 5_000_000, "envs_per_member": 64, "shaping_horizon": 3_000_000, "eval_every": 25},
     "paper": {"total_steps": 10_000_000, "envs_per_member": 128, "shaping_horizon": 5_000_000, "eval_every": 40},
 }
 
