@@ -114,6 +114,33 @@ def test_majority_baseline_by_hand():
     assert math.isfinite(b["cross_entropy"])
 
 
+def _hand_dataset(seqs: dict[tuple[int, int], list[int]]) -> bc.HumanDataset:
+    """A dataset of the given action sequences per (game, seat), interleaved by timestep as the
+    real ones are; observations are dummies."""
+    rows = sorted((g, t, s, a) for (g, s), acts in seqs.items() for t, a in enumerate(acts))
+    g, t, s, a = (np.array(c, dtype=np.int64) for c in zip(*rows))
+    n = len(rows)
+    return bc.HumanDataset("hand", "hand", np.zeros((n, 1, 1, 1), np.uint8), a, g, s, g, t,
+                           [(int(x), "run") for x in sorted(set(g.tolist()))])
+
+
+def test_history_baseline_by_hand():
+    # chef 0 plays 0, 0, 4 over and over; chef 1 always 5 (so histories mixing the seats break)
+    train = _hand_dataset({(0, 0): [0, 0, 4] * 4, (0, 1): [5] * 12})
+    test = _hand_dataset({(0, 0): [0, 0, 4] * 2, (1, 0): [0, 0, 4], (1, 1): [5, 5, 5]})
+    # one step back: after a 0 comes 0 or 4 equally often (the tie goes to 0), so chef 0's every
+    # third step is missed (3 of 9); a game's first step (history -1) was followed by 0 and by 5
+    # once each, so chef 1's first step is missed too, its others predicted
+    one = bc.history_baseline(train, test, 1)
+    assert one["n"] == 12
+    assert one["accuracy"] == pytest.approx(8 / 12)
+    # two steps back tell the pattern exactly, for both chefs, in the new game too
+    two = bc.history_baseline(train, test, 2)
+    assert two["accuracy"] == pytest.approx(11 / 12)
+    with pytest.raises(ConcordError, match="at least 1"):
+        bc.history_baseline(train, test, 0)
+
+
 def test_evaluate_by_hand():
     net = MLPPolicy((1, 1, 2), (3,))
     with torch.no_grad():

@@ -48,6 +48,7 @@ __all__ = [
     "HumanDataset",
     "build_bc_proxies",
     "evaluate",
+    "history_baseline",
     "human_dataset",
     "majority_baseline",
     "train_bc",
@@ -313,6 +314,39 @@ def majority_baseline(train_actions: np.ndarray, test_actions: np.ndarray) -> di
         return {"action": action, "accuracy": math.nan, "cross_entropy": math.nan}
     return {"action": action, "accuracy": float(np.mean(test_actions == action)),
             "cross_entropy": float(-np.mean(np.log(p[test_actions])))}
+
+
+def _histories(data: HumanDataset, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every sample's ``k`` previous actions of the same chef in the same game (``-1`` before the
+    game's first step) ``[n, k]``, and its action ``[n]``, in the dataset's order."""
+    hist = np.full((len(data), k), -1, dtype=np.int64)
+    for g, s in set(zip(data.game.tolist(), data.seat.tolist())):
+        idx = np.flatnonzero((data.game == g) & (data.seat == s))
+        idx = idx[np.argsort(data.timestep[idx], kind="stable")]
+        acts = data.actions[idx]
+        for j in range(1, k + 1):
+            hist[idx[j:], k - j] = acts[:-j] if j < len(acts) else acts[:0]
+    return hist, np.asarray(data.actions, dtype=np.int64)
+
+
+def history_baseline(train: HumanDataset, test: HumanDataset, k: int) -> dict:
+    """Greedy accuracy on ``test`` of predicting each action from the chef's own last ``k`` actions
+    alone: the commonest action after those ``k`` in ``train`` (the train split's commonest action
+    for a history it never saw, and for ties the lowest action index). An upper bound of sorts on
+    what the recent past tells about when a person pauses (docs/zoo.md)."""
+    if k < 1:
+        raise ConcordError(f"history length must be at least 1, got {k}")
+    h_tr, y_tr = _histories(train, k)
+    h_te, y_te = _histories(test, k)
+    if y_tr.size == 0 or y_te.size == 0:
+        raise ConcordError("the history baseline needs train and test samples")
+    counts: dict[tuple, np.ndarray] = {}
+    for h, y in zip(map(tuple, h_tr.tolist()), y_tr.tolist()):
+        counts.setdefault(h, np.zeros(N_ACTIONS, dtype=np.int64))[y] += 1
+    fallback = int(np.argmax(np.bincount(y_tr, minlength=N_ACTIONS)))
+    best = {h: int(np.argmax(c)) for h, c in counts.items()}
+    pred = np.array([best.get(h, fallback) for h in map(tuple, h_te.tolist())], dtype=np.int64)
+    return {"k": k, "accuracy": float(np.mean(pred == y_te)), "n": int(y_te.size)}
 
 
 def with_temperature(net: MLPPolicy, temperature: float) -> MLPPolicy:
