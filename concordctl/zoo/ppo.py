@@ -414,7 +414,7 @@ def pick_checkpoints(cps: list[Checkpoint]) -> dict[str, Checkpoint]:
 BUDGETS: dict[str, dict] = {
     "quick": {"total_steps": 160_000, "envs_per_member": 32, "shaping_horizon": 160_000, "eval_every": 10,
               "lr": 1e-3, "lr_anneal": False},  # learns something in a minute; for tests and the quick start
-    "default": {"total_steps": 5_000_000, "envs_per_member": 64, "shaping_horizon": 3_000_000, "eval_every": 25},
+    "default": {"total_steps": 4_000_000, "envs_per_member": 64, "shaping_horizon": 2_500_000, "eval_every": 25},
     "paper": {"total_steps": 10_000_000, "envs_per_member": 128, "shaping_horizon": 5_000_000, "eval_every": 40},
 }
 
