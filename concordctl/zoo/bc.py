@@ -325,7 +325,7 @@ def _histories(data: HumanDataset, k: int) -> tuple[np.ndarray, np.ndarray]:
         idx = idx[np.argsort(data.timestep[idx], kind="stable")]
         acts = data.actions[idx]
         for j in range(1, k + 1):
-            hist[idx[j:], k - j] = acts[:-j] if j < len(acts) else acts[:0]
+            hist[idx[j:], k - j] = acts[:-j]  # empty where the game is shorter than j
     return hist, np.asarray(data.actions, dtype=np.int64)
 
 
