@@ -134,7 +134,8 @@ def test_history_baseline_by_hand():
     one = bc.history_baseline(train, test, 1)
     assert one["n"] == 12
     assert one["accuracy"] == pytest.approx(8 / 12)
-    # two steps back tell the pattern exactly, for both chefs, in the new game too
+    # two steps back tell chef 0's pattern exactly, in the new game too; chef 1's first step of a
+    # game (history -1, -1: followed by 0 and by 5 once each) is still missed
     two = bc.history_baseline(train, test, 2)
     assert two["accuracy"] == pytest.approx(11 / 12)
     with pytest.raises(ConcordError, match="at least 1"):

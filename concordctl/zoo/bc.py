@@ -320,12 +320,11 @@ def _histories(data: HumanDataset, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Every sample's ``k`` previous actions of the same chef in the same game (``-1`` before the
     game's first step) ``[n, k]``, and its action ``[n]``, in the dataset's order."""
     hist = np.full((len(data), k), -1, dtype=np.int64)
-    for g, s in set(zip(data.game.tolist(), data.seat.tolist())):
-        idx = np.flatnonzero((data.game == g) & (data.seat == s))
-        idx = idx[np.argsort(data.timestep[idx], kind="stable")]
-        acts = data.actions[idx]
-        for j in range(1, k + 1):
-            hist[idx[j:], k - j] = acts[:-j]  # empty where the game is shorter than j
+    order = np.lexsort((data.timestep, data.seat, data.game))  # each chef's samples in time order
+    g, s, a = data.game[order], data.seat[order], data.actions[order]
+    for j in range(1, k + 1):
+        same_chef = (g[j:] == g[:-j]) & (s[j:] == s[:-j])
+        hist[order[j:], k - j] = np.where(same_chef, a[:-j], -1)
     return hist, np.asarray(data.actions, dtype=np.int64)
 
 
