@@ -36,6 +36,28 @@ def test_training_is_deterministic_for_a_seed():
     assert not np.array_equal(a1[0].head.weight.detach().numpy(), a3[0].head.weight.detach().numpy())
 
 
+def test_the_compact_first_layer_learns_what_the_full_product_learns():
+    """``compact_inputs`` (the default) changes only the order of float sums: after two updates the
+    weights are those of the full first-layer product, to float precision."""
+    kw = dict(envs_per_member=4, rollout=25, total_steps=200, eval_every=10, eval_episodes=1, horizon=50, alpha=0.01)
+    fast, _, _ = ppo.train_population("cramped_room", 2, ppo.PPOConfig(**kw), seed=5)
+    full, _, _ = ppo.train_population("cramped_room", 2, ppo.PPOConfig(**kw, compact_inputs=False), seed=5)
+    for x, y in zip(fast, full):
+        for (k, v), w in zip(x.state_dict().items(), y.state_dict().values()):
+            assert torch.allclose(v, w, atol=1e-5), k
+
+
+def test_zoo_bench_prints_both_rates_and_their_ratio():
+    out = cli("zoo", "bench", "--layout", "cramped_room", "--updates", "1", "--repeats", "1", "--json")
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    assert res["layout"] == "cramped_room" and res["env_steps_per_update"] == 6400
+    assert res["env_steps_per_s"] > 0 and res["reference_env_steps_per_s"] > 0
+    assert res["ratio"] == pytest.approx(res["env_steps_per_s"] / res["reference_env_steps_per_s"])
+    bad = cli("zoo", "bench", "--layout", "kitchen_of_nowhere")
+    assert bad.returncode != 0 and "kitchen_of_nowhere" in bad.stderr + bad.stdout
+
+
 def test_mep_bonus_pushes_members_apart():
     """With the population-entropy bonus the members' action distributions differ more than the
     same population trained without it (same seed, same everything else)."""

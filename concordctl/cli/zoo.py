@@ -226,6 +226,36 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     console.print(table)
 
 
+@app.command("bench")
+def bench(layout: str = typer.Option("coordination_ring", help="Layout name, alias or file."),
+          members: int = typer.Option(1, min=1, help="Population size (1: plain self-play; more: MEP with its bonus)."),
+          updates: int = typer.Option(10, min=1, help="PPO updates per run (64 envs x 100 steps per member each)."),
+          repeats: int = typer.Option(3, min=1, help="Runs of each, interleaved; the best of each counts."),
+          seed: int = typer.Option(0),
+          json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
+    """Time self-play PPO as `zoo build` trains (rollout and learning, one torch thread, the
+    default budget's settings) against the same trainer with the full first-layer product
+    (`compact_inputs: false`), in the same run, and print both rates and their ratio."""
+    from concordctl.envs.overcooked.layouts import get_layout
+    from concordctl.zoo.ppo import bench as run_bench
+
+    name = get_layout(layout).name  # an unknown layout: one clear error
+    with Console(stderr=True).status(f"PPO on {name}: {repeats} x {updates} updates of each trainer"):
+        result = run_bench(layout, members, updates, repeats, seed)
+    result["layout"] = name
+    if json_out:
+        print(json.dumps(result))
+        return
+    table = Table(title=f"Self-play PPO on {name}, {members} member(s) (best of {repeats} runs of {updates} updates)",
+                  caption="env steps per second, rollout and learning (evaluations not counted)")
+    table.add_column("")
+    table.add_column("env steps/s", justify="right")
+    table.add_row("zoo build's trainer (compact first layer)", f"{result['env_steps_per_s']:,.0f}")
+    table.add_row("reference: the full first-layer product", f"{result['reference_env_steps_per_s']:,.0f}")
+    table.add_row("[bold]ratio[/]", f"[bold]{result['ratio']:,.2f}x[/]")
+    console.print(table)
+
+
 @app.command("build-combat")
 def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m, 4m, 2s1z or 2z1s."),
                  steps: str = typer.Option("default", help="Env steps of the DOP team (e.g. 2M; default: 2M)."),

@@ -92,6 +92,35 @@ class MLPPolicy(PolicyNet):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.head(self.body(obs.reshape(obs.shape[0], -1)))
 
+    def features(self, x: torch.Tensor, cols: torch.Tensor | None = None) -> torch.Tensor:
+        """The last hidden layer for flattened observations ``x`` ``[n, D]``.  With ``cols`` (feature
+        indices, increasing), ``x`` ``[n, len(cols)]`` holds only those features and every other one
+        is zero: the same result as the full ``x``, with the first layer's cost cut to
+        ``len(cols) / D`` (a lossless encoding is mostly features that are zero all episode long,
+        e.g. a chef on a counter cell).  Gradients reach the full weight, with zeros in the columns
+        left out, as they would from the full ``x``."""
+        if cols is None:
+            return self.body(x)
+        if not self.hidden:  # no hidden layer: the head is the first layer; put the columns back
+            full = x.new_zeros(x.shape[0], int(np.prod(self.obs_shape)))
+            full[:, cols] = x
+            return full
+        first = self.body[0]
+        h = nn.functional.linear(x, first.weight.index_select(1, cols), first.bias)
+        for layer in list(self.body)[1:]:
+            h = layer(h)
+        return h
+
+    def logits_on(self, x: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
+        """``forward`` of flattened observations given as their ``cols`` features only (see
+        :meth:`features`)."""
+        return self.head(self.features(x, cols))
+
+
+def nonzero_columns(x: np.ndarray) -> np.ndarray:
+    """The indices of the columns of ``x`` ``[n, D]`` that are non-zero in at least one row."""
+    return np.flatnonzero(x.any(0))
+
 
 @register("uniform")
 class UniformPolicy(PolicyNet):
