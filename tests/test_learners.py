@@ -149,8 +149,8 @@ def test_actor_pieces_start_from_the_states_the_whole_episode_reaches(algo, L):
     members = np.array([0, 1, 2])
     with torch.no_grad():
         whole = learner._policy(obs, actions[..., :2], members, 0.0, learner.actor_params(1))  # [T, B, 2, 6]
-        xc, h0 = learner.piece_inputs(obs, actions, members, L)
-        pieces = torch.softmax(actor_sequence(learner.actor_params(1), xc, h0), -1)
+        xc, h0, cols = learner.piece_inputs(obs, actions, members, L)
+        pieces = torch.softmax(actor_sequence(learner.actor_params(1), xc, h0, cols), -1)
     C = T // L
     assert xc.shape == (L, C * B * 2, xc.shape[-1]) and h0.shape == (C * B * 2, cfg.actor_hidden)
     want = learner._chunks(whole, T, L).reshape(L, C * B * 2, 6)

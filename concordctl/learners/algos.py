@@ -9,7 +9,7 @@ import torch.nn.functional as F
 
 from concordctl.learners.core import Batch, EpisodeBuffer, Learner
 from concordctl.learners.nets import (Actor, ActorParams, DecomposedCritic, HyperActor, Recogniser, TaskCritics,
-                                     init_actor_params)
+                                     compact, init_actor_params)
 
 
 class Vanilla(Learner):
@@ -354,14 +354,14 @@ class Concord(Learner):
         starts = np.cumsum([0] + sizes[:-1])
         tr_idx = torch.from_numpy(np.concatenate([s + np.arange(ntr) for s in starts]))
         va_idx = torch.from_numpy(np.concatenate([s + np.arange(ntr, n) for s, n in zip(starts, sizes)]).astype(np.int64))
-        x_all = torch.cat(inputs, 1)
+        x_all, cols = compact(torch.cat(inputs, 1))  # the input features these episodes use, once for every epoch
         x_tr, x_va = x_all[:, tr_idx], x_all[:, va_idx]
         w_tr, w_va = w_all[:, tr_idx], w_all[:, va_idx]
         z_tr = torch.cat([z[i].expand(ntr, -1) for i in range(task + 1)])
         z_va = torch.cat([z[i].expand(x.shape[1] - ntr, -1) for i, x in enumerate(inputs)])
 
         def loss_of(x, zz, w):
-            pred = self.recogniser(x)
+            pred = self.recogniser(x, cols)
             return (w * ((pred - zz.unsqueeze(0)) ** 2).sum(-1)).sum(0).mean()
 
         best, best_state = float("inf"), None
@@ -391,7 +391,7 @@ class Concord(Learner):
     def recognise(self, env, records: np.ndarray, tm_actions: np.ndarray) -> torch.Tensor:
         """The recogniser's prediction at each episode's last step ``[E, emb]``."""
         self.recogniser.eval()
-        pred = self.recogniser(self.recogniser_inputs(env, records, tm_actions))  # [T, E, emb]
+        pred = self.recogniser(*compact(self.recogniser_inputs(env, records, tm_actions)))  # [T, E, emb]
         last = self._last_valid(env.masks(records)[0], pred.shape[0], pred.shape[1])
         return pred[last, torch.arange(pred.shape[1])]
 

@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 
 from concordctl.learners.config import LearnerConfig
-from concordctl.learners.nets import Actor, ActorParams, DecomposedCritic, actor_sequence, actor_step
+from concordctl.learners.nets import Actor, ActorParams, DecomposedCritic, actor_sequence, actor_step, compact, sparse_linear
 
 
 @dataclass
@@ -400,8 +400,8 @@ class Learner:
         return records.shape[0] if valid is None else max(1, int(valid.sum(0).max()))
 
     # ------------------------------------------------------------------ learning
-    def _critic_terms(self, net: DecomposedCritic, state: torch.Tensor, actions: torch.Tensor):
-        q, k, b = net(state)
+    def _critic_terms(self, net: DecomposedCritic, state: torch.Tensor, actions: torch.Tensor, cols=None):
+        q, k, b = net(state, cols)
         q_taken = q.gather(-1, actions[..., :self.n_critic].unsqueeze(-1)).squeeze(-1)
         return q, k, b, (k * q_taken).sum(-1) + b
 
@@ -414,7 +414,8 @@ class Learner:
                 params: ActorParams, avail: torch.Tensor | None = None) -> torch.Tensor:
         """Epsilon-mixed policy ``[T, B, n_ai, A]`` of the actor over whole episodes."""
         T, B = obs.shape[:2]
-        logits = actor_sequence(params, self._sequence_inputs(obs, ai_actions, members))
+        x, cols = compact(self._sequence_inputs(obs, ai_actions, members))
+        logits = actor_sequence(params, x, cols=cols)
         return mixed_probs(logits.view(T, B, self.n_ai, -1), eps, avail)
 
     def log_likelihood(self, env, b: Batch, params: ActorParams) -> torch.Tensor:
@@ -439,37 +440,41 @@ class Learner:
         valid, avail = env.masks(batch.records)
         actions = torch.from_numpy(np.concatenate([batch.ai_actions, batch.tm_actions], -1))
         reward = torch.from_numpy(batch.reward) * cfg.reward_scale
+        state, cols = compact(state)  # the state features the batch uses, once for every critic pass on it
         with torch.no_grad():
-            _, _, _, tq = self._critic_terms(self.target, state, actions)
+            _, _, _, tq = self._critic_terms(self.target, state, actions, cols)
             y_on = td_lambda_targets(reward, tq, cfg.gamma, cfg.td_lambda, valid)
         off = self._off_policy_targets(env, buffer, B, eps) if cfg.off_policy and buffer.size >= B else None
         stats: dict[str, float] = {}
         for _ in range(cfg.updates_per_batch):
             for mb in np.array_split(self.rng.permutation(B), min(cfg.minibatches, B)):
-                off_mb = None if off is None else tuple(None if x is None else x[:, mb] for x in off)
+                off_mb = None if off is None else (*(None if x is None else x[:, mb] for x in off[:4]), off[4])
                 stats.update(self._critic_step(state[:, mb], actions[:, mb], y_on[:, mb], off_mb,
-                                               None if valid is None else valid[:, mb]))
+                                               None if valid is None else valid[:, mb], cols))
             for task, idx in self.actor_groups(batch.members):
                 if idx is None:
-                    stats.update(self._actor_steps(env, eps, task, batch.members, obs, state, actions, valid, avail))
+                    stats.update(self._actor_steps(env, eps, task, batch.members, obs, state, actions, valid, avail,
+                                                   cols))
                 else:
                     stats.update(self._actor_steps(env, eps, task, batch.members[idx], *(
-                        None if x is None else x[:, idx] for x in (obs, state, actions, valid, avail))))
+                        None if x is None else x[:, idx] for x in (obs, state, actions, valid, avail)), cols))
         self.episodes_since_target += B
         if self.episodes_since_target >= cfg.target_update_episodes:
             self.target.load_state_dict(self.critic.state_dict())
             self.episodes_since_target = 0
         return stats
 
-    def _critic_step(self, state, actions, y_on, off, valid=None) -> dict:
+    def _critic_step(self, state, actions, y_on, off, valid=None, cols=None) -> dict:
         """One critic step on a minibatch of the new episodes and as many replayed ones
-        (``off = (state, actions, targets, valid)``); steps after an episode's end do not count."""
-        q_tot = self._critic_terms(self.critic, state, actions)[3]
+        (``off = (state, actions, targets, valid, cols)``); steps after an episode's end do not count.
+        With ``cols`` the states are compact (:func:`compact`)."""
+        q_tot = self._critic_terms(self.critic, state, actions, cols)[3]
         loss_on = masked_mean((q_tot - y_on) ** 2, valid)
         loss_off = torch.zeros(())
         if off is not None:
-            off_state, off_actions, off_y, off_valid = off
-            loss_off = masked_mean((self._critic_terms(self.critic, off_state, off_actions)[3] - off_y) ** 2, off_valid)
+            off_state, off_actions, off_y, off_valid, off_cols = off
+            loss_off = masked_mean((self._critic_terms(self.critic, off_state, off_actions, off_cols)[3] - off_y) ** 2,
+                                   off_valid)
         self.opt_critic.zero_grad()
         (loss_on + loss_off).backward()
         torch.nn.utils.clip_grad_norm_(self.critic.parameters(), self.cfg.grad_clip)
@@ -482,23 +487,26 @@ class Learner:
         return x[:C * L].reshape(C, L, *x.shape[1:]).transpose(0, 1).reshape(L, C * x.shape[1], *x.shape[2:])
 
     @torch.no_grad()
-    def piece_inputs(self, obs, actions, members, L: int, task: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """Actor inputs cut into pieces of L steps, ``[L, C * B * n_ai, in]``, and the GRU state
+    def piece_inputs(self, obs, actions, members, L: int, task: int | None = None
+                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """Actor inputs cut into pieces of L steps, ``[L, C * B * n_ai, in]``, the GRU state
         task ``task``'s actor (the current one's by default) has at each piece's start,
-        ``[C * B * n_ai, H]`` (from one pass over whole episodes)."""
+        ``[C * B * n_ai, H]`` (from one pass over whole episodes); the inputs are compact, with the
+        features ``cols`` (:func:`compact`)."""
         T, B = obs.shape[:2]
         C = T // L
-        x = self._sequence_inputs(obs, actions[..., :self.n_ai], members)  # [T, B * n_ai, in]
+        x, cols = compact(self._sequence_inputs(obs, actions[..., :self.n_ai], members))  # [T, B * n_ai, in]
         p = self.actor_params(self.task if task is None else task)
-        y = F.relu(F.linear(x, p["fc1.weight"], p["fc1.bias"]))
+        y = F.relu(sparse_linear(x, p["fc1.weight"], p["fc1.bias"], cols))
         out, _ = torch._VF.gru(y, x.new_zeros(1, x.shape[1], self.cfg.actor_hidden),
                                [p["gru.weight_ih"], p["gru.weight_hh"], p["gru.bias_ih"], p["gru.bias_hh"]],
                                True, 1, 0.0, False, False, False)
         h_before = torch.cat([torch.zeros_like(out[:1]), out[:-1]])  # the GRU state each step starts from
         h0 = h_before[torch.arange(C) * L].reshape(C * B * self.n_ai, -1)  # piece-major, then env, then agent
-        return self._chunks(x, T, L), h0
+        return self._chunks(x, T, L), h0, cols
 
-    def _actor_steps(self, env, eps: float, task: int, members, obs, state, actions, valid=None, avail=None) -> dict:
+    def _actor_steps(self, env, eps: float, task: int, members, obs, state, actions, valid=None, avail=None,
+                     state_cols=None) -> dict:
         """``actor_minibatches`` actor steps of task ``task``'s actor on the batch, by truncated
         back-propagation through time.
 
@@ -510,8 +518,8 @@ class Learner:
         L = min(cfg.actor_chunk, T)
         C = T // L
         with torch.no_grad():
-            q, k, _ = self.critic(state)
-        xc, h0 = self.piece_inputs(obs, actions, members, L, task)
+            q, k, _ = self.critic(state, state_cols)
+        xc, h0, x_cols = self.piece_inputs(obs, actions, members, L, task)
         qc, kc = self._chunks(q[:, :, :self.n_ai], T, L), self._chunks(k[:, :, :self.n_ai], T, L)
         ac = self._chunks(actions[..., :self.n_ai], T, L)  # [L, C * B, n_ai]
         vc = None if valid is None else self._chunks(valid, T, L)  # [L, C * B]
@@ -522,7 +530,7 @@ class Learner:
             sel_t = torch.from_numpy(sel)
             rows = (sel_t[:, None] * self.n_ai + torch.arange(self.n_ai)).reshape(-1)  # their agents' rows
             params = self.actor_params(task)
-            logits = actor_sequence(params, xc[:, rows], h0[rows])
+            logits = actor_sequence(params, xc[:, rows], h0[rows], x_cols)
             pi = mixed_probs(logits.view(L, len(sel), self.n_ai, -1), eps, None if avc is None else avc[:, sel_t])
             q_ai, k_ai, a_ai = qc[:, sel_t], kc[:, sel_t], ac[:, sel_t].unsqueeze(-1)
             log_pi = torch.log(pi.gather(-1, a_ai).squeeze(-1))
@@ -593,11 +601,12 @@ class Learner:
         actions = torch.from_numpy(np.concatenate([sample.ai_actions, sample.tm_actions], -1))
         with torch.no_grad():
             pi = self._replay_policy(obs, actions[..., :self.n_ai], sample.members, eps, avail)
-            tq, tk, tb, tq_tot = self._critic_terms(self.target, state, actions)
+            state, cols = compact(state)
+            tq, tk, tb, tq_tot = self._critic_terms(self.target, state, actions, cols)
             tq_taken = tq.gather(-1, actions[..., :self.n_critic].unsqueeze(-1)).squeeze(-1)
             v_ai = (pi * tq[..., :self.n_ai, :]).sum(-1)  # expected AI values under the current policy
             v = (tk[..., :self.n_ai] * v_ai).sum(-1) + (tk[..., self.n_ai:] * tq_taken[..., self.n_ai:]).sum(-1) + tb
             c = cfg.tb_lambda * pi.gather(-1, actions[..., :self.n_ai].unsqueeze(-1)).squeeze(-1).prod(-1)
             y = tree_backup_targets(torch.from_numpy(sample.reward) * cfg.reward_scale, tq_tot, v, c, cfg.gamma,
                                     cfg.tb_steps, valid)
-        return state, actions, y, valid
+        return state, actions, y, valid, cols

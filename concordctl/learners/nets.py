@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -28,6 +29,32 @@ def actor_shapes(in_dim: int, hidden: int, n_actions: int) -> dict[str, tuple[in
         "gru.bias_ih": (3 * hidden,), "gru.bias_hh": (3 * hidden,),
         "fc2.weight": (n_actions, hidden), "fc2.bias": (n_actions,),
     }
+
+
+def compact(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """``x`` without the last-axis features that are zero in every row: ``(x[..., cols], cols)``,
+    or ``(x, None)`` when more than three quarters of them are in use (too few zeros to be worth a
+    gather).  Most of a lossless Overcooked encoding is such features (a chef never stands on a
+    counter, a pot never moves): a first layer on the compact input (:func:`sparse_linear`) costs
+    ``kept / all`` of the full one.  Rows of a compact batch are compact inputs with the same
+    ``cols``, so a batch is compacted once for all its minibatches."""
+    if x.numel() == 0 or x.shape[-1] < 32:
+        return x, None
+    flat = x.detach().reshape(-1, x.shape[-1]).numpy()
+    cols = torch.from_numpy(np.flatnonzero(flat.any(0)))  # numpy's any is 4x torch's here; NaN counts as non-zero
+    if cols.numel() > 0.75 * x.shape[-1]:
+        return x, None
+    return x.index_select(-1, cols), cols
+
+
+def sparse_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None,
+                  cols: torch.Tensor | None = None) -> torch.Tensor:
+    """``F.linear(full, weight, bias)`` for inputs given as their features ``cols`` only,
+    ``x = full[..., cols]``, the others being zero (see :func:`compact`; None: ``x`` is the full
+    input).  Outputs and gradients are those of the full product, up to the order of float sums."""
+    if cols is None:
+        return F.linear(x, weight, bias)
+    return F.linear(x, weight.index_select(-1, cols), bias)
 
 
 def _gru_cell(x: torch.Tensor, h: torch.Tensor, p: ActorParams) -> torch.Tensor:
@@ -55,12 +82,13 @@ def actor_step(p: ActorParams, x: torch.Tensor, h: torch.Tensor) -> tuple[torch.
     return logits, h
 
 
-def actor_sequence(p: ActorParams, x: torch.Tensor, h0: torch.Tensor | None = None) -> torch.Tensor:
+def actor_sequence(p: ActorParams, x: torch.Tensor, h0: torch.Tensor | None = None,
+                   cols: torch.Tensor | None = None) -> torch.Tensor:
     """Logits ``[T, B, A]`` over whole sequences ``x [T, B, in]`` with shared parameters (the
-    fused GRU of torch, differentiable in the parameters)."""
+    fused GRU of torch, differentiable in the parameters); ``cols``: see :func:`sparse_linear`."""
     T, B, _ = x.shape
     H = p["fc1.bias"].shape[0]
-    y = F.relu(F.linear(x, p["fc1.weight"], p["fc1.bias"]))
+    y = F.relu(sparse_linear(x, p["fc1.weight"], p["fc1.bias"], cols))
     if h0 is None:
         h0 = x.new_zeros(B, H)
     out, _ = torch._VF.gru(y, h0.unsqueeze(0), [p["gru.weight_ih"], p["gru.weight_hh"], p["gru.bias_ih"],
@@ -179,14 +207,23 @@ class DecomposedCritic(nn.Module):
                 head.weight.zero_()
                 head.bias.zero_()
 
-    def forward(self, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """``Q [..., n_agents, n_actions]``, ``k [..., n_agents]`` (non-negative) and ``b [...]``."""
+    def _trunk(self, state: torch.Tensor, cols) -> torch.Tensor:
+        first, *rest = self.trunk
+        h = sparse_linear(state, first.weight, first.bias, cols)
+        for layer in rest:
+            h = layer(h)
+        return h
+
+    def forward(self, state: torch.Tensor, cols: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``Q [..., n_agents, n_actions]``, ``k [..., n_agents]`` (non-negative) and ``b [...]``;
+        with ``cols``, ``state`` is compact (:func:`compact`)."""
         if self.bf16:  # the trunk's matmuls in bfloat16 (AMX / AVX512-BF16), the heads in float32
             with torch.autocast("cpu", dtype=torch.bfloat16):
-                h = self.trunk(state)
+                h = self._trunk(state, cols)
             h = h.float()
         else:
-            h = self.trunk(state)
+            h = self._trunk(state, cols)
         adv = self.advantage(h).unflatten(-1, (self.n_agents, self.n_actions))
         q = self.value(h).unsqueeze(-1) + adv - adv.mean(-1, keepdim=True)
         return q, self.k(h).abs(), self.b(h).squeeze(-1)
@@ -201,16 +238,24 @@ class TaskCritics(nn.Module):
         super().__init__()
         self.critics = nn.ModuleList(critics)
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(self, x: torch.Tensor, cols: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """As :meth:`DecomposedCritic.forward`; with ``cols``, ``x`` is compact (:func:`compact`):
+        the one-hot's columns that are kept are those of the tasks in the batch."""
         n = len(self.critics)
         lead = x.shape[:-1]
         flat = x.reshape(-1, x.shape[-1])
-        task = flat[:, -n:].argmax(-1)
-        state = flat[:, :-n]
+        if cols is None:
+            task, state, state_cols = flat[:, -n:].argmax(-1), flat[:, :-n], None
+        else:
+            S = self.critics[0].trunk[0].in_features  # the state's width
+            kept = int((cols < S).sum())
+            task = (cols[kept:] - S)[flat[:, kept:].argmax(-1)]
+            state, state_cols = flat[:, :kept], cols[:kept]
         parts = {}
         for t in torch.unique(task).tolist():
             rows = torch.nonzero(task == t).squeeze(-1)
-            parts[t] = (rows, self.critics[t](state[rows]))
+            parts[t] = (rows, self.critics[t](state[rows], state_cols))
         first = next(iter(parts.values()))[1]
         q = first[0].new_empty(flat.shape[0], *first[0].shape[1:])
         k = first[1].new_empty(flat.shape[0], *first[1].shape[1:])
@@ -240,7 +285,8 @@ class Recogniser(nn.Module):
         self.drop = nn.Dropout(dropout)
         self.out = nn.Linear(hidden, emb_dim)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Predictions ``[T, B, emb]`` from inputs ``[T, B, in]``."""
-        y, _ = self.gru(F.relu(self.fc(x)))
+    def forward(self, x: torch.Tensor, cols: torch.Tensor | None = None) -> torch.Tensor:
+        """Predictions ``[T, B, emb]`` from inputs ``[T, B, in]`` (compact ones with ``cols``, see
+        :func:`compact`)."""
+        y, _ = self.gru(F.relu(sparse_linear(x, self.fc.weight, self.fc.bias, cols)))
         return self.out(self.drop(y))
