@@ -25,7 +25,8 @@ import torch
 import torch.nn.functional as F
 
 from concordctl.learners.config import LearnerConfig
-from concordctl.learners.nets import Actor, ActorParams, DecomposedCritic, actor_sequence, actor_step, compact, sparse_linear
+from concordctl.learners.nets import (Actor, ActorParams, DecomposedCritic, actor_sequence, actor_step, compact,
+                                      sparse_linear)
 
 
 @dataclass
