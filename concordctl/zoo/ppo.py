@@ -413,7 +413,7 @@ def bench(layout: str = "coordination_ring", members: int = 1, updates: int = 10
             "env_steps_per_s": fast, "reference_env_steps_per_s": full, "ratio": fast / full}
 
 
-def mep_bonus(actors: list[nn.Module], obs: np.ndarray, acts: np.ndarray, own_prob: np.ndarray,
+def mep_bonus(actors: list[MLPPolicy], obs: np.ndarray, acts: np.ndarray, own_prob: np.ndarray,
               chunk: int = 1600) -> np.ndarray:
     """MEP's population-entropy bonus ``-log pbar(a | s)`` of every sample of a rollout: ``obs``
     ``[T, M, n, ...]`` (member m's observations), ``acts`` ``[T, M, n]`` the actions taken and
