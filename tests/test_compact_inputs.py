@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from concordctl.learners.nets import (DecomposedCritic, Recogniser, TaskCritics, actor_sequence, compact,
-                                      init_actor_params, sparse_linear)
-from concordctl.zoo.policies import MLPPolicy, nonzero_columns
+from concordctl.compact import compact, nonzero_columns, sparse_linear
+from concordctl.learners.nets import DecomposedCritic, Recogniser, TaskCritics, actor_sequence, init_actor_params
+from concordctl.zoo.policies import MLPPolicy
 from concordctl.zoo.ppo import ValueHead
 
 

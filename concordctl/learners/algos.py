@@ -7,9 +7,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from concordctl.compact import compact
 from concordctl.learners.core import Batch, EpisodeBuffer, Learner
 from concordctl.learners.nets import (Actor, ActorParams, DecomposedCritic, HyperActor, Recogniser, TaskCritics,
-                                     compact, init_actor_params)
+                                     init_actor_params)
 
 
 class Vanilla(Learner):

@@ -25,8 +25,8 @@ import torch
 import torch.nn.functional as F
 
 from concordctl.learners.config import LearnerConfig
-from concordctl.learners.nets import (Actor, ActorParams, DecomposedCritic, actor_sequence, actor_step, compact,
-                                      sparse_linear)
+from concordctl.compact import compact, sparse_linear
+from concordctl.learners.nets import Actor, ActorParams, DecomposedCritic, actor_sequence, actor_step
 
 
 @dataclass

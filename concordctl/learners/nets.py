@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+
+from concordctl.compact import sparse_linear
 
 ActorParams = dict[str, torch.Tensor]
 
@@ -29,32 +30,6 @@ def actor_shapes(in_dim: int, hidden: int, n_actions: int) -> dict[str, tuple[in
         "gru.bias_ih": (3 * hidden,), "gru.bias_hh": (3 * hidden,),
         "fc2.weight": (n_actions, hidden), "fc2.bias": (n_actions,),
     }
-
-
-def compact(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """``x`` without the last-axis features that are zero in every row: ``(x[..., cols], cols)``,
-    or ``(x, None)`` when more than three quarters of them are in use (too few zeros to be worth a
-    gather).  Most of a lossless Overcooked encoding is such features (a chef never stands on a
-    counter, a pot never moves): a first layer on the compact input (:func:`sparse_linear`) costs
-    ``kept / all`` of the full one.  Rows of a compact batch are compact inputs with the same
-    ``cols``, so a batch is compacted once for all its minibatches."""
-    if x.numel() == 0 or x.shape[-1] < 32:
-        return x, None
-    flat = x.detach().reshape(-1, x.shape[-1]).numpy()
-    cols = torch.from_numpy(np.flatnonzero(flat.any(0)))  # numpy's any is 4x torch's here; NaN counts as non-zero
-    if cols.numel() > 0.75 * x.shape[-1]:
-        return x, None
-    return x.index_select(-1, cols), cols
-
-
-def sparse_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None,
-                  cols: torch.Tensor | None = None) -> torch.Tensor:
-    """``F.linear(full, weight, bias)`` for inputs given as their features ``cols`` only,
-    ``x = full[..., cols]``, the others being zero (see :func:`compact`; None: ``x`` is the full
-    input).  Outputs and gradients are those of the full product, up to the order of float sums."""
-    if cols is None:
-        return F.linear(x, weight, bias)
-    return F.linear(x, weight.index_select(-1, cols), bias)
 
 
 def _gru_cell(x: torch.Tensor, h: torch.Tensor, p: ActorParams) -> torch.Tensor:

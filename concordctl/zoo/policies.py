@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from concordctl.compact import sparse_linear
 from concordctl.errors import ConcordError
 
 N_ACTIONS = 6
@@ -106,7 +107,7 @@ class MLPPolicy(PolicyNet):
             full[:, cols] = x
             return full
         first = self.body[0]
-        h = nn.functional.linear(x, first.weight.index_select(1, cols), first.bias)
+        h = sparse_linear(x, first.weight, first.bias, cols)
         for layer in list(self.body)[1:]:
             h = layer(h)
         return h
@@ -115,11 +116,6 @@ class MLPPolicy(PolicyNet):
         """``forward`` of flattened observations given as their ``cols`` features only (see
         :meth:`features`)."""
         return self.head(self.features(x, cols))
-
-
-def nonzero_columns(x: np.ndarray) -> np.ndarray:
-    """The indices of the columns of ``x`` ``[n, D]`` that are non-zero in at least one row."""
-    return np.flatnonzero(x.any(0))
 
 
 @register("uniform")

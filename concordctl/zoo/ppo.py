@@ -24,8 +24,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from concordctl.compact import nonzero_columns
 from concordctl.envs.overcooked import OvercookedVecEnv
-from concordctl.zoo.policies import MLPPolicy, nonzero_columns, to_arrays
+from concordctl.zoo.policies import MLPPolicy, to_arrays
 
 
 @dataclass
