@@ -43,3 +43,15 @@ def sparse_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | No
     if cols is None:
         return F.linear(x, weight, bias)
     return F.linear(x, weight.index_select(-1, cols), bias)
+
+
+def sequential(layers: torch.nn.Sequential, x: torch.Tensor, cols: torch.Tensor | None = None) -> torch.Tensor:
+    """``layers(full)`` for a stack whose first module is a ``Linear``, given the compact ``x``
+    (its first layer through :func:`sparse_linear`; None: ``x`` is the full input)."""
+    if cols is None:
+        return layers(x)
+    first, *rest = layers
+    h = sparse_linear(x, first.weight, first.bias, cols)
+    for layer in rest:
+        h = layer(h)
+    return h

@@ -17,7 +17,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from concordctl.compact import sparse_linear
+from concordctl.compact import sequential, sparse_linear
 
 ActorParams = dict[str, torch.Tensor]
 
@@ -182,23 +182,16 @@ class DecomposedCritic(nn.Module):
                 head.weight.zero_()
                 head.bias.zero_()
 
-    def _trunk(self, state: torch.Tensor, cols) -> torch.Tensor:
-        first, *rest = self.trunk
-        h = sparse_linear(state, first.weight, first.bias, cols)
-        for layer in rest:
-            h = layer(h)
-        return h
-
     def forward(self, state: torch.Tensor, cols: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """``Q [..., n_agents, n_actions]``, ``k [..., n_agents]`` (non-negative) and ``b [...]``;
         with ``cols``, ``state`` is compact (:func:`compact`)."""
         if self.bf16:  # the trunk's matmuls in bfloat16 (AMX / AVX512-BF16), the heads in float32
             with torch.autocast("cpu", dtype=torch.bfloat16):
-                h = self._trunk(state, cols)
+                h = sequential(self.trunk, state, cols)
             h = h.float()
         else:
-            h = self._trunk(state, cols)
+            h = sequential(self.trunk, state, cols)
         adv = self.advantage(h).unflatten(-1, (self.n_agents, self.n_actions))
         q = self.value(h).unsqueeze(-1) + adv - adv.mean(-1, keepdim=True)
         return q, self.k(h).abs(), self.b(h).squeeze(-1)

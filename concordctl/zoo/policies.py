@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from concordctl.compact import sparse_linear
+from concordctl.compact import sequential
 from concordctl.errors import ConcordError
 
 N_ACTIONS = 6
@@ -100,17 +100,11 @@ class MLPPolicy(PolicyNet):
         ``len(cols) / D`` (a lossless encoding is mostly features that are zero all episode long,
         e.g. a chef on a counter cell).  Gradients reach the full weight, with zeros in the columns
         left out, as they would from the full ``x``."""
-        if cols is None:
-            return self.body(x)
-        if not self.hidden:  # no hidden layer: the head is the first layer; put the columns back
+        if cols is not None and not self.hidden:  # the head is the first layer: put the columns back
             full = x.new_zeros(x.shape[0], int(np.prod(self.obs_shape)))
             full[:, cols] = x
             return full
-        first = self.body[0]
-        h = sparse_linear(x, first.weight, first.bias, cols)
-        for layer in list(self.body)[1:]:
-            h = layer(h)
-        return h
+        return sequential(self.body, x, cols)
 
     def logits_on(self, x: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
         """``forward`` of flattened observations given as their ``cols`` features only (see
