@@ -329,7 +329,7 @@ def test_an_interrupted_population_resumes_from_its_snapshot_to_the_same_numbers
             assert all(np.array_equal(c.params[k], d.params[k]) for k in c.params)
         assert r.curve == s.curve
     # a snapshot of other settings is not used
-    other = ppo.PPOConfig(**{**cfg.to_dict(), "hidden": tuple(cfg.hidden), "lr": 1e-3})
+    other = ppo.PPOConfig(**{**cfg.to_dict(), "hidden": tuple(cfg.hidden), "lr": cfg.lr / 2})
     seen = []
     ppo.train_population("cramped_room", members, other, seed=5, hidden_rewards=hidden, snapshot=snap,
                          progress=lambda d, t, i: seen.append(d))

@@ -34,7 +34,7 @@ class PPOConfig:
     envs_per_member: int = 64
     rollout: int = 100  # steps per env between updates
     total_steps: int = 1_000_000  # env steps per member
-    lr: float = 5e-4
+    lr: float = 1e-3
     lr_anneal: bool = True  # decay the learning rate linearly to 0 over the run (steadier final policies)
     gamma: float = 0.99
     gae_lambda: float = 0.95
@@ -42,7 +42,8 @@ class PPOConfig:
     epochs: int = 4
     minibatches: int = 8
     entropy_coef: float = 0.01
-    value_coef: float = 0.5
+    value_coef: float = 0.1  # the critic shares the actor's trunk: at 0.5 its loss crowds the policy's
+    # gradient out of the clipped norm, and self-play on coordination_ring learns 3-4x slower (docs/zoo.md)
     max_grad_norm: float = 0.5
     hidden: tuple[int, ...] = (64, 64)
     shaping_horizon: int = 500_000  # env steps over which the shaped reward fades to 0
