@@ -34,16 +34,19 @@ class PPOConfig:
     envs_per_member: int = 64
     rollout: int = 100  # steps per env between updates
     total_steps: int = 1_000_000  # env steps per member
-    lr: float = 1e-3
+    lr: float = 5e-4  # 1e-3 learns faster, but 1 MEP member of 8 locked into a shaped-reward loop
+    # (soup pickups, never a delivery) early and stayed at 0 (docs/zoo.md)
     lr_anneal: bool = True  # decay the learning rate linearly to 0 over the run (steadier final policies)
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip: float = 0.2
     epochs: int = 4
     minibatches: int = 8
-    entropy_coef: float = 0.01
-    value_coef: float = 0.1  # the critic shares the actor's trunk: at 0.5 its loss crowds the policy's
-    # gradient out of the clipped norm, and self-play on coordination_ring learns 3-4x slower (docs/zoo.md)
+    entropy_coef: float = 0.01  # the entropy bonus's weight, or its last value with a schedule
+    # (fraction of the run, weight) points, linearly interpolated; empty: entropy_coef throughout
+    entropy_schedule: tuple[tuple[float, float], ...] = ()
+    value_coef: float = 0.1  # the critic shares the actor's trunk: at 0.5 its gradient dominates the
+    # shared layers and self-play on coordination_ring learns 3-4x slower (docs/zoo.md)
     max_grad_norm: float = 0.5
     hidden: tuple[int, ...] = (64, 64)
     shaping_horizon: int = 500_000  # env steps over which the shaped reward fades to 0
@@ -59,7 +62,15 @@ class PPOConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["hidden"] = list(self.hidden)
+        d["entropy_schedule"] = [list(p) for p in self.entropy_schedule]
         return d
+
+    def entropy_at(self, step: int) -> float:
+        """The entropy bonus's weight after ``step`` env steps of this member."""
+        if not self.entropy_schedule:
+            return self.entropy_coef
+        frac, coef = zip(*self.entropy_schedule)
+        return float(np.interp(step / max(self.total_steps, 1), frac, coef))
 
 
 class ValueHead(nn.Module):
@@ -282,6 +293,7 @@ def _train(layout, members, cfg, seed, progress, hidden_rewards=None, snapshot=N
     for update in range(start, updates):
         frac = steps_done / max(cfg.shaping_horizon, 1)
         shaping = max(0.0, 1.0 - frac)
+        ent_coef = cfg.entropy_at(steps_done)
         if cfg.lr_anneal:
             for opt in opts:
                 for group in opt.param_groups:
@@ -367,7 +379,7 @@ def _train(layout, members, cfg, seed, progress, hidden_rewards=None, snapshot=N
                     pg = -torch.min(ratio * a_, torch.clamp(ratio, 1 - cfg.clip, 1 + cfg.clip) * a_).mean()
                     ent = -(logp_all.exp() * logp_all).sum(-1).mean()
                     vloss = ((v - RETs[idx]) ** 2).mean()
-                    loss = pg + cfg.value_coef * vloss - cfg.entropy_coef * ent
+                    loss = pg + cfg.value_coef * vloss - ent_coef * ent
                     opts[m].zero_grad()
                     loss.backward()
                     nn.utils.clip_grad_norm_(critics[m].parameters(), cfg.max_grad_norm)
@@ -379,7 +391,7 @@ def _train(layout, members, cfg, seed, progress, hidden_rewards=None, snapshot=N
         t_learn += time.perf_counter() - t0
         steps_done += E * T
         for m in range(M):
-            results[m].curve.append({"step": steps_done, "shaping": shaping, **info_m[m]})
+            results[m].curve.append({"step": steps_done, "shaping": shaping, "entropy_coef": ent_coef, **info_m[m]})
         if (update + 1) % cfg.eval_every == 0 or update == updates - 1:
             checkpoint(steps_done)
             if snap_path is not None:
