@@ -18,7 +18,7 @@ def test_entropy_weight_follows_its_schedule_and_is_constant_without_one():
 
 
 def test_a_schedule_survives_the_json_of_provenance_and_snapshots():
-    cfg = ppo.budget_config("default")
+    cfg = ppo.budget_config("default", entropy_schedule=((0.0, 0.2), (0.5, 0.05), (1.0, 0.01)))
     d = json.loads(json.dumps(cfg.to_dict()))
     assert d == cfg.to_dict()  # what a snapshot's key is compared with after a round trip
     again = ppo.PPOConfig(**{**d, "hidden": tuple(d["hidden"]),
