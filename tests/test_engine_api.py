@@ -531,7 +531,8 @@ def test_unknown_shaping_key():
 # ------------------------------------------------------------------------------------------------
 def test_lossless20_soup_channels():
     lay = "coordination_ring"
-    st_a = state(lay, [chef((1, 1), NORTH, soup((1, 1), ONION3, 20)), chef((3, 3), SOUTH, "onion")],
+    # nothing held here lies in the kitchen too (HSP's hiding rule: tests/test_hsp_exact_obs.py)
+    st_a = state(lay, [chef((1, 1), NORTH), chef((3, 3), SOUTH, "onion")],
                  [soup((3, 0), ["onion"] * 2), soup((4, 1), ONION3, 7), soup((2, 2), ONION3, 20),
                   item("dish", (4, 2))])
     st_b = state(lay, [chef((1, 1), NORTH, "dish"), chef((3, 3), SOUTH)], [soup((3, 0), ONION3, 20)])
@@ -548,7 +549,7 @@ def test_lossless20_soup_channels():
     expected = {
         0: {"onions_in_pot": grid(((3, 0), 2), ((4, 1), 3)),
             "onions_cook_time": grid(((4, 1), 7)),            # idle soup: 0; cooking: its tick
-            "onion_soup_loc": grid(((1, 1), 1), ((2, 2), 1)),  # held and on a counter, not in pots
+            "onion_soup_loc": grid(((2, 2), 1)),  # on a counter, not in a pot
             "onions": grid(((3, 3), 1)),
             "dishes": grid(((4, 2), 1))},
         1: {"onions_in_pot": grid(((3, 0), 3)),

@@ -259,6 +259,7 @@ class OvercookedVecEnv:
         self._w_pot9 = np.where(_KIND[byte] == SOUP, np.where(tick < 0, self._pot_idle9[byte],
                                                             self._pot_cook9[byte] - 9 * tick), 0).astype(np.int32)
         self._rows: dict[str, np.ndarray] = {}
+        self._hide_tables: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # see _hsp_hide
         # connected floor regions, for random starts
         comp = -np.ones(self.n_cells, dtype=np.int64)
         for c in cells[self.walkable]:
@@ -634,7 +635,10 @@ class OvercookedVecEnv:
 
         ``lossless`` equals the reference's ``lossless_state_encoding`` (26 channels, the
         observing chef's layers first); ``lossless20`` is HSP's old-format 20-channel encoding
-        for onion-only layouts, whose cook-time channel holds the soup's cooking ticks.
+        for onion-only layouts, whose cook-time channel holds the soup's cooking ticks, exactly as
+        HSP's old environment computes it: an object of a type that a chef holds is shown only in
+        the chefs' hands; the same type lying in the kitchen (on counters, soups in pots) is left
+        out (:meth:`_hsp_hide`, docs/engine.md).
 
         Every cell gets an integer code (terrain, what lies or is held there, which chef stands
         there facing where, from this point of view); one ``np.take`` from a table of
@@ -646,7 +650,10 @@ class OvercookedVecEnv:
             raise ConcordError(f"layout {self.layout.name!r} has tomatoes; the 20-channel old-format "
                                "encoding covers onion-only layouts, use 'lossless'")
         rows = self._encoding_rows(kind)
-        out = np.take(rows, self.codes(), axis=0, mode="clip")  # codes are in range by construction
+        codes = self.codes()
+        if kind == "lossless20":
+            codes = self._hsp_hide(codes)
+        out = np.take(rows, codes, axis=0, mode="clip")  # codes are in range by construction
         if kind == "lossless":
             if self.timestep.max() > self.horizon - 40:
                 out[self.timestep > self.horizon - 40, :, :, 25] = 1
@@ -687,6 +694,8 @@ class OvercookedVecEnv:
             raise ConcordError(f"unknown encoding {kind!r}; allowed: {', '.join(ENCODINGS)}")
         rows = self._encoding_rows(kind)
         codes = np.asarray(codes)
+        if kind == "lossless20":
+            codes = self._hsp_hide(codes)
         out = np.take(rows, codes, axis=0, mode="clip")
         if kind == "lossless":
             late = np.asarray(timestep) > self.horizon - 40
@@ -694,6 +703,34 @@ class OvercookedVecEnv:
             if late.any():
                 out[late, :, 25] = 1
         return out.reshape(*codes.shape[:-1], self.width, self.height, rows.shape[1])
+
+    def _hsp_hide(self, codes: np.ndarray) -> np.ndarray:
+        """The codes ``[..., N]`` of one point of view with HSP's old-format hiding rule applied:
+        every object lying in the kitchen (on a counter, or a soup in a pot) whose type (onion,
+        tomato, dish, soup) a chef holds is taken out of its cell, the terrain and the chefs kept.
+
+        HSP's old environment lists a state's objects by type as ``unowned_objects_by_type.copy()``
+        updated with ``player_objects_by_type``; the update replaces a type's whole list, so a type
+        that a chef holds shows only the held objects, and its 20-channel encoding reads that
+        listing.  The held objects are in the chefs' cells of the codes (a chef stands on floor,
+        where nothing else can lie), so the rule is a function of the codes alone.
+        """
+        if self._hide_tables is None:
+            T = self._max_time
+            S = 36 + 16 * (T + 1)
+            code = np.arange(7 * S * 9)
+            chef, content = code % 9, (code // 9) % S
+            kind = np.minimum(content, SOUP)  # 0 nothing, 1 onion, 2 tomato, 3 dish, 4 and up a soup
+            bit = np.where(kind > 0, 1 << kind, 0)
+            held = np.where(chef > 0, bit, 0).astype(np.uint8)  # what a chef holds (its cell)
+            lying = np.where(chef == 0, bit, 0).astype(np.uint8)  # what lies on a cell without a chef
+            self._hide_tables = (held, lying, (code - 9 * content).astype(np.int32))
+        held, lying, bare = self._hide_tables
+        held_types = np.bitwise_or.reduce(np.take(held, codes, mode="clip"), axis=-1)[..., None]
+        hide = (np.take(lying, codes, mode="clip") & held_types) != 0
+        if not hide.any():
+            return codes
+        return np.where(hide, np.take(bare, codes, mode="clip"), codes)
 
     def _encoding_rows(self, kind: str) -> np.ndarray:
         """Channel rows of every cell code ``(terrain * S + content) * 9 + chef``, built once per kind.
