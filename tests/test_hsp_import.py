@@ -28,6 +28,7 @@ from torch import nn
 
 from concordctl.cli.main import main as cli_main
 from concordctl.envs.overcooked import OvercookedVecEnv, get_layout
+from concordctl.zoo.hsp_import import stderr
 from concordctl.zoo.play import Team, play, self_play
 from concordctl.zoo.policies import MLPPolicy, to_arrays
 from concordctl.zoo.store import PolicyRecord, Zoo, ZooWriter
@@ -162,6 +163,43 @@ def test_imported_policy_has_the_original_action_probabilities(checkpoints, tmp_
     seat_obs = obs.reshape(32, 2, *obs.shape[1:])
     actions = team.act(lambda kind: seat_obs, 1, np.zeros(32, dtype=int), torch.Generator(), greedy=True)
     np.testing.assert_array_equal(actions, want.reshape(32, 2, 6)[:, 1].argmax(-1))
+
+
+def test_self_play_stats_have_a_standard_error_and_json_carries_the_source(checkpoints, tmp_path, capsys):
+    """The default is 32 self-play episodes; the table prints the mean with its standard error; ``zoo
+    list --json`` and ``zoo show --json`` name the source file and its sha256 (imported entries only)."""
+    nets, files = checkpoints
+    zoo = tmp_path / "zoo.h5"
+    torch.manual_seed(0)
+    mlp = MLPPolicy((5, 5, 26), (16,))
+    with ZooWriter(zoo) as w:
+        w.put(PolicyRecord(f"{OLD}/sp-0/final", mlp.architecture(), "lossless", to_arrays(mlp),
+                           {"kind": "sp", "layout": OLD, "checkpoint": "final"}))
+    code, out, err = concordctl(capsys, "zoo", "import", "--format", "hsp-ractor", "--layout", OLD, "--seed", "5",
+                                "--zoo", zoo, files[OLD])
+    assert code == 0, err
+    entry = f"{OLD}/{OLD}_actor/final"
+    with Zoo(zoo) as z:
+        rec = z.policy(entry)
+    sp = rec.stats["sparse_return"]
+    assert sp["episodes"] == 32 and rec.provenance["stats_seed"] == 5
+    again = self_play(OLD, Team.from_records([rec]), 0, episodes=32, seed=5).sparse_return  # the same games
+    assert sp["mean"] == pytest.approx(again.mean())
+    assert sp["stderr"] == pytest.approx(again.std(ddof=1) / np.sqrt(32))  # 0 for a random network: see below
+    assert f"{sp['mean']:.1f} ± {sp['stderr']:.1f}" in out and "sqrt(32)" in out
+    assert stderr(np.array([1.0, 2.0, 3.0, 4.0])) == pytest.approx(np.sqrt(5 / 3) / 2) and stderr(np.ones(1)) is None
+    digest = hashlib.sha256(files[OLD].read_bytes()).hexdigest()
+    code, out, err = concordctl(capsys, "zoo", "list", "--zoo", zoo, "--json")
+    rows = {r["id"]: r for r in json.loads(out)}
+    assert rows[entry]["source_file"] == files[OLD].name and rows[entry]["source_sha256"] == digest
+    assert rows[entry]["self_play_return_stderr"] == pytest.approx(sp["stderr"])
+    assert "source_sha256" not in rows[f"{OLD}/sp-0/final"]  # trained here: no source file
+    code, out, err = concordctl(capsys, "zoo", "show", entry, "--zoo", zoo, "--json")
+    doc = json.loads(out)
+    assert doc["source_file"] == files[OLD].name and doc["source_sha256"] == digest
+    assert doc["stats"]["sparse_return"]["stderr"] == pytest.approx(sp["stderr"])
+    code, out, err = concordctl(capsys, "zoo", "show", f"{OLD}/sp-0/final", "--zoo", zoo, "--json")
+    assert "source_sha256" not in json.loads(out)
 
 
 def test_ids_from_file_stems_and_reimport(checkpoints, tmp_path, capsys):
@@ -416,12 +454,18 @@ def test_self_play_return_matches_the_reference_environment(tmp_path, capsys, la
     ckpt = tmp_path / "actor.pt"
     torch.save(net.state_dict(), ckpt)
     zoo = tmp_path / "zoo.h5"
-    code, _, err = _import(capsys, zoo, layout, ckpt)
+    n = 48
+    code, out, err = concordctl(capsys, "zoo", "import", "--format", "hsp-ractor", "--layout", layout, "--episodes",
+                                n, "--seed", 7, "--zoo", zoo, ckpt)
     assert code == 0, err
     with Zoo(zoo) as z:
         rec = z.policy(f"{layout}/actor/final")
-    n = 48
     ours = self_play(layout, Team.from_records([rec]), 0, episodes=n, seed=7).sparse_return
+    # the import measured the same games: its mean and standard error, printed side by side
+    sp = rec.stats["sparse_return"]
+    assert sp["episodes"] == n and sp["mean"] == pytest.approx(ours.mean())
+    assert sp["stderr"] == pytest.approx(ours.std(ddof=1) / np.sqrt(n)) and sp["stderr"] > 0
+    assert f"{sp['mean']:.1f} ± {sp['stderr']:.1f}" in out
     theirs = reference_self_play(layout, net, n, seed=8)
     se = float(np.sqrt(ours.var(ddof=1) / n + theirs.var(ddof=1) / n))
     print(f"{layout}: scripted cook {cook_return:.1f}; cloned actor self-play, {n} episodes each: ours "

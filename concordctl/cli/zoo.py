@@ -322,7 +322,8 @@ def import_policies(files: list[Path] = typer.Argument(..., metavar="FILE...", h
                                                        "order given (default <layout>/<file stem>/final)."),
                     encoding: Optional[str] = typer.Option(None, help="lossless or lossless20 (default: lossless20 "
                                                            "for onion-only layouts, else lossless)."),
-                    episodes: int = typer.Option(16, min=1, help="Self-play episodes measured for the stats."),
+                    episodes: int = typer.Option(32, min=1, help="Self-play episodes (400 steps, sampled actions) "
+                                                 "measured in our engine for the stats: mean and standard error."),
                     seed: int = typer.Option(0),
                     force: bool = typer.Option(False, help="Replace entries of these ids that hold other weights."),
                     threads: int = typer.Option(1, min=1, help="Torch threads for the self-play games."),
@@ -367,12 +368,16 @@ def import_policies(files: list[Path] = typer.Argument(..., metavar="FILE...", h
         for rec in records:
             w.put(rec)
     table = Table(title=f"{path}: {len(records)} policies imported ({fmt}, encoding {records[0].encoding})")
-    for col in ("id", "source", "self-play return"):
-        table.add_column(col, justify="right" if col == "self-play return" else "left", no_wrap=col != "source")
+    for col in ("id", "source", "self-play return (mean ± s.e.)", "std"):
+        table.add_column(col, justify="left" if col in ("id", "source") else "right", no_wrap=col != "source")
     for rec in records:
         sp = rec.stats["sparse_return"]
-        table.add_row(escape(rec.id), escape(rec.provenance["source_file"]), f"{sp['mean']:.1f} ± {sp['std']:.1f}")
+        se = "(1 episode: no s.e.)" if sp["stderr"] is None else f"± {sp['stderr']:.1f}"
+        table.add_row(escape(rec.id), escape(rec.provenance["source_file"]), f"{sp['mean']:.1f} {se}",
+                      f"{sp['std']:.1f}")
     console.print(table)
+    console.print(f"self-play in our engine: {episodes} episodes of 400 steps per policy, sampled actions; "
+                  f"s.e. = sample standard deviation / sqrt({episodes})")
 
 
 @app.command("import-human")
@@ -415,6 +420,15 @@ def import_human(layout: str = typer.Option(..., help="One of the five layouts o
                       f"{ts.provenance['games']} games, workers {ts.provenance['workers']}")
 
 
+def _source_fields(prov: dict, stats: dict) -> dict:
+    """An imported policy's provenance a user can check against the file they have (the source
+    file's name and sha256) and its self-play standard error; nothing for other kinds."""
+    if prov.get("kind") != "imported":
+        return {}
+    return {"source_file": prov.get("source_file"), "source_sha256": prov.get("source_sha256"),
+            "self_play_return_stderr": (stats.get("sparse_return") or {}).get("stderr")}
+
+
 def _list_rows(path: Path) -> list[dict]:
     from concordctl.zoo.store import Zoo
 
@@ -429,7 +443,7 @@ def _list_rows(path: Path) -> list[dict]:
                          "self_play_return_std": (stats.get("sparse_return") or {}).get("std"),
                          "win_rate": stats.get("win_rate"),
                          "encoding": s["encoding"], "architecture": s["architecture"]["class"],
-                         "n_params": s["n_params"]})
+                         "n_params": s["n_params"], **_source_fields(prov, stats)})
         for i in z.trajectory_ids():
             prov = z.trajectories(i).provenance
             rows.append({"id": i, "kind": "trajectories", "layout": prov.get("layout"), "checkpoint": None,
@@ -472,7 +486,8 @@ def show(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or traje
         if entry_id in z:
             rec = z.policy(entry_id)  # full check: digest, architecture, shapes
             doc = {"id": rec.id, "type": "policy", **{k: v for k, v in rec.records().items() if k != "id"},
-                   "params": {k: list(v.shape) for k, v in rec.params.items()}}
+                   "params": {k: list(v.shape) for k, v in rec.params.items()},
+                   **{k: v for k, v in _source_fields(rec.provenance, rec.stats).items() if k.startswith("source")}}
         elif entry_id in z.trajectory_ids():
             ts = z.trajectories(entry_id)
             doc = {"id": ts.id, "type": "trajectories", "provenance": ts.provenance,

@@ -49,6 +49,15 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
+def stderr(values: np.ndarray) -> float | None:
+    """The standard error of the mean of ``values`` (sample standard deviation / sqrt(n)); None for
+    fewer than two values."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.size < 2:
+        return None
+    return float(values.std(ddof=1) / np.sqrt(values.size))
+
+
 def read_state_dict(path: str | Path) -> dict[str, np.ndarray]:
     """The tensors of a plain PyTorch state dict file, as float32 arrays (nothing else is accepted)."""
     import torch
@@ -141,10 +150,11 @@ def entry_ids(layout: str, files: Sequence[Path], name: str | None) -> list[str]
 
 
 def import_records(layout: str, files: Sequence[str | Path], name: str | None = None, fmt: str = "hsp-ractor",
-                   encoding: str | None = None, episodes: int = 16, seed: int = 0, horizon: int = 400,
+                   encoding: str | None = None, episodes: int = 32, seed: int = 0, horizon: int = 400,
                    ids: Sequence[str] | None = None) -> list:
     """Zoo records (kind ``imported``, checkpoint ``final``) of HSP actor checkpoints, each with the
-    stats of ``episodes`` sampled self-play games in our engine (as ``zoo build`` stores them).
+    stats of ``episodes`` sampled self-play games in our engine (as ``zoo build`` stores them, plus
+    ``sparse_return.stderr``, the standard error of the mean, null for one episode).
     Ids as :func:`entry_ids` gives them, unless ``ids`` names them."""
     from concordctl.envs.overcooked import get_layout
     from concordctl.zoo.play import Team, self_play
@@ -171,8 +181,9 @@ def import_records(layout: str, files: Sequence[str | Path], name: str | None = 
         arrays = read_state_dict(path)
         check_state_dict(arrays, obs_shape, encoding, f"{path}", also)
         net = load_arrays(HSPCNNPolicy(obs_shape), arrays, f"{path}").eval()
-        stats = self_play(lay.name, Team([net], [encoding]), 0, episodes=episodes, horizon=horizon,
-                          seed=seed + n).stats()
+        result = self_play(lay.name, Team([net], [encoding]), 0, episodes=episodes, horizon=horizon, seed=seed + n)
+        stats = result.stats()
+        stats["sparse_return"]["stderr"] = stderr(result.sparse_return)
         prov: dict[str, Any] = {"kind": "imported", "format": fmt, "layout": lay.name, "checkpoint": "final",
                                 "source_file": path.name, "source_sha256": sha256_file(path),
                                 "stats_seed": seed + n}
