@@ -7,9 +7,10 @@ wrapper multiplies the encoding by 255, the network divides by 255).  What is ch
 policy's action probabilities equal the original's on engine states of an old-format (20-channel)
 and a new-format (26-channel) layout; the provenance and stats; files that are not plain state
 dicts, wrong keys, wrong shapes and checkpoints of another layout size are refused with one line
-naming the file and the key; imported members play with other zoo members; and (slow) a partner
-cloned from a scripted cook scores the same self-play return in our engine as in the reference
-package's environment.
+naming the file and the key; imported members play with other zoo members; the self-play stats
+(mean and standard error) and the source file's name and sha256 in ``zoo list/show --json``; a
+partner cloned from a scripted cook scores the same self-play return in our engine as in the
+reference package's environment; and a stream of twelve imported partners trains and evaluates.
 """
 
 from __future__ import annotations
@@ -474,3 +475,50 @@ def test_self_play_return_matches_the_reference_environment(tmp_path, capsys, la
     assert theirs.mean() > 60  # it cooks: several soups an episode, so the comparison means something
     # the two means are estimates of one expected return: their difference is within 4 standard errors
     assert abs(ours.mean() - theirs.mean()) < 4 * se
+
+
+# --------------------------------------------------------------------------------------------
+# a stream of imported partners, end to end: import, train, evaluation matrix
+# --------------------------------------------------------------------------------------------
+
+def test_a_stream_of_twelve_imported_partners_trains_and_evaluates(tmp_path, capsys):
+    """docs/streams.md's stream of twelve imported HSP partners of one layout (here fake checkpoints
+    with random weights, one ``actor.pt`` per run folder as HSP writes them), at a tiny budget."""
+    import yaml
+
+    files = []
+    for k in range(12):
+        (tmp_path / "partners" / f"run{k}").mkdir(parents=True)
+        files.append(tmp_path / "partners" / f"run{k}" / "actor.pt")
+        torch.save(random_actor(OLD, seed=100 + k).state_dict(), files[-1])
+    zoo = tmp_path / "zoo" / "coordination_ring_hsp.h5"
+    code, out, err = concordctl(capsys, "zoo", "import", "--format", "hsp-ractor", "--layout", "random1", "--name",
+                                "hsp", "--episodes", "1", "--zoo", zoo, *files)
+    assert code == 0, err
+    # the spec docs/streams.md shows, at a tiny budget
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "streams.md").read_text()
+    spec = yaml.safe_load(doc.split("# coord_ring_hsp.yaml:")[1].split("```")[0].split("\n", 1)[1])
+    assert spec["teammates"] == [{"select": {"kind": "imported", "checkpoint": "final",
+                                             "match": "coordination_ring/hsp-*/final", "count": 12}}]
+    spec.update(zoo=str(zoo), steps_per_teammate=20, eval={"test_episodes": 1, "recognition_episodes": 1},
+                learner={"batch_episodes": 2, "minibatches": 1, "recogniser_train_episodes": 2,
+                         "recogniser_val_episodes": 1, "recogniser_epochs": 2, "critic_hidden": 16,
+                         "buffer_episodes": 8, "threads": 1, "rollout_batches": 1})
+    spec["env"]["horizon"] = 10
+    (tmp_path / "coord_ring_hsp.yaml").write_text(yaml.safe_dump(spec))
+    run = tmp_path / "run"
+    code, out, err = concordctl(capsys, "train", "--stream", tmp_path / "coord_ring_hsp.yaml", "--algo", "concord",
+                                "--out", run, "--quiet")
+    assert code == 0, err
+    config = json.loads((run / "config.json").read_text())
+    ids = [f"{OLD}/hsp-{n}/final" for n in sorted(range(12), key=str)]  # zoo order: hsp-0, hsp-1, hsp-10, ...
+    assert [t["ids"][0] for t in config["stream"]["tasks"]] == ids
+    code, out, err = concordctl(capsys, "eval", "matrix", "--run", run, "--json")
+    assert code == 0, err
+    m = json.loads(out)
+    assert m["teammate_ids"] == ids and m["teammates"] == [i.split("/")[1] for i in ids]
+    assert m["complete"] and len(m["P"]) == 12 and all(len(row) == 12 for row in m["P"])
+    assert all(v is not None for row in m["P"] for v in row)
+    assert m["P"] == json.loads((run / "eval" / "matrix.json").read_text())["P"]
+    with Zoo(zoo) as z:
+        assert {z.summary(i)["encoding"] for i in ids} == {"lossless20"}  # HSP's exact 20-channel view
