@@ -188,7 +188,7 @@ def test_random_play_states_equal_the_definition(layout):
         if t % every:
             continue
         got = env.encode("lossless20")
-        decoded = env.decode(env.codes(), env.timestep, "lossless20")
+        decoded = env.decode(env.codes().astype(np.int16), env.timestep, "lossless20")  # as buffers store them
         np.testing.assert_array_equal(decoded, got)
         for b, sd in enumerate(env.get_state_dicts()):
             want = hsp_old_encoding(layout, sd)
