@@ -7,9 +7,10 @@ wrapper multiplies the encoding by 255, the network divides by 255).  What is ch
 policy's action probabilities equal the original's on engine states of an old-format (20-channel)
 and a new-format (26-channel) layout; the provenance and stats; files that are not plain state
 dicts, wrong keys, wrong shapes and checkpoints of another layout size are refused with one line
-naming the file and the key; imported members play with other zoo members; and (slow) a partner
-cloned from a scripted cook scores the same self-play return in our engine as in the reference
-package's environment.
+naming the file and the key; imported members play with other zoo members; the self-play stats
+(mean and standard error) and the source file's name and sha256 in ``zoo list/show --json``; a
+partner cloned from a scripted cook scores the same self-play return in our engine as in the
+reference package's environment; and a stream of twelve imported partners trains and evaluates.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from torch import nn
 
 from concordctl.cli.main import main as cli_main
 from concordctl.envs.overcooked import OvercookedVecEnv, get_layout
+from concordctl.zoo.hsp_import import stderr
 from concordctl.zoo.play import Team, play, self_play
 from concordctl.zoo.policies import MLPPolicy, to_arrays
 from concordctl.zoo.store import PolicyRecord, Zoo, ZooWriter
@@ -162,6 +164,43 @@ def test_imported_policy_has_the_original_action_probabilities(checkpoints, tmp_
     seat_obs = obs.reshape(32, 2, *obs.shape[1:])
     actions = team.act(lambda kind: seat_obs, 1, np.zeros(32, dtype=int), torch.Generator(), greedy=True)
     np.testing.assert_array_equal(actions, want.reshape(32, 2, 6)[:, 1].argmax(-1))
+
+
+def test_self_play_stats_have_a_standard_error_and_json_carries_the_source(checkpoints, tmp_path, capsys):
+    """The default is 32 self-play episodes; the table prints the mean with its standard error; ``zoo
+    list --json`` and ``zoo show --json`` name the source file and its sha256 (imported entries only)."""
+    nets, files = checkpoints
+    zoo = tmp_path / "zoo.h5"
+    torch.manual_seed(0)
+    mlp = MLPPolicy((5, 5, 26), (16,))
+    with ZooWriter(zoo) as w:
+        w.put(PolicyRecord(f"{OLD}/sp-0/final", mlp.architecture(), "lossless", to_arrays(mlp),
+                           {"kind": "sp", "layout": OLD, "checkpoint": "final"}))
+    code, out, err = concordctl(capsys, "zoo", "import", "--format", "hsp-ractor", "--layout", OLD, "--seed", "5",
+                                "--zoo", zoo, files[OLD])
+    assert code == 0, err
+    entry = f"{OLD}/{OLD}_actor/final"
+    with Zoo(zoo) as z:
+        rec = z.policy(entry)
+    sp = rec.stats["sparse_return"]
+    assert sp["episodes"] == 32 and rec.provenance["stats_seed"] == 5
+    again = self_play(OLD, Team.from_records([rec]), 0, episodes=32, seed=5).sparse_return  # the same games
+    assert sp["mean"] == pytest.approx(again.mean())
+    assert sp["stderr"] == pytest.approx(again.std(ddof=1) / np.sqrt(32))  # 0 for a random network: see below
+    assert f"{sp['mean']:.1f} ± {sp['stderr']:.1f}" in out and "sqrt(32)" in out
+    assert stderr(np.array([1.0, 2.0, 3.0, 4.0])) == pytest.approx(np.sqrt(5 / 3) / 2) and stderr(np.ones(1)) is None
+    digest = hashlib.sha256(files[OLD].read_bytes()).hexdigest()
+    code, out, err = concordctl(capsys, "zoo", "list", "--zoo", zoo, "--json")
+    rows = {r["id"]: r for r in json.loads(out)}
+    assert rows[entry]["source_file"] == files[OLD].name and rows[entry]["source_sha256"] == digest
+    assert rows[entry]["self_play_return_stderr"] == pytest.approx(sp["stderr"])
+    assert "source_sha256" not in rows[f"{OLD}/sp-0/final"]  # trained here: no source file
+    code, out, err = concordctl(capsys, "zoo", "show", entry, "--zoo", zoo, "--json")
+    doc = json.loads(out)
+    assert doc["source_file"] == files[OLD].name and doc["source_sha256"] == digest
+    assert doc["stats"]["sparse_return"]["stderr"] == pytest.approx(sp["stderr"])
+    code, out, err = concordctl(capsys, "zoo", "show", f"{OLD}/sp-0/final", "--zoo", zoo, "--json")
+    assert "source_sha256" not in json.loads(out)
 
 
 def test_ids_from_file_stems_and_reimport(checkpoints, tmp_path, capsys):
@@ -416,12 +455,18 @@ def test_self_play_return_matches_the_reference_environment(tmp_path, capsys, la
     ckpt = tmp_path / "actor.pt"
     torch.save(net.state_dict(), ckpt)
     zoo = tmp_path / "zoo.h5"
-    code, _, err = _import(capsys, zoo, layout, ckpt)
+    n = 48
+    code, out, err = concordctl(capsys, "zoo", "import", "--format", "hsp-ractor", "--layout", layout, "--episodes",
+                                n, "--seed", 7, "--zoo", zoo, ckpt)
     assert code == 0, err
     with Zoo(zoo) as z:
         rec = z.policy(f"{layout}/actor/final")
-    n = 48
     ours = self_play(layout, Team.from_records([rec]), 0, episodes=n, seed=7).sparse_return
+    # the import measured the same games: its mean and standard error, printed side by side
+    sp = rec.stats["sparse_return"]
+    assert sp["episodes"] == n and sp["mean"] == pytest.approx(ours.mean())
+    assert sp["stderr"] == pytest.approx(ours.std(ddof=1) / np.sqrt(n)) and sp["stderr"] > 0
+    assert f"{sp['mean']:.1f} ± {sp['stderr']:.1f}" in out
     theirs = reference_self_play(layout, net, n, seed=8)
     se = float(np.sqrt(ours.var(ddof=1) / n + theirs.var(ddof=1) / n))
     print(f"{layout}: scripted cook {cook_return:.1f}; cloned actor self-play, {n} episodes each: ours "
@@ -430,3 +475,50 @@ def test_self_play_return_matches_the_reference_environment(tmp_path, capsys, la
     assert theirs.mean() > 60  # it cooks: several soups an episode, so the comparison means something
     # the two means are estimates of one expected return: their difference is within 4 standard errors
     assert abs(ours.mean() - theirs.mean()) < 4 * se
+
+
+# --------------------------------------------------------------------------------------------
+# a stream of imported partners, end to end: import, train, evaluation matrix
+# --------------------------------------------------------------------------------------------
+
+def test_a_stream_of_twelve_imported_partners_trains_and_evaluates(tmp_path, capsys):
+    """docs/streams.md's stream of twelve imported HSP partners of one layout (here fake checkpoints
+    with random weights, one ``actor.pt`` per run folder as HSP writes them), at a tiny budget."""
+    import yaml
+
+    files = []
+    for k in range(12):
+        (tmp_path / "partners" / f"run{k}").mkdir(parents=True)
+        files.append(tmp_path / "partners" / f"run{k}" / "actor.pt")
+        torch.save(random_actor(OLD, seed=100 + k).state_dict(), files[-1])
+    zoo = tmp_path / "zoo" / "coordination_ring_hsp.h5"
+    code, out, err = concordctl(capsys, "zoo", "import", "--format", "hsp-ractor", "--layout", "random1", "--name",
+                                "hsp", "--episodes", "1", "--zoo", zoo, *files)
+    assert code == 0, err
+    # the spec docs/streams.md shows, at a tiny budget
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "streams.md").read_text()
+    spec = yaml.safe_load(doc.split("# coord_ring_hsp.yaml:")[1].split("```")[0].split("\n", 1)[1])
+    assert spec["teammates"] == [{"select": {"kind": "imported", "checkpoint": "final",
+                                             "match": "coordination_ring/hsp-*/final", "count": 12}}]
+    spec.update(zoo=str(zoo), steps_per_teammate=20, eval={"test_episodes": 1, "recognition_episodes": 1},
+                learner={"batch_episodes": 2, "minibatches": 1, "recogniser_train_episodes": 2,
+                         "recogniser_val_episodes": 1, "recogniser_epochs": 2, "critic_hidden": 16,
+                         "buffer_episodes": 8, "threads": 1, "rollout_batches": 1})
+    spec["env"]["horizon"] = 10
+    (tmp_path / "coord_ring_hsp.yaml").write_text(yaml.safe_dump(spec))
+    run = tmp_path / "run"
+    code, out, err = concordctl(capsys, "train", "--stream", tmp_path / "coord_ring_hsp.yaml", "--algo", "concord",
+                                "--out", run, "--quiet")
+    assert code == 0, err
+    config = json.loads((run / "config.json").read_text())
+    ids = [f"{OLD}/hsp-{n}/final" for n in sorted(range(12), key=str)]  # zoo order: hsp-0, hsp-1, hsp-10, ...
+    assert [t["ids"][0] for t in config["stream"]["tasks"]] == ids
+    code, out, err = concordctl(capsys, "eval", "matrix", "--run", run, "--json")
+    assert code == 0, err
+    m = json.loads(out)
+    assert m["teammate_ids"] == ids and m["teammates"] == [i.split("/")[1] for i in ids]
+    assert m["complete"] and len(m["P"]) == 12 and all(len(row) == 12 for row in m["P"])
+    assert all(v is not None for row in m["P"] for v in row)
+    assert m["P"] == json.loads((run / "eval" / "matrix.json").read_text())["P"]
+    with Zoo(zoo) as z:
+        assert {z.summary(i)["encoding"] for i in ids} == {"lossless20"}  # HSP's exact 20-channel view
