@@ -471,7 +471,9 @@ def test_every_learner_trains_checkpoints_resumes_and_evaluates(tiny, tmp_path, 
         assert (ck / "weights.npz").exists() and json.loads((ck / "meta.json").read_text())["task"] == t
         assert (ck / "recogniser.npz").exists() == algo.startswith("concord")
     state = json.loads((run / "state.json").read_text())
-    assert state == {"finished_tasks": 2, "total_tasks": 2, "complete": True, "total_steps": 320}
+    assert {k: state[k] for k in ("finished_tasks", "total_tasks", "complete", "total_steps", "steps_per_teammate")} \
+        == {"finished_tasks": 2, "total_tasks": 2, "complete": True, "total_steps": 320, "steps_per_teammate": 160}
+    assert state["steps_per_s"] > 0 and state["seconds"]["total"] >= state["seconds"]["rollout"] > 0
     config = json.loads((run / "config.json").read_text())
     assert config["algo"] == algo and config["learner"]["batch_episodes"] == 4
     curves = _curves(run)

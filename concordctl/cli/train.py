@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
+import time
 from pathlib import Path
 from typing import Optional
 
@@ -50,25 +52,61 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
     if threads is not None:
         overrides["threads"] = threads
     run_dir, config = prepare_run(spec, algo, seed, overrides, out, resume, force, label)
+    from concordctl.learners.run import budget_note
+
     console.print(f"[bold]{label}[/] on stream [bold]{spec.name}[/] ({len(spec.tasks)} teammates, "
                   f"{spec.steps_per_teammate:,} steps each), seed {seed} -> {run_dir}")
+    note = budget_note(spec)
+    if note:
+        console.print(note)
     rows: list[dict] = []
     if quiet:
         state = run_train(run_dir, config, progress=lambda r: rows.append(r) if "event" not in r else None)
+    elif not sys.stdout.isatty() or not console.is_terminal:
+        state = run_train(run_dir, config, progress=lambda r: _plain_line(r, rows))
     else:
         state = _with_progress(run_dir, config, rows, run_train)
     _summary(rows, state, run_dir)
 
 
+def _plain_line(r: dict, rows: list[dict]) -> None:
+    """Without a terminal: one line per finished teammate on stdout (a log file fills as it goes)."""
+    from concordctl.learners.run import fmt_seconds
+
+    if "event" not in r:
+        rows.append(r)
+    elif r["event"] == "task_done":
+        print(f"teammate {r['stage']}/{r['tasks']} {r['label']}: {r['task_steps']:,} steps, return "
+              f"{r['train_return']:.1f}, {r['steps_per_s']:,.0f} steps/s, elapsed {fmt_seconds(r['elapsed'])}, "
+              f"remaining ~{fmt_seconds(r['remaining'])}", flush=True)
+
+
 def _with_progress(run_dir, config, rows, run_train):
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
+
+    from concordctl.learners.run import fmt_seconds
 
     with Progress(TextColumn("{task.description}"), BarColumn(bar_width=20), TaskProgressColumn(),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console, transient=False) as bar:
         bars: dict[int, int] = {}
+        job: dict = {}
+        phase_bar: list = []
 
         def show(r: dict) -> None:
             stage = r["stage"]
+            if not job:
+                job["id"] = bar.add_task(f"all {r['tasks']} teammates", total=r["tasks"], info="")
+                job["t0"], job["steps0"] = time.perf_counter(), r.get("total_steps", 0) - r.get("task_steps", 0)
+            if r.get("event") == "phase":
+                if not phase_bar:
+                    phase_bar.append(bar.add_task("", total=1, info=""))
+                bar.update(phase_bar[0], description=f"  {stage}/{r['tasks']} {r['phase']}", total=r["total"],
+                           completed=r["done"], visible=r["done"] < r["total"])
+                return
+            if r.get("event") == "task_done":
+                bar.update(job["id"], completed=stage,
+                           info=f"elapsed {fmt_seconds(r['elapsed'])}, remaining ~{fmt_seconds(r['remaining'])}")
+                return
             if "event" in r:
                 return
             rows.append(r)
@@ -77,6 +115,12 @@ def _with_progress(run_dir, config, rows, run_train):
                                            total=r["steps_per_teammate"], info="")
             bar.update(bars[stage], completed=min(r["task_steps"], r["steps_per_teammate"]),
                        info=f"ret {r['train_return']:5.1f} {r['steps_per_s'] / 1000:4.1f}k st/s")
+            # the whole job: this session's pace over the steps left
+            done = r["total_steps"] - job["steps0"]
+            elapsed = time.perf_counter() - job["t0"]
+            left = r["tasks"] * r["steps_per_teammate"] - r["total_steps"]
+            bar.update(job["id"], completed=stage - 1 + r["task_steps"] / r["steps_per_teammate"],
+                       info=f"elapsed {fmt_seconds(elapsed)}, remaining ~{fmt_seconds(elapsed * left / max(done, 1))}")
 
         return run_train(run_dir, config, progress=show)
 
@@ -85,7 +129,10 @@ def _summary(rows: list[dict], state: dict, run_dir: Path) -> None:
     if rows:
         sps = [r["steps_per_s"] for r in rows[1:]] or [rows[0]["steps_per_s"]]
         mean = sum(sps) / len(sps)
-        console.print(f"throughput: {mean:,.0f} env steps/s, learning included (mean over {len(sps)} iterations"
-                      f"{' after the first' if len(rows) > 1 else ''})")
+        console.print(f"training iterations: {mean:,.0f} env steps/s, learning included (mean over {len(sps)} "
+                      f"iterations{' after the first' if len(rows) > 1 else ''})")
+    if state.get("steps_per_s"):
+        console.print(f"throughput: {state['steps_per_s']:,.0f} env steps/s over the whole run ({state['total_steps']:,} "
+                      f"steps in {state['seconds']['total']:,.0f} s, with recognition and checkpoints)")
     console.print(f"finished {state.get('finished_tasks', 0)}/{state.get('total_tasks', '?')} teammates; run folder: "
-                  f"{run_dir}")
+                  f"{run_dir} (log: {run_dir / 'train.log'})")

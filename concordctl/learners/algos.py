@@ -3,6 +3,8 @@ and Concord (ID).  Each overrides a few hooks of :class:`concordctl.learners.cor
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -25,6 +27,7 @@ class OnlineEWC(Learner):
     later teammates pay ``lambda / 2 * sum F (theta - theta*)^2``."""
 
     algo = "ewc"
+    after_task_name = "the Fisher information"
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
@@ -43,7 +46,8 @@ class OnlineEWC(Learner):
         env = env_factory(self.cfg.batch_episodes)
         fisher = {n: torch.zeros_like(p) for n, p in self.actor.named_parameters()}
         n_batches = self.cfg.ewc_batches
-        for _ in range(n_batches):
+        for i in range(n_batches):
+            self._phase("EWC Fisher information", i, n_batches)
             b = buffer.sample(min(self.cfg.batch_episodes, buffer.size), self.rng)
             ll = self.log_likelihood(env, b, self.actor_params(task))
             self.actor.zero_grad()
@@ -54,6 +58,7 @@ class OnlineEWC(Learner):
             old = self.fisher.get(n)
             self.fisher[n] = fisher[n] if old is None else self.cfg.ewc_gamma * old + fisher[n]
             self.star[n] = p.detach().clone()
+        self._phase("EWC Fisher information", n_batches, n_batches)
         return {"ewc_fisher_mean": float(torch.cat([f.reshape(-1) for f in self.fisher.values()]).mean())}
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -78,6 +83,7 @@ class Clear(Learner):
     like the paper, no constraint is put on the critic)."""
 
     algo = "clear"
+    after_task_name = "keeping replay episodes"
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
@@ -248,6 +254,7 @@ class Concord(Learner):
     from a few episodes."""
 
     algo = "concord"
+    after_task_name = "the recogniser"
 
     def build_actor(self) -> None:
         cfg = self.cfg
@@ -331,11 +338,16 @@ class Concord(Learner):
         cfg = self.cfg
         n = cfg.recogniser_train_episodes + cfg.recogniser_val_episodes
         env = env_factory(n)
+        t0 = time.perf_counter()
+        self._phase("recogniser: playing its episodes", 0, 1)
         batch, _ = self.rollout(env, np.full(n, task), eps=self.probe_epsilon(0.0),
                                 params={k: v.detach() for k, v in self.actor_params(task).items()})
         self.rec_buffer[f"records.{task}"] = batch.records
         self.rec_buffer[f"tm_actions.{task}"] = batch.tm_actions.astype(np.int8)
-        return self.train_recogniser(env, task)
+        self._phase("recogniser: playing its episodes", 1, 1)
+        out = self.train_recogniser(env, task)
+        self._tick("recogniser", t0)
+        return out
 
     def train_recogniser(self, env, task: int) -> dict:
         cfg = self.cfg
@@ -365,23 +377,41 @@ class Concord(Learner):
             pred = self.recogniser(x, cols)
             return (w * ((pred - zz.unsqueeze(0)) ** 2).sum(-1)).sum(0).mean()
 
-        best, best_state = float("inf"), None
-        for _ in range(cfg.recogniser_epochs):
+        # each epoch's training episodes: all of them, or (beyond recogniser_batch_episodes) as many of
+        # every teammate drawn afresh, so an epoch costs the same however many teammates were met
+        cap, k = cfg.recogniser_batch_episodes, ntr
+        if cap and (task + 1) * ntr > cap:
+            k = max(1, cap // (task + 1))
+        draw = torch.Generator().manual_seed(self.seed * 1000 + task + 77)
+        best, best_state, since_best, epochs = float("inf"), None, 0, 0
+        for epoch in range(cfg.recogniser_epochs):
+            self._phase("recogniser: training", epoch, cfg.recogniser_epochs)
             self.recogniser.train()
-            loss = loss_of(x_tr, z_tr, w_tr)
+            if k < ntr:
+                pick = torch.cat([i * ntr + torch.randperm(ntr, generator=draw)[:k] for i in range(task + 1)])
+                loss = loss_of(x_tr[:, pick], z_tr[pick], w_tr[:, pick])
+            else:
+                loss = loss_of(x_tr, z_tr, w_tr)
             opt.zero_grad()
             loss.backward()
             opt.step()
+            epochs = epoch + 1
             self.recogniser.eval()
             with torch.no_grad():
                 val = float(loss_of(x_va, z_va, w_va)) if x_va.shape[1] else float(loss)
             if val < best:
-                best, best_state = val, {k: v.clone() for k, v in self.recogniser.state_dict().items()}
+                best, best_state, since_best = val, {k_: v.clone() for k_, v in self.recogniser.state_dict().items()}, 0
+            else:
+                since_best += 1
+                if cfg.recogniser_patience and since_best >= cfg.recogniser_patience:
+                    break  # the validation loss has stopped improving
+        self._phase("recogniser: training", cfg.recogniser_epochs, cfg.recogniser_epochs)
         if best_state is not None:
             self.recogniser.load_state_dict(best_state)
         self.recogniser.eval()
         self.recogniser_trained = True
-        return {"recogniser_train_loss": loss.item(), "recogniser_val_loss": best}
+        return {"recogniser_train_loss": loss.item(), "recogniser_val_loss": best, "recogniser_epochs": epochs,
+                "recogniser_episodes_per_epoch": k * (task + 1)}
 
     def probe_epsilon(self, eps: float) -> float:
         """The share of random actions in the episodes the recogniser reads: ``eps`` with the actor

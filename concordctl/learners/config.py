@@ -79,7 +79,10 @@ class LearnerConfig:
     recogniser_lr: float = 1e-3
     recogniser_train_episodes: int = 32
     recogniser_val_episodes: int = 4
-    recogniser_epochs: int = 100
+    recogniser_epochs: int = 100  # at most this many Adam steps, one per epoch
+    recogniser_batch_episodes: int = 64  # an epoch's training episodes: all while they are at most this many,
+    # else this many drawn afresh each epoch, as many of every teammate (so its cost stays flat as teammates add up)
+    recogniser_patience: int = 20  # stop after this many epochs without a better validation loss (0: never)
     # online EWC
     ewc_lambda: float = 1000.0
     ewc_gamma: float = 0.99
@@ -149,6 +152,10 @@ class LearnerConfig:
         for key in positive:
             if getattr(self, key) <= 0:
                 raise ConcordError(f"{where}: learner setting {key!r} must be positive, got {getattr(self, key)}")
+        for key in ("recogniser_batch_episodes", "recogniser_patience"):
+            if getattr(self, key) < 0:
+                raise ConcordError(f"{where}: learner setting {key!r} must be 0 (off) or positive, got "
+                                   f"{getattr(self, key)}")
         for key in ("gamma", "td_lambda", "tb_lambda", "recogniser_lambda", "ewc_gamma", "clear_replay_fraction",
                     "epsilon_start", "epsilon_end", "recogniser_dropout"):
             if not 0.0 <= getattr(self, key) <= 1.0:
@@ -161,7 +168,8 @@ class LearnerConfig:
 # Settings only some learners read; every other setting is read by all of them.
 _CONCORD = {"emb_dim", "hyper_hidden", "lr_hyper", "lr_embedding", "beta_reg", "embedding_init", "embedding_init_noise", "reg_sample",
             "reg_step", "recognition_probe", "recogniser_hidden", "recogniser_dropout", "recogniser_lambda",
-            "recogniser_lr", "recogniser_train_episodes", "recogniser_val_episodes", "recogniser_epochs"}
+            "recogniser_lr", "recogniser_train_episodes", "recogniser_val_episodes", "recogniser_epochs",
+            "recogniser_batch_episodes", "recogniser_patience"}
 ALGO_SETTINGS: dict[str, set[str]] = {
     "oracle": {"oracle_actor", "oracle_critic", "critic_task_input"},
     "concord": _CONCORD, "concord-id": _CONCORD,

@@ -18,6 +18,7 @@ Strategies (:mod:`concordctl.learners.algos`) override named hooks: ``actor_para
 from __future__ import annotations
 
 import copy
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -177,6 +178,7 @@ class Learner:
     algo = "vanilla"
     told_identity = False
     multitask = False
+    after_task_name = "the end of the teammate"  # what ``after_task`` does, in words (for the run's log)
 
     def __init__(self, cfg: LearnerConfig, env_info: dict, n_tasks: int, seed: int):
         self.cfg, self.n_tasks, self.seed = cfg, n_tasks, seed
@@ -199,6 +201,20 @@ class Learner:
         self.task = 0  # 0-based index of the task being learned
         self.episodes_since_target = 0
         self.rng = np.random.default_rng(seed)
+        # seconds spent by part (critic, actor, and what strategies add), for the run's throughput report
+        self.timings: dict[str, float] = {}
+        # called as phase_progress(name, done, total) by phases after a teammate that take seconds
+        self.phase_progress = None
+
+    def _tick(self, part: str, since: float) -> float:
+        """Add the seconds since ``since`` to ``part``; returns now."""
+        now = time.perf_counter()
+        self.timings[part] = self.timings.get(part, 0.0) + now - since
+        return now
+
+    def _phase(self, name: str, done: int, total: int) -> None:
+        if self.phase_progress is not None:
+            self.phase_progress(name, done, total)
 
     def _new_critic(self) -> DecomposedCritic:
         """A freshly initialised decomposed critic (from the global torch generator)."""
@@ -433,6 +449,7 @@ class Learner:
     def learn(self, env, batch: Batch, buffer: EpisodeBuffer, eps: float) -> dict:
         """The updates of one iteration on a new batch (already in the buffer)."""
         cfg = self.cfg
+        t0 = time.perf_counter()
         T = self._trim(env, batch.records)
         batch = batch.head(T)
         B = batch.reward.shape[1]
@@ -452,6 +469,7 @@ class Learner:
                 off_mb = None if off is None else (*(None if x is None else x[:, mb] for x in off[:4]), off[4])
                 stats.update(self._critic_step(state[:, mb], actions[:, mb], y_on[:, mb], off_mb,
                                                None if valid is None else valid[:, mb], cols))
+            t0 = self._tick("critic", t0)
             for task, idx in self.actor_groups(batch.members):
                 if idx is None:
                     stats.update(self._actor_steps(env, eps, task, batch.members, obs, state, actions, valid, avail,
@@ -459,6 +477,7 @@ class Learner:
                 else:
                     stats.update(self._actor_steps(env, eps, task, batch.members[idx], *(
                         None if x is None else x[:, idx] for x in (obs, state, actions, valid, avail)), cols))
+            t0 = self._tick("actor", t0)
         self.episodes_since_target += B
         if self.episodes_since_target >= cfg.target_update_episodes:
             self.target.load_state_dict(self.critic.state_dict())

@@ -10,6 +10,7 @@ the task), so a killed run resumed with ``--resume`` reproduces the uninterrupte
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import time
@@ -208,12 +209,60 @@ def _truncate_curves(path: Path, keep_tasks: int) -> None:
 ProgressFn = Callable[[dict], None]
 
 
+def planned_task_steps(spec: StreamSpec) -> int:
+    """The env steps a run trains on each teammate for the stream's ``steps_per_teammate``.
+
+    A run learns from whole episodes, and the last iteration of a teammate rolls out only as many
+    episodes as the budget still needs: in Overcooked, where every episode runs the whole horizon,
+    that is exactly the budget when it is a multiple of the horizon, and the budget rounded up to
+    whole episodes otherwise.  Battles (combat maps) end early, so there the count is the budget
+    plus less than one battle (this returns the budget)."""
+    budget, T = spec.steps_per_teammate, spec.env.horizon
+    if spec.env.family == "combat":
+        return budget
+    return -(-budget // T) * T
+
+
+def budget_note(spec: StreamSpec) -> str | None:
+    """One line saying how the trained steps differ from the asked budget (None when they do not)."""
+    planned, budget, T = planned_task_steps(spec), spec.steps_per_teammate, spec.env.horizon
+    if spec.env.family == "combat":
+        return (f"battles end at different times: each teammate trains {budget:,} env steps plus the rest of "
+                "the last battles (less than one battle per env more)")
+    if planned != budget:
+        return (f"{budget:,} steps per teammate is not a whole number of {T}-step episodes: training {planned:,} "
+                f"({planned // T} episodes) per teammate")
+    return None
+
+
+class RunLog:
+    """``<run>/train.log``: one timestamped line per phase start and end, per finished teammate, and
+    the run's final numbers (appended to, so a resumed run continues its log)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __call__(self, text: str) -> None:
+        stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+        with self.path.open("a") as f:  # a log grows line by line; a cut run keeps what it wrote
+            f.write(f"{stamp}  {text}\n")
+
+
+def fmt_seconds(seconds: float) -> str:
+    seconds = int(round(seconds))
+    h, rest = divmod(seconds, 3600)
+    return f"{h}:{rest // 60:02d}:{rest % 60:02d}" if h else f"{rest // 60}:{rest % 60:02d}"
+
+
 def train(run_dir: Path, config: dict, progress: ProgressFn | None = None,
           stop_after: int | None = None) -> dict:
     """Train (or continue) the run in ``run_dir``; returns the final state record.
 
-    ``progress`` gets a dict after every iteration (task, label, steps, return, steps/s);
-    ``stop_after`` stops after that many tasks in total (used to test resuming)."""
+    ``progress`` gets a dict after every iteration (task, label, steps, return, steps/s) and events
+    (``"event"``: ``phase`` with ``phase``, ``done``, ``total`` while a phase after a teammate's
+    training runs (``done == total`` when it ends), ``task_done`` after each teammate's checkpoint,
+    with the whole job's elapsed and estimated remaining seconds); ``stop_after`` stops after that
+    many tasks in total (used to test resuming)."""
     spec = from_dict(config["stream"])
     seed = int(config["seed"])
     cfg = LearnerConfig.from_overrides(config["learner"], f"{run_dir / 'config.json'}: field 'learner'").resolved()
@@ -227,48 +276,85 @@ def train(run_dir: Path, config: dict, progress: ProgressFn | None = None,
 
 def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: LearnerConfig,
            progress: ProgressFn | None, stop_after: int | None) -> dict:
+    t_start = time.perf_counter()
+    log = RunLog(run_dir / "train.log")
     team = load_team(spec)
     N = len(spec.tasks)
     probe = make_env(spec, team, 1, seed)
     learner = LEARNERS[config["algo"]](cfg, env_info(probe), N, seed)
     done = finished_tasks(run_dir)
+    budget = spec.steps_per_teammate
+    planned = planned_task_steps(spec)
+    total_steps = 0
     if done:
-        load_checkpoint(run_dir, done, learner)
+        meta = load_checkpoint(run_dir, done, learner)
+        total_steps = int(meta.get("total_steps", done * planned))
     curves = run_dir / "curves.jsonl"
     _truncate_curves(curves, done)
     B, T = cfg.batch_episodes * cfg.rollout_batches, spec.env.horizon
     buffer = EpisodeBuffer(cfg.buffer_episodes, T, probe.record_shape, probe.code_dtype, probe.n_ai, probe.n_teammates)
-    total_steps = done * spec.steps_per_teammate
     labels = [t.label for t in spec.tasks]
     last = N if stop_after is None else min(N, stop_after)
+    log(f"{'resumed' if done else 'started'} {config.get('label', config['algo'])} on {spec.name}: teammates "
+        f"{done + 1}-{last} of {N}, {planned:,} env steps each (asked {budget:,}), seed {seed}, "
+        f"{cfg.threads} torch thread(s)")
+    note = budget_note(spec)
+    if note:
+        log(note)
+    steps_at_start, timings = total_steps, learner.timings
+    prior = _read_timings(run_dir)  # a resumed run's seconds so far
+    sessions_steps = 0
+
+    def phase(name: str, i: int, n: int) -> None:
+        if progress:
+            progress({"event": "phase", "stage": task + 1, "tasks": N, "phase": name, "done": i, "total": n})
+
+    learner.phase_progress = phase
     for task in range(done, last):
         learner.before_task(task)
         buffer.clear()
         env = make_env(spec, team, B, seed * 1000 + task)
+        short_envs: dict[int, Any] = {}
         task_steps, t_task = 0, time.perf_counter()
         label = "all teammates" if learner.multitask else labels[task]
-        while task_steps < spec.steps_per_teammate:
+        log(f"teammate {task + 1}/{N} ({label}): training")
+        episode_steps, rets = float(T), []
+        while task_steps < budget:
             t0 = time.perf_counter()
             eps = epsilon_at(cfg, task_steps)
-            learner.anneal(1.0 - task_steps / spec.steps_per_teammate)
-            if learner.multitask:
-                members = learner.rng.permutation(np.arange(B) % N)
+            learner.anneal(1.0 - task_steps / budget)
+            b = B
+            if budget - task_steps < B * episode_steps:  # the last iteration: only the episodes still needed
+                b = max(1, min(B, math.ceil((budget - task_steps) / episode_steps)))
+            if b < B:
+                if b not in short_envs:
+                    short_envs[b] = make_env(spec, team, b, seed * 1000 + task + 900)
+                it_env = short_envs[b]
             else:
-                members = np.full(B, task)
-            batch, ep = learner.rollout(env, members, eps)
+                it_env = env
+            if learner.multitask:
+                members = learner.rng.permutation(np.arange(b) % N)
+            else:
+                members = np.full(b, task)
+            t_roll = time.perf_counter()
+            batch, ep = learner.rollout(it_env, members, eps)
+            timings["rollout"] = timings.get("rollout", 0.0) + time.perf_counter() - t_roll
             stats: dict = {}
-            for part in np.array_split(np.arange(B), cfg.rollout_batches):
+            for part in np.array_split(np.arange(b), min(cfg.rollout_batches, b)):
                 sub = batch.take(part)
                 buffer.add(sub)
-                stats = learner.learn(env, sub, buffer, eps)
-            valid = env.masks(batch.records)[0]
+                stats = learner.learn(it_env, sub, buffer, eps)
+            valid = it_env.masks(batch.records)[0]
             n = batch.reward.size if valid is None else int(valid.sum())  # env steps of the battles that ran
+            episode_steps = max(1.0, n / b)
             task_steps += n
             total_steps += n
+            sessions_steps += n
             rec = {"task": 0 if learner.multitask else task + 1, "stage": task + 1, "teammate": label,
                    "task_steps": task_steps, "total_steps": total_steps,
-                   **env.curve_stats(ep),
+                   **it_env.curve_stats(ep),
                    "steps_per_s": n / (time.perf_counter() - t0), "epsilon": eps, **stats}
+            rets.append(rec["train_return"])
             if learner.multitask:  # the batch's sparse return with each teammate, in stream order
                 per_env = batch.sparse.sum(0)
                 rec["train_return_by_teammate"] = [float(per_env[members == i].mean()) if (members == i).any() else None
@@ -276,15 +362,55 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
             with curves.open("a") as f:
                 f.write(json.dumps(rec) + "\n")
             if progress:
-                progress({**rec, "tasks": N, "steps_per_teammate": spec.steps_per_teammate})
+                progress({**rec, "tasks": N, "steps_per_teammate": planned})
+        t_train = time.perf_counter() - t_task
+        log(f"teammate {task + 1}/{N}: trained {task_steps:,} env steps in {fmt_seconds(t_train)} "
+            f"({task_steps / max(t_train, 1e-9):,.0f} steps/s), last return {rets[-1]:.1f}")
+        t_after = time.perf_counter()
         after = learner.after_task(task, buffer, lambda n: make_env(spec, team, n, seed * 1000 + task + 500))
-        meta = {"task": task + 1, "label": labels[task], "algo": learner.algo, "total_steps": total_steps,
-                "task_seconds": time.perf_counter() - t_task, "after_task": after,
+        t_after = time.perf_counter() - t_after
+        if t_after >= 0.5:
+            log(f"teammate {task + 1}/{N}: {learner.after_task_name} took {fmt_seconds(t_after)}"
+                + "".join(f", {k} {v:.4g}" if isinstance(v, float) else f", {k} {v}" for k, v in after.items()))
+        phase("writing the checkpoint", 0, 1)
+        t_ck = time.perf_counter()
+        meta = {"task": task + 1, "label": labels[task], "algo": learner.algo, "task_steps": task_steps,
+                "total_steps": total_steps, "task_seconds": time.perf_counter() - t_task, "after_task": after,
                 "architecture": {**env_info(probe), "n_tasks": N, "actor_hidden": cfg.actor_hidden,
                                  "critic_hidden": cfg.critic_hidden}}
         save_checkpoint(run_dir, learner, task + 1, meta)
-        write_json(run_dir / "state.json", {"finished_tasks": task + 1, "total_tasks": N,
-                                            "complete": task + 1 == N, "total_steps": total_steps})
+        timings["checkpoint"] = timings.get("checkpoint", 0.0) + time.perf_counter() - t_ck
+        phase("writing the checkpoint", 1, 1)
+        elapsed = time.perf_counter() - t_start
+        # the whole job's remaining time at this session's pace (training and what follows each teammate)
+        left_steps = planned * (last - task - 1)
+        remaining = elapsed * left_steps / max(sessions_steps, 1)
+        seconds = {k: prior.get(k, 0.0) + v for k, v in timings.items()}
+        seconds["total"] = prior.get("total", 0.0) + elapsed
+        state = {"finished_tasks": task + 1, "total_tasks": N, "complete": task + 1 == N, "total_steps": total_steps,
+                 "steps_per_teammate": planned, "seconds": seconds,
+                 "steps_per_s": (total_steps) / max(seconds["total"], 1e-9)}
+        write_json(run_dir / "state.json", state)
+        log(f"teammate {task + 1}/{N} done: {task_steps:,} steps, return {rets[-1]:.1f}, elapsed {fmt_seconds(elapsed)}, "
+            f"remaining ~{fmt_seconds(remaining)}")
         if progress:
-            progress({"event": "task_done", "stage": task + 1, "tasks": N, **after})
-    return read_json(run_dir / "state.json") if (run_dir / "state.json").exists() else {"finished_tasks": 0}
+            progress({"event": "task_done", "stage": task + 1, "tasks": N, "label": labels[task],
+                      "task_steps": task_steps, "total_steps": total_steps, "train_return": rets[-1],
+                      "steps_per_s": task_steps / max(time.perf_counter() - t_task, 1e-9), "elapsed": elapsed,
+                      "remaining": remaining, **after})
+    state = read_json(run_dir / "state.json") if (run_dir / "state.json").exists() else {"finished_tasks": 0}
+    if sessions_steps:
+        elapsed = time.perf_counter() - t_start
+        log(f"finished {state['finished_tasks']}/{N} teammates: {total_steps:,} env steps in all; this session "
+            f"{sessions_steps:,} steps in {fmt_seconds(elapsed)}, {sessions_steps / elapsed:,.0f} env steps/s with "
+            f"learning, recognition and checkpoints; " + ", ".join(
+                f"{k} {fmt_seconds(v)}" for k, v in sorted(learner.timings.items(), key=lambda kv: -kv[1])))
+    return state
+
+
+def _read_timings(run_dir: Path) -> dict[str, float]:
+    """The seconds by phase a run's ``state.json`` holds from its earlier sessions."""
+    try:
+        return {k: float(v) for k, v in (read_json(run_dir / "state.json").get("seconds") or {}).items()}
+    except ConcordError:
+        return {}
