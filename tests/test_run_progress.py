@@ -1,5 +1,5 @@
 """What a training run tells its user and records: the exact budget, a plain line per teammate
-without a terminal, the run's log and the recogniser's bounded cost."""
+without a terminal, the run's log, the recogniser's bounded cost, and evaluation in batches."""
 
 from __future__ import annotations
 
@@ -8,10 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import yaml
 from typer.testing import CliRunner
 
 from concordctl.cli.main import app
+from concordctl.evaluation import matrix
 from concordctl.learners.run import budget_note, planned_task_steps, prepare_run, train
 from concordctl.streams import load_stream
 from concordctl.zoo.policies import CategoricalPolicy, to_arrays
@@ -106,3 +108,49 @@ def test_the_recognisers_epochs_are_capped_and_it_stops_on_a_plateau(stream, tmp
     train(run2, cfg2)
     a, b = (np.load(r / "checkpoints" / "task-03" / "weights.npz") for r in (run, run2))
     assert all(np.array_equal(a[k], b[k]) for k in a.files if k.startswith("recogniser."))
+
+
+def test_groups_of_one_actor_play_as_the_actor_itself(stream):
+    """A rollout whose envs are split among groups that hold the same actor is the plain rollout."""
+    from concordctl.learners.algos import Vanilla
+    from concordctl.learners.config import LearnerConfig
+    from concordctl.learners.run import env_info, load_team, make_env
+
+    spec = load_stream(stream)
+    team = load_team(spec)
+    learner = Vanilla(LearnerConfig.from_overrides(LEARNER, "test"), env_info(make_env(spec, team, 1, 0)), 3, 0)
+    members = np.array([0, 0, 1, 2, 2, 1])
+    p = learner.actor_params(0)
+    runs = []
+    for kw in ({"params": p}, {"groups": [(p, 0, 2), (p, 2, 3), (p, 3, 6)]}):
+        learner.gen.manual_seed(5)
+        runs.append(learner.rollout(make_env(spec, team, 6, 1), members, 0.1, **kw)[0])
+    assert np.array_equal(runs[0].ai_actions, runs[1].ai_actions) and np.array_equal(runs[0].records, runs[1].records)
+
+
+@pytest.mark.parametrize("algo", ["concord", "oracle"])
+def test_batched_evaluation_is_deterministic_and_fills_every_cell(stream, tmp_path, monkeypatch, algo):
+    spec = load_stream(stream)
+    run, cfg = prepare_run(spec, algo, 0, {}, tmp_path / "r", False, False)
+    train(run, cfg)
+    calls = []
+    first = matrix.evaluate_run(run, episodes=3, progress=lambda d, n: calls.append((d, n)))
+    assert first == matrix.evaluate_run(run, episodes=3)
+    assert all(len(first["episodes"][i][t]) == 3 for i in range(3) for t in range(3))
+    assert calls[-1] == (1, 1) and any(0 < d < n for d, n in calls)
+    # checkpoints split over several batched rollouts still give every cell its episodes
+    monkeypatch.setattr(matrix, "MAX_ENVS", 9)
+    split = matrix.evaluate_run(run, episodes=3)
+    assert all(len(split["episodes"][i][t]) == 3 for i in range(3) for t in range(3))
+
+
+def test_a_step_of_stacked_actors_is_each_actors_own_step():
+    from concordctl.learners.nets import actor_step, actor_step_groups, init_actor_params
+
+    gen = torch.Generator().manual_seed(0)
+    actors = [init_actor_params(7, 5, 3, gen) for _ in range(3)]
+    x, h = torch.randn(3, 4, 7, generator=gen), torch.randn(3, 4, 5, generator=gen)
+    logits, h2 = actor_step_groups({k: torch.stack([a[k] for a in actors]) for k in actors[0]}, x, h)
+    for g, a in enumerate(actors):
+        want_logits, want_h = actor_step(a, x[g], h[g])
+        assert torch.allclose(logits[g], want_logits, atol=1e-5) and torch.allclose(h2[g], want_h, atol=1e-5)

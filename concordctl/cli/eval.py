@@ -32,14 +32,15 @@ def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by 
            ) -> None:
     """P_i(t) for every checkpoint t and teammate i; writes RUN/eval/matrix.json, matrix.csv (and
     embeddings.json for Concord)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from concordctl.errors import ConcordError
     from concordctl.evaluation.matrix import evaluate_run
 
     if not (run / "config.json").exists():
         raise ConcordError(f"{run}: not a run folder (no config.json); train one with `concordctl train`")
-    with Progress(TextColumn("evaluating checkpoints"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+    with Progress(TextColumn("evaluating every checkpoint with every teammate"), BarColumn(), TaskProgressColumn(),
+                  TimeElapsedColumn(), TimeRemainingColumn(),
                   console=Console(stderr=True), transient=True, disable=as_json) as bar:
         task = bar.add_task("eval", total=None)
 

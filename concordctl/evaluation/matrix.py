@@ -143,7 +143,65 @@ def evaluate_run(run_dir: Path, episodes: int | None = None, recognition_episode
         torch.set_num_threads(threads_before)
 
 
+MAX_ENVS = 4096  # envs in one batched evaluation rollout (whole checkpoints are never split)
+
+
+def _chunks(blocks: Sequence[int], size: int, cap: int = MAX_ENVS) -> list[list[int]]:
+    """Consecutive runs of ``blocks`` (checkpoints of ``size`` envs each) of at most ``cap`` envs
+    (a run holds at least one block)."""
+    out: list[list[int]] = []
+    for blk in blocks:
+        if out and (len(out[-1]) + 1) * size <= cap:
+            out[-1].append(blk)
+        else:
+            out.append([blk])
+    return out
+
+
+def _runs(keys: np.ndarray) -> list[tuple[int, int, int]]:
+    """``(key, start, stop)`` for every run of equal consecutive ``keys``."""
+    cut = np.flatnonzero(np.diff(keys)) + 1
+    starts, stops = np.r_[0, cut], np.r_[cut, len(keys)]
+    return [(int(keys[a]), int(a), int(b)) for a, b in zip(starts, stops)]
+
+
+def _test_actors(learner, t: int, members: np.ndarray, z_hat: torch.Tensor | None
+                 ) -> tuple[list[tuple[dict, int, int]], torch.Tensor | None]:
+    """The actors checkpoint ``t``'s learner plays its test envs with (``(params, start, stop)``
+    over envs whose players are ``members``) and its extra actor input (None when it has none)."""
+    if isinstance(learner, Concord):
+        return [(learner.params_for(z_hat[i]), a, b) for i, a, b in _runs(members)], None
+    if isinstance(learner, Oracle):
+        actor, extra = learner.test_actors(members)
+        if actor is None:
+            return [(learner.actor_params(), 0, len(members))], extra
+        return [(learner.actor_params(k), a, b) for k, a, b in _runs(actor)], extra
+    return [(learner.actor_params(t - 1), 0, len(members))], None
+
+
+def _batched_rollout(driver, spec, team, blocks: list[tuple[list, torch.Tensor | None]], members: np.ndarray,
+                     eps: float, seed: int, on_step=None):
+    """One rollout of several checkpoints' envs side by side: ``blocks`` holds each checkpoint's
+    ``(groups, extra)`` over ``len(members)`` envs; returns the batch and the episodes' returns in env order."""
+    E = len(members)
+    groups, extras = [], []
+    for k, (g, extra) in enumerate(blocks):
+        groups += [(p, k * E + a, k * E + b) for p, a, b in g]
+        extras.append(extra)
+    env = make_env(spec, team, E * len(blocks), seed)
+    driver.gen.manual_seed(seed)
+    extra = None if extras[0] is None else torch.cat(extras)
+    batch, ep = driver.rollout(env, np.tile(members, len(blocks)), eps=eps, groups=groups, extra=extra,
+                                on_step=on_step)
+    order = np.argsort(ep["env_ids"])
+    return env, batch, ep[env.metric][order]
+
+
+@torch.no_grad()
 def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress, eps=0.0) -> dict:
+    """Every checkpoint with every player: the checkpoints' envs play side by side in as few
+    batched rollouts as ``MAX_ENVS`` allows (Concord first plays its recognition episodes the same
+    way); each actor, generated or not, plays its own envs within the batch."""
     team, ids = _team(spec, extra_ids)
     N, X = len(spec.tasks), len(extra_ids)
     players = N + X
@@ -151,40 +209,70 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress,
     info = env_info(probe)
     returns: list[list[list[float] | None]] = [[None] * N for _ in range(players)]
     missing, embeddings = [], None
+    learners = {}
     for t in range(1, N + 1):
-        if progress:
-            progress(t - 1, N)
         if not (checkpoint_dir(run_dir, t) / "meta.json").exists():
             missing.append(t)
             continue
         learner = build_learner(config, info)
         load_checkpoint(run_dir, t, learner)
         learner.task = t - 1
-        learner.gen.manual_seed(seed + t)
-        members = np.repeat(np.arange(players), E)
-        env = make_env(spec, team, members.size, seed + t)
-        if isinstance(learner, Concord) and zero_shot:
+        learners[t] = learner
+    members = np.repeat(np.arange(players), E)
+    present = sorted(learners)
+    if zero_shot and present and isinstance(learners[present[0]], Concord):
+        for i, t in enumerate(present):  # the actor changes at every step: one checkpoint at a time
+            if progress:
+                progress(i, len(present))
+            learner = learners[t]
+            learner.gen.manual_seed(seed + t)
+            env = make_env(spec, team, members.size, seed + t)
             ep = _zero_shot_rollout(learner, env, members, t, eps)
-        else:
-            params, extra = None, None
-            if isinstance(learner, Concord):
-                z_hat, preds = _recognise(learner, spec, team, players, R, t, seed + 1000 + t, eps)
-                if learner.told_identity:
-                    z_hat[:N] = learner.embeddings[:N].detach()
-                params = learner.params_for(z_hat[torch.from_numpy(members)])
-                if t == N:
-                    embeddings = {"teammates": ids, "learned": learner.embeddings[:N].detach().tolist(),
-                                  "predicted": [{"teammate": int(p // R), "checkpoint": t, "episode": int(p % R),
-                                                 "z": preds[p].tolist()} for p in range(preds.shape[0])]}
-            elif isinstance(learner, Oracle):
-                params, extra = learner.test_inputs(members)
-            _, ep = learner.rollout(env, members, eps=eps, params=params, extra=extra)
-        order = np.argsort(ep["env_ids"])
-        ret = ep[probe.metric][order]
-        for i in range(players):
-            returns[i][t - 1] = ret[members == i].tolist()
+            ret = ep[probe.metric][np.argsort(ep["env_ids"])]
+            for p in range(players):
+                returns[p][t - 1] = ret[members == p].tolist()
+    elif present:
+        z_hats: dict[int, torch.Tensor] = {}
+        chunks = _chunks(present, members.size)
+        is_concord = isinstance(learners[present[0]], Concord)
+        n_calls, done = len(chunks) + (len(_chunks(present, R * players)) if is_concord else 0), 0
+        T = spec.env.horizon
+
+        def stepped(t: int) -> None:
+            if progress and t % 10 == 9:
+                progress(done * T + t + 1, n_calls * T)
+
+        if is_concord:  # recognition episodes of every checkpoint, in batches
+            rec_members = np.repeat(np.arange(players), R)
+            for c, chunk in enumerate(_chunks(present, rec_members.size)):
+                blocks = [([(learners[t].params_for(learners[t].embeddings[:t].mean(0)), 0, rec_members.size)], None)
+                          for t in chunk]
+                driver = learners[chunk[0]]
+                env, batch, _ = _batched_rollout(driver, spec, team, blocks, rec_members,
+                                                 driver.probe_epsilon(eps), seed + 1000 + c, stepped)
+                S = rec_members.size
+                for k, t in enumerate(chunk):
+                    lr = learners[t]
+                    preds = lr.recognise(env, batch.records[:, k * S:(k + 1) * S], batch.tm_actions[:, k * S:(k + 1) * S])
+                    z_hat = preds.view(players, R, -1).mean(1)
+                    if lr.told_identity:
+                        z_hat[:N] = lr.embeddings[:N].detach()
+                    z_hats[t] = z_hat
+                    if t == N:
+                        embeddings = {"teammates": ids, "learned": lr.embeddings[:N].detach().tolist(),
+                                      "predicted": [{"teammate": int(p // R), "checkpoint": t, "episode": int(p % R),
+                                                     "z": preds[p].tolist()} for p in range(preds.shape[0])]}
+                done += 1
+        for c, chunk in enumerate(chunks):
+            blocks = [_test_actors(learners[t], t, members, z_hats.get(t)) for t in chunk]
+            _, _, ret = _batched_rollout(learners[chunk[0]], spec, team, blocks, members, eps, seed + c, stepped)
+            for k, t in enumerate(chunk):
+                r = ret[k * members.size:(k + 1) * members.size]
+                for p in range(players):
+                    returns[p][t - 1] = r[members == p].tolist()
+            done += 1
     if progress:
-        progress(N, N)
+        progress(1, 1)
     P = [[None if r is None else float(np.mean(r)) for r in row] for row in returns]
     stream_P = np.array([[np.nan if v is None else v for v in row] for row in P[:N]], dtype=float)
     complete = not missing

@@ -207,11 +207,12 @@ class Oracle(Learner):
             return super().rollout_params(members)
         return self.stacked_params(members)
 
-    def test_inputs(self, members: np.ndarray) -> tuple[ActorParams | None, torch.Tensor | None]:
-        """``(params, extra)`` for a test batch whose env b plays player ``members[b]``; players
-        ``>= n_tasks`` are teammates outside the stream, whose identity Oracle cannot be told. The
-        shared actor gets the mean one-hot for them; with an actor per teammate, their episodes
-        are shared out in turn among the stream teammates' actors (a uniform mixture of them)."""
+    def test_actors(self, members: np.ndarray) -> tuple[np.ndarray | None, torch.Tensor | None]:
+        """``(actor of each env, extra)`` for a test batch whose env b plays player ``members[b]``;
+        players ``>= n_tasks`` are teammates outside the stream, whose identity Oracle cannot be told.
+        The shared actor (``None`` as the actors) gets the mean one-hot for them; with an actor per
+        teammate, their episodes are shared out in turn among the stream teammates' actors (a
+        uniform mixture of them)."""
         members = np.asarray(members)
         N = self.n_tasks
         outside = members >= N
@@ -223,7 +224,13 @@ class Oracle(Learner):
         for m in np.unique(members[outside]):
             where = np.flatnonzero(members == m)
             actor[where] = np.arange(len(where)) % N
-        return self.stacked_params(actor), None
+        return actor, None
+
+    def test_inputs(self, members: np.ndarray) -> tuple[ActorParams | None, torch.Tensor | None]:
+        """``(params, extra)`` for a test batch (see :meth:`test_actors`): with an actor per teammate,
+        their parameters stacked per env."""
+        actor, extra = self.test_actors(members)
+        return (None if actor is None else self.stacked_params(actor)), extra
 
     @property
     def told_critic(self) -> bool:

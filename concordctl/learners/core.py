@@ -27,7 +27,8 @@ import torch.nn.functional as F
 
 from concordctl.learners.config import LearnerConfig
 from concordctl.compact import compact, sparse_linear
-from concordctl.learners.nets import Actor, ActorParams, DecomposedCritic, actor_sequence, actor_step
+from concordctl.learners.nets import (Actor, ActorParams, DecomposedCritic, actor_sequence, actor_step,
+                                     actor_step_groups)
 
 
 @dataclass
@@ -353,19 +354,30 @@ class Learner:
 
     @torch.no_grad()
     def rollout(self, env, members: np.ndarray, eps: float, params: ActorParams | None = None,
-                extra: torch.Tensor | None = None, greedy: bool = False) -> tuple[Batch, dict]:
+                extra: torch.Tensor | None = None, greedy: bool = False,
+                groups: list[tuple[ActorParams, int, int]] | None = None,
+                on_step=None) -> tuple[Batch, dict]:
         """One whole episode in each of ``env``'s envs; env b plays task ``members[b]``'s teammate.
 
         ``params`` may hold one actor per env (a leading batch axis), as after test-time
-        recognition.  Returns the batch and the episode statistics of the engine."""
+        recognition; or ``groups`` gives several actors, each ``(params, start, stop)`` playing the
+        envs ``start:stop`` (evaluation plays many checkpoints and teammates in one batch);
+        ``on_step(t)`` is called after every step t.  Returns the batch and the episode statistics of the engine."""
         B, T, n = env.num_envs, env.horizon, self.n_ai
         env.reset(members)
-        if params is None:
-            params = self.rollout_params(members)
-        if extra is None:
+        if groups is None:
+            if params is None:
+                params = self.rollout_params(members)
+            if params["fc1.bias"].dim() == 2 and n > 1:
+                params = {k: v.repeat_interleave(n, 0) for k, v in params.items()}
+        if extra is None and groups is None:
             extra = self.actor_extra(members)
-        if params["fc1.bias"].dim() == 2 and n > 1:
-            params = {k: v.repeat_interleave(n, 0) for k, v in params.items()}
+        stacked = None
+        if groups is not None and len(groups) > 1 and len({b - a for _, a, b in groups}) == 1 \
+                and [a for _, a, _ in groups] == [k * (groups[0][2] - groups[0][1]) for k in range(len(groups))] \
+                and groups[-1][2] == B:  # equal, consecutive groups covering every env: one batched matmul a layer
+            stacked = {k: torch.stack([p[k] for p, _, _ in groups]) for k in groups[0][0]}
+            G = len(groups)
         records = np.empty((T, B) + tuple(env.record_shape), dtype=env.code_dtype)
         ai_act = np.empty((T, B, n), dtype=np.int64)
         tm_act = np.empty((T, B, env.n_teammates), dtype=np.int64)
@@ -378,7 +390,17 @@ class Learner:
             rec = env.record()
             records[t] = rec
             obs, _ = env.decode(rec, t)  # the AI agents' views
-            logits, h = actor_step(params, self.actor_inputs(obs[:, :n], prev, extra), h)
+            x = self.actor_inputs(obs[:, :n], prev, extra)
+            if groups is None:
+                logits, h = actor_step(params, x, h)
+            elif stacked is not None:
+                logits, h = actor_step_groups(stacked, x.view(G, -1, x.shape[-1]), h.view(G, -1, h.shape[-1]))
+                logits, h = logits.reshape(B * n, -1), h.reshape(B * n, -1)
+            else:  # each actor on its envs' rows (agents of an env are consecutive rows)
+                logits, h_next = x.new_empty(B * n, self.n_actions), torch.empty_like(h)
+                for p, a, b in groups:
+                    logits[a * n:b * n], h_next[a * n:b * n] = actor_step(p, x[a * n:b * n], h[a * n:b * n])
+                h = h_next
             avail = env.masks(rec)[1]
             if avail is not None:
                 avail = avail.reshape(B * n, -1)
@@ -393,6 +415,8 @@ class Learner:
             sparse[t] = sp
             reward[t] = sp + self.cfg.shaped_weight * sh
             prev = a.view(B, n)
+            if on_step is not None:
+                on_step(t)
             if t + 1 < T and done.all():  # every battle ended early: the rest is padding
                 self._pad(env, records, ai_act, tm_act, reward, sparse, t + 1)
                 break

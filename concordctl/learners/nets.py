@@ -57,6 +57,21 @@ def actor_step(p: ActorParams, x: torch.Tensor, h: torch.Tensor) -> tuple[torch.
     return logits, h
 
 
+def actor_step_groups(p: ActorParams, x: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """One step of G actors at once, each on its own rows: ``p[...]`` has a leading axis of G actors,
+    ``x [G, R, in]``, ``h [G, R, H]``; returns logits ``[G, R, A]`` and the next hidden state
+    (a batched matmul per layer instead of a call per actor)."""
+    y = F.relu(torch.baddbmm(p["fc1.bias"].unsqueeze(1), x, p["fc1.weight"].transpose(1, 2)))
+    gi = torch.baddbmm(p["gru.bias_ih"].unsqueeze(1), y, p["gru.weight_ih"].transpose(1, 2))
+    gh = torch.baddbmm(p["gru.bias_hh"].unsqueeze(1), h, p["gru.weight_hh"].transpose(1, 2))
+    i_r, i_z, i_n = gi.chunk(3, -1)
+    h_r, h_z, h_n = gh.chunk(3, -1)
+    r = torch.sigmoid(i_r + h_r)
+    z = torch.sigmoid(i_z + h_z)
+    h = (1 - z) * torch.tanh(i_n + r * h_n) + z * h
+    return torch.baddbmm(p["fc2.bias"].unsqueeze(1), h, p["fc2.weight"].transpose(1, 2)), h
+
+
 def actor_sequence(p: ActorParams, x: torch.Tensor, h0: torch.Tensor | None = None,
                    cols: torch.Tensor | None = None) -> torch.Tensor:
     """Logits ``[T, B, A]`` over whole sequences ``x [T, B, in]`` with shared parameters (the
