@@ -53,27 +53,51 @@ def _train_parallel(jobs: list[tuple[Path, list[str]]], workers: int, total_step
 
     from concordctl.errors import ConcordError
 
+    from concordctl.learners.run import fmt_seconds
+
     logs = Path("results") / ".logs"
     logs.mkdir(parents=True, exist_ok=True)
     pending, running = list(jobs), {}
+    t0 = time.perf_counter()
+    start_steps = {run: _last_curve(run).get("total_steps", 0) for run, _ in jobs}  # resumed runs' steps so far
+    done_steps = dict(start_steps)
+    finished = {run: _finished_tasks(run) for run, _ in jobs}
+    plain = not console.is_terminal
+
+    def remaining() -> str:
+        new = sum(done_steps.values()) - sum(start_steps.values())
+        left = total_steps * len(jobs) - sum(done_steps.values())
+        el = time.perf_counter() - t0
+        return f"elapsed {fmt_seconds(el)}, remaining ~{fmt_seconds(el * left / new) if new else '?'}"
+
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeElapsedColumn(), console=console) as progress:
+                  TimeElapsedColumn(), console=console, disable=plain) as progress:
+        whole = progress.add_task(f"all {len(jobs)} runs", total=total_steps * len(jobs))
         bars = {run: progress.add_task(f"{run.name}: waiting", total=total_steps) for run, _ in jobs}
         while pending or running:
             while pending and len(running) < workers:
                 run, args = pending.pop(0)
                 log_path = logs / f"{run.name}.log"
                 log = log_path.open("w")
-                proc = subprocess.Popen([sys.executable, "-m", "concordctl.cli.main", *args, "--quiet"],
+                # stdout is the log file, not a terminal: the run writes a line per finished teammate
+                proc = subprocess.Popen([sys.executable, "-m", "concordctl.cli.main", *args],
                                         stdout=log, stderr=subprocess.STDOUT)
                 running[run] = (proc, log, log_path)
             time.sleep(1.0)
             for run, (proc, log, log_path) in list(running.items()):
                 c = _last_curve(run)
                 if c:
+                    done_steps[run] = c.get("total_steps", 0)
                     progress.update(bars[run], completed=c.get("total_steps", 0), description=(
                         f"{run.name}: teammate {c.get('task')} ({c.get('teammate')}), return "
                         f"{c.get('train_return', float('nan')):.1f}, {c.get('steps_per_s', 0):,.0f} steps/s"))
+                k = _finished_tasks(run)
+                if plain and k > finished[run]:
+                    print(f"{run.name}: teammate {k} done, return {c.get('train_return', float('nan')):.1f}; "
+                          f"all runs: {remaining()}", flush=True)
+                finished[run] = k
+                progress.update(whole, completed=sum(done_steps.values()), description=f"all {len(jobs)} runs, "
+                                f"{remaining()}")
                 if proc.poll() is None:
                     continue
                 log.close()
@@ -86,6 +110,13 @@ def _train_parallel(jobs: list[tuple[Path, list[str]]], workers: int, total_step
                     raise ConcordError(f"training {run} failed (exit code {proc.returncode}): {tail[0]} "
                                        f"(whole output in {log_path}); rerun `concordctl quickstart` to resume")
                 progress.update(bars[run], completed=total_steps, description=f"{run.name}: trained")
+
+
+def _finished_tasks(run: Path) -> int:
+    try:
+        return int(json.loads((run / "state.json").read_text()).get("finished_tasks", 0))
+    except (OSError, ValueError):
+        return 0
 
 
 def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
@@ -133,7 +164,16 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
     if workers > 1 and len(todo) > 1:
         _train_parallel(todo, workers, spec.steps_per_teammate * len(spec.tasks))
     else:
-        for _, args in todo:
+        import time
+
+        from concordctl.learners.run import fmt_seconds
+
+        t0 = time.perf_counter()
+        for i, (_, args) in enumerate(todo):
+            if i:  # the whole job's pace from the runs done so far
+                el = time.perf_counter() - t0
+                console.print(f"run {i + 1}/{len(todo)}; elapsed {fmt_seconds(el)}, remaining "
+                              f"~{fmt_seconds(el * (len(todo) - i) / i)}")
             _invoke(args)
     console.rule("[bold]3/4 evaluation")
     trained = {run for run, _ in todo}
