@@ -154,3 +154,16 @@ def test_a_step_of_stacked_actors_is_each_actors_own_step():
     for g, a in enumerate(actors):
         want_logits, want_h = actor_step(a, x[g], h[g])
         assert torch.allclose(logits[g], want_logits, atol=1e-5) and torch.allclose(h2[g], want_h, atol=1e-5)
+
+
+def test_profile_prints_where_the_time_went(stream, tmp_path):
+    res = CliRunner().invoke(app, ["train", "--stream", str(stream), "--algo", "ewc", "--out", str(tmp_path / "r"),
+                                   "--quiet", "--profile"])
+    assert res.exit_code == 0, res.output
+    state = json.loads((tmp_path / "r" / "state.json").read_text())
+    assert {"setup", "rollout", "critic", "actor", "ewc_fisher", "checkpoint"} <= set(state["seconds"])
+    assert sum(v for k, v in state["seconds"].items() if k != "total") <= state["seconds"]["total"] + 1e-6
+    out = res.output
+    assert "where the time went" in out
+    for part in ("rollout", "critic", "actor", "EWC's Fisher", "evaluation", "total"):
+        assert part in out

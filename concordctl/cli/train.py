@@ -29,6 +29,7 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
           set_: list[str] = typer.Option([], "--set", help="Learner setting key=value (repeatable), e.g. --set beta_reg=1.0."),
           threads: Optional[int] = typer.Option(None, "--threads", min=1, help="Torch threads (default: the machine's cores, at most 2)."),
           quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+          profile: bool = typer.Option(False, "--profile", help="At the end, print where the run's time went."),
           ) -> None:
     """Train ALGO on the stream's teammates one after another; a checkpoint after each teammate.
 
@@ -67,6 +68,35 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
     else:
         state = _with_progress(run_dir, config, rows, run_train)
     _summary(rows, state, run_dir)
+    if profile:
+        _profile_table(state)
+
+
+def _profile_table(state: dict) -> None:
+    """Where the run's time went (``state.json``'s seconds by part), one row a part."""
+    from rich.table import Table
+
+    seconds = dict(state.get("seconds") or {})
+    total = seconds.pop("total", 0.0)
+    if not total:
+        return
+    names = {"rollout": "rollout (the agents' and teammates' actions, the engine)",
+             "critic": "critic (targets and steps)", "actor": "actor (steps, regulariser, EWC / CLEAR terms)",
+             "recogniser": "recogniser (its episodes and training)", "checkpoint": "writing checkpoints",
+             "setup": "setup (zoo, engine, learner, checkpoint read, optimisers)", "ewc_fisher": "EWC's Fisher information",
+             "clear_replay": "CLEAR's replay episodes", "after_task": "the end of each teammate"}
+    table = Table(title=f"where the time went ({state.get('total_steps', 0):,} env steps, "
+                        f"{state.get('steps_per_s', 0):,.0f} env steps/s overall)")
+    for col, just in (("part", "left"), ("seconds", "right"), ("share", "right")):
+        table.add_column(col, justify=just)
+    for key, sec in sorted(seconds.items(), key=lambda kv: -kv[1]):
+        table.add_row(names.get(key, key), f"{sec:,.1f}", f"{100 * sec / total:.1f}%")
+    other = total - sum(seconds.values())
+    table.add_row("other (buffers, curves, progress)", f"{other:,.1f}",
+                  f"{100 * other / total:.1f}%")
+    table.add_row("evaluation", "0.0", "0.0%")  # training runs no periodic evaluation; `eval matrix` does it
+    table.add_row("[bold]total[/]", f"{total:,.1f}", "100%")
+    console.print(table)
 
 
 def _plain_line(r: dict, rows: list[dict]) -> None:

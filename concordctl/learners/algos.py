@@ -3,8 +3,6 @@ and Concord (ID).  Each overrides a few hooks of :class:`concordctl.learners.cor
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -28,6 +26,7 @@ class OnlineEWC(Learner):
 
     algo = "ewc"
     after_task_name = "the Fisher information"
+    after_task_part = "ewc_fisher"
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
@@ -84,6 +83,7 @@ class Clear(Learner):
 
     algo = "clear"
     after_task_name = "keeping replay episodes"
+    after_task_part = "clear_replay"
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
@@ -262,6 +262,7 @@ class Concord(Learner):
 
     algo = "concord"
     after_task_name = "the recogniser"
+    after_task_part = "recogniser"
 
     def build_actor(self) -> None:
         cfg = self.cfg
@@ -345,16 +346,13 @@ class Concord(Learner):
         cfg = self.cfg
         n = cfg.recogniser_train_episodes + cfg.recogniser_val_episodes
         env = env_factory(n)
-        t0 = time.perf_counter()
         self._phase("recogniser: playing its episodes", 0, 1)
         batch, _ = self.rollout(env, np.full(n, task), eps=self.probe_epsilon(0.0),
                                 params={k: v.detach() for k, v in self.actor_params(task).items()})
         self.rec_buffer[f"records.{task}"] = batch.records
         self.rec_buffer[f"tm_actions.{task}"] = batch.tm_actions.astype(np.int8)
         self._phase("recogniser: playing its episodes", 1, 1)
-        out = self.train_recogniser(env, task)
-        self._tick("recogniser", t0)
-        return out
+        return self.train_recogniser(env, task)
 
     def train_recogniser(self, env, task: int) -> dict:
         cfg = self.cfg

@@ -180,6 +180,7 @@ class Learner:
     told_identity = False
     multitask = False
     after_task_name = "the end of the teammate"  # what ``after_task`` does, in words (for the run's log)
+    after_task_part = "after_task"  # and the name of its share of the run's seconds
 
     def __init__(self, cfg: LearnerConfig, env_info: dict, n_tasks: int, seed: int):
         self.cfg, self.n_tasks, self.seed = cfg, n_tasks, seed

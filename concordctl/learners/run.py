@@ -310,8 +310,11 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
             progress({"event": "phase", "stage": task + 1, "tasks": N, "phase": name, "done": i, "total": n})
 
     learner.phase_progress = phase
+    timings["setup"] = time.perf_counter() - t_start  # the zoo, the engine, the learner, the checkpoint
     for task in range(done, last):
-        learner.before_task(task)
+        t_before = time.perf_counter()
+        learner.before_task(task)  # new optimisers: the first one imports torch's compiler (seconds)
+        timings["setup"] += time.perf_counter() - t_before
         buffer.clear()
         env = make_env(spec, team, B, seed * 1000 + task)
         short_envs: dict[int, Any] = {}
@@ -369,6 +372,7 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
         t_after = time.perf_counter()
         after = learner.after_task(task, buffer, lambda n: make_env(spec, team, n, seed * 1000 + task + 500))
         t_after = time.perf_counter() - t_after
+        timings[learner.after_task_part] = timings.get(learner.after_task_part, 0.0) + t_after
         if t_after >= 0.5:
             log(f"teammate {task + 1}/{N}: {learner.after_task_name} took {fmt_seconds(t_after)}"
                 + "".join(f", {k} {v:.4g}" if isinstance(v, float) else f", {k} {v}" for k, v in after.items()))
