@@ -292,7 +292,7 @@ def test_every_learner_trains_and_reports_win_rates_on_4m(combat_zoo, tmp_path, 
     curves = [json.loads(l) for l in (run / "curves.jsonl").read_text().splitlines()]
     assert all(0.0 <= c["win_rate"] <= 1.0 and np.isfinite(c["loss_critic"]) for c in curves)
     # the budget counts the env steps battles ran (padding after a battle's end is not counted)
-    lengths = [c["episode_length"] * 4 for c in curves]
+    lengths = [c["episode_length"] * c["episodes"] for c in curves]  # the last batch may be shorter
     assert [c["task_steps"] for c in curves if c["stage"] == 1] == \
         list(np.cumsum([round(x) for x, c in zip(lengths, curves) if c["stage"] == 1]))
 

@@ -354,7 +354,7 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
             total_steps += n
             sessions_steps += n
             rec = {"task": 0 if learner.multitask else task + 1, "stage": task + 1, "teammate": label,
-                   "task_steps": task_steps, "total_steps": total_steps,
+                   "task_steps": task_steps, "total_steps": total_steps, "episodes": b,
                    **it_env.curve_stats(ep),
                    "steps_per_s": n / (time.perf_counter() - t0), "epsilon": eps, **stats}
             rets.append(rec["train_return"])
