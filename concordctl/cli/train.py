@@ -127,11 +127,14 @@ def _with_progress(run_dir, config, rows, run_train):
             if not job:
                 job["id"] = bar.add_task(f"all {r['tasks']} teammates", total=r["tasks"], info="")
                 job["t0"], job["steps0"] = time.perf_counter(), r.get("total_steps", 0) - r.get("task_steps", 0)
-            if r.get("event") == "phase":
+            if r.get("event") == "phase":  # one line for the phase running now, below the teammates' bars
+                if phase_bar and phase_bar[1] != (stage, r["phase"]):
+                    bar.remove_task(phase_bar[0])
+                    phase_bar.clear()
                 if not phase_bar:
-                    phase_bar.append(bar.add_task("", total=1, info=""))
-                bar.update(phase_bar[0], description=f"  {stage}/{r['tasks']} {r['phase']}", total=r["total"],
-                           completed=r["done"], visible=r["done"] < r["total"])
+                    phase_bar[:] = [bar.add_task(f"  {stage}/{r['tasks']} {r['phase']}", total=r["total"], info=""),
+                                    (stage, r["phase"])]
+                bar.update(phase_bar[0], total=r["total"], completed=r["done"], visible=r["done"] < r["total"])
                 return
             if r.get("event") == "task_done":
                 bar.update(job["id"], completed=stage,
