@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
+import time
 from pathlib import Path
 from typing import Optional
 
@@ -27,6 +29,7 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
           set_: list[str] = typer.Option([], "--set", help="Learner setting key=value (repeatable), e.g. --set beta_reg=1.0."),
           threads: Optional[int] = typer.Option(None, "--threads", min=1, help="Torch threads (default: the machine's cores, at most 2)."),
           quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+          profile: bool = typer.Option(False, "--profile", help="At the end, print where the run's time went."),
           ) -> None:
     """Train ALGO on the stream's teammates one after another; a checkpoint after each teammate.
 
@@ -50,25 +53,93 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
     if threads is not None:
         overrides["threads"] = threads
     run_dir, config = prepare_run(spec, algo, seed, overrides, out, resume, force, label)
+    from concordctl.learners.run import budget_note
+
     console.print(f"[bold]{label}[/] on stream [bold]{spec.name}[/] ({len(spec.tasks)} teammates, "
                   f"{spec.steps_per_teammate:,} steps each), seed {seed} -> {run_dir}")
+    note = budget_note(spec)
+    if note:
+        console.print(note)
     rows: list[dict] = []
     if quiet:
         state = run_train(run_dir, config, progress=lambda r: rows.append(r) if "event" not in r else None)
+    elif not sys.stdout.isatty() or not console.is_terminal:
+        state = run_train(run_dir, config, progress=lambda r: _plain_line(r, rows))
     else:
         state = _with_progress(run_dir, config, rows, run_train)
     _summary(rows, state, run_dir)
+    if profile:
+        _profile_table(state)
+
+
+def _profile_table(state: dict) -> None:
+    """Where the run's time went (``state.json``'s seconds by part), one row a part."""
+    from rich.table import Table
+
+    seconds = dict(state.get("seconds") or {})
+    total = seconds.pop("total", 0.0)
+    if not total:
+        return
+    names = {"rollout": "rollout (the agents' and teammates' actions, the engine)",
+             "critic": "critic (targets and steps)", "actor": "actor (steps, regulariser, EWC / CLEAR terms)",
+             "recogniser": "recogniser (its episodes and training)", "checkpoint": "writing checkpoints",
+             "setup": "setup (zoo, engine, learner, checkpoint read, optimisers)", "ewc_fisher": "EWC's Fisher information",
+             "clear_replay": "CLEAR's replay episodes", "after_task": "the end of each teammate"}
+    table = Table(title=f"where the time went ({state.get('total_steps', 0):,} env steps, "
+                        f"{state.get('steps_per_s', 0):,.0f} env steps/s overall)")
+    for col, just in (("part", "left"), ("seconds", "right"), ("share", "right")):
+        table.add_column(col, justify=just)
+    for key, sec in sorted(seconds.items(), key=lambda kv: -kv[1]):
+        table.add_row(names.get(key, key), f"{sec:,.1f}", f"{100 * sec / total:.1f}%")
+    other = total - sum(seconds.values())
+    table.add_row("other (buffers, curves, progress)", f"{other:,.1f}",
+                  f"{100 * other / total:.1f}%")
+    table.add_row("evaluation", "0.0", "0.0%")  # training runs no periodic evaluation; `eval matrix` does it
+    table.add_row("[bold]total[/]", f"{total:,.1f}", "100%")
+    console.print(table)
+
+
+def _plain_line(r: dict, rows: list[dict]) -> None:
+    """Without a terminal: one line per finished teammate on stdout (a log file fills as it goes)."""
+    from concordctl.learners.run import fmt_seconds
+
+    if "event" not in r:
+        rows.append(r)
+    elif r["event"] == "task_done":
+        print(f"teammate {r['stage']}/{r['tasks']} {r['label']}: {r['task_steps']:,} steps, return "
+              f"{r['train_return']:.1f}, {r['steps_per_s']:,.0f} steps/s, elapsed {fmt_seconds(r['elapsed'])}, "
+              f"remaining ~{fmt_seconds(r['remaining'])}", flush=True)
 
 
 def _with_progress(run_dir, config, rows, run_train):
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
+    from concordctl.learners.run import fmt_seconds
+
     with Progress(TextColumn("{task.description}"), BarColumn(bar_width=20), TaskProgressColumn(),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console, transient=False) as bar:
         bars: dict[int, int] = {}
+        job: dict = {}
+        phase_bar: list = []
 
         def show(r: dict) -> None:
             stage = r["stage"]
+            if not job:
+                job["id"] = bar.add_task(f"all {r['tasks']} teammates", total=r["tasks"], info="")
+                job["t0"], job["steps0"] = time.perf_counter(), r.get("total_steps", 0) - r.get("task_steps", 0)
+            if r.get("event") == "phase":  # one line for the phase running now, below the teammates' bars
+                if phase_bar and phase_bar[1] != (stage, r["phase"]):
+                    bar.remove_task(phase_bar[0])
+                    phase_bar.clear()
+                if not phase_bar:
+                    phase_bar[:] = [bar.add_task(f"  {stage}/{r['tasks']} {r['phase']}", total=r["total"], info=""),
+                                    (stage, r["phase"])]
+                bar.update(phase_bar[0], total=r["total"], completed=r["done"], visible=r["done"] < r["total"])
+                return
+            if r.get("event") == "task_done":
+                bar.update(job["id"], completed=stage,
+                           info=f"elapsed {fmt_seconds(r['elapsed'])}, remaining ~{fmt_seconds(r['remaining'])}")
+                return
             if "event" in r:
                 return
             rows.append(r)
@@ -77,6 +148,12 @@ def _with_progress(run_dir, config, rows, run_train):
                                            total=r["steps_per_teammate"], info="")
             bar.update(bars[stage], completed=min(r["task_steps"], r["steps_per_teammate"]),
                        info=f"ret {r['train_return']:5.1f} {r['steps_per_s'] / 1000:4.1f}k st/s")
+            # the whole job: this session's pace over the steps left
+            done = r["total_steps"] - job["steps0"]
+            elapsed = time.perf_counter() - job["t0"]
+            left = r["tasks"] * r["steps_per_teammate"] - r["total_steps"]
+            bar.update(job["id"], completed=stage - 1 + r["task_steps"] / r["steps_per_teammate"],
+                       info=f"elapsed {fmt_seconds(elapsed)}, remaining ~{fmt_seconds(elapsed * left / max(done, 1))}")
 
         return run_train(run_dir, config, progress=show)
 
@@ -85,7 +162,10 @@ def _summary(rows: list[dict], state: dict, run_dir: Path) -> None:
     if rows:
         sps = [r["steps_per_s"] for r in rows[1:]] or [rows[0]["steps_per_s"]]
         mean = sum(sps) / len(sps)
-        console.print(f"throughput: {mean:,.0f} env steps/s, learning included (mean over {len(sps)} iterations"
-                      f"{' after the first' if len(rows) > 1 else ''})")
+        console.print(f"training iterations: {mean:,.0f} env steps/s, learning included (mean over {len(sps)} "
+                      f"iterations{' after the first' if len(rows) > 1 else ''})")
+    if state.get("steps_per_s"):
+        console.print(f"throughput: {state['steps_per_s']:,.0f} env steps/s over the whole run ({state['total_steps']:,} "
+                      f"steps in {state['seconds']['total']:,.0f} s, with recognition and checkpoints)")
     console.print(f"finished {state.get('finished_tasks', 0)}/{state.get('total_tasks', '?')} teammates; run folder: "
-                  f"{run_dir}")
+                  f"{run_dir} (log: {run_dir / 'train.log'})")
