@@ -12,6 +12,7 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
+from concordctl.cli import limits
 from concordctl.envs.combat.maps import MAPS as COMBAT_MAPS
 from concordctl.envs.combat.maps import is_combat_map
 from concordctl.envs.overcooked.layouts import LAYOUTS, LayoutError, get_layout
@@ -169,12 +170,12 @@ def show(layout: str = typer.Argument(..., help="Layout name, alias, path to a l
 @app.command("bench")
 def bench(layout: str = typer.Option("coordination_ring", help="Layout name, alias or file, or a combat map "
                                                                 "(3m, 4m, 2s1z, 2z1s)."),
-          num_envs: int = typer.Option(1024, "--num-envs", min=1, help="Games stepped together."),
-          steps: int = typer.Option(300, min=1, help="Batched steps of the engine per run."),
-          reference_steps: int = typer.Option(2000, "--reference-steps", min=1,
+          num_envs: int = typer.Option(1024, "--num-envs", **limits.ENVS, help="Games stepped together."),
+          steps: int = typer.Option(300, **limits.BENCH_STEPS, help="Batched steps of the engine per run."),
+          reference_steps: int = typer.Option(2000, "--reference-steps", **limits.BENCH_STEPS,
                                               help="Steps of the reference (one env) per run."),
-          repeats: int = typer.Option(5, min=1, help="Runs of each, interleaved; the best of each counts."),
-          seed: int = typer.Option(0),
+          repeats: int = typer.Option(5, **limits.REPEATS, help="Runs of each, interleaved; the best of each counts."),
+          seed: int = typer.Option(0, **limits.SEED),
           json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
     """Time the engine (random actions, observations of every agent) against a reference on one env
     doing the same work, in the same run, and print the ratio.  Overcooked: the reference package;
@@ -215,7 +216,7 @@ def bench(layout: str = typer.Option("coordination_ring", help="Layout name, ali
 @app.command("replay-human")
 def replay_human(layout: Optional[str] = typer.Option(None, help="One of the five layouts of the 2019 data; default all."),
                  split: str = typer.Option("test", help="train, test or both."),
-                 cook_time_cap: int = typer.Option(20, help="Cap of the JavaScript game's cook counter."),
+                 cook_time_cap: int = typer.Option(20, **limits.COOK_TIME_CAP, help="Cap of the JavaScript game's cook counter."),
                  json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
     """Put every recorded state of the 2019 human-human trials into the engine, step the recorded
     joint action, and count the recorded next states and rewards (x4) it reproduces."""

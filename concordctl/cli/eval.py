@@ -10,6 +10,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from concordctl.cli import limits
+
 app = typer.Typer(help="Evaluate trained runs: the matrix P_i(t) of returns with every teammate after every teammate.",
                   no_args_is_help=True)
 console = Console()
@@ -17,14 +19,14 @@ console = Console()
 
 @app.command("matrix")
 def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by `concordctl train`."),
-           episodes: Optional[int] = typer.Option(None, "--episodes", min=1,
+           episodes: Optional[int] = typer.Option(None, "--episodes", **limits.EPISODES,
                                                   help="Test episodes per teammate and checkpoint (default: the stream's)."),
-           recognition_episodes: Optional[int] = typer.Option(None, "--recognition-episodes", min=1,
+           recognition_episodes: Optional[int] = typer.Option(None, "--recognition-episodes", **limits.RECOGNITION_EPISODES,
                                                               help="Concord: episodes played to recognise the teammate."),
            zero_shot: bool = typer.Option(False, "--zero-shot", help="Concord: recognise within the test episode instead."),
            extra: list[str] = typer.Option([], "--extra", help="A zoo policy outside the stream to evaluate with too (repeatable)."),
-           seed: int = typer.Option(12345, "--seed", help="Seed of the evaluation episodes."),
-           epsilon: Optional[float] = typer.Option(None, "--epsilon", min=0.0, max=1.0,
+           seed: int = typer.Option(12345, "--seed", **limits.SEED, help="Seed of the evaluation episodes."),
+           epsilon: Optional[float] = typer.Option(None, "--epsilon", min=0.0, max=1.0, callback=limits.finite,
                                                    help="Share of uniformly random actions mixed into the AI "
                                                         "agents' policy (default: the stream's eval.epsilon, 0 "
                                                         "unless set)."),

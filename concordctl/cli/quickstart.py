@@ -15,6 +15,8 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
+from concordctl.cli import limits
+
 console = Console(stderr=True)
 
 QUICK_LAYOUT = "cramped_room"
@@ -90,11 +92,11 @@ def _train_parallel(jobs: list[tuple[Path, list[str]]], workers: int, total_step
 
 def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
                                                help="Learners to train and compare (repeatable)."),
-               seeds: int = typer.Option(1, "--seeds", min=1, help="Seeds per learner (0, 1, ...)."),
+               seeds: int = typer.Option(1, "--seeds", **limits.QUICKSTART_SEEDS, help="Seeds per learner (0, 1, ...)."),
                out: Path = typer.Option(Path("results/quickstart-report"), "--out", help="Report folder."),
                force: bool = typer.Option(False, "--force", help="Retrain and re-evaluate the runs even where they exist "
                                                                  "(the zoo is still reused)."),
-               jobs: int = typer.Option(0, "--jobs", min=0, help="Runs trained at once, one torch thread each "
+               jobs: int = typer.Option(0, "--jobs", **limits.JOBS, help="Runs trained at once, one torch thread each "
                                                                  "(0: one per core, at most 2)."),
                ) -> None:
     """Zoo, training, evaluation and report on the built-in default; prints the report's path."""

@@ -9,13 +9,15 @@ from typing import Optional
 import typer
 from rich.console import Console
 
+from concordctl.cli import limits
+
 
 console = Console(stderr=True)
 
 
 def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, or a built-in name (coord_ring, quickstart, ...)."),
           algo: str = typer.Option("concord", "--algo", help="concord, concord-id, vanilla, ewc, clear or oracle."),
-          seed: int = typer.Option(0, "--seed"),
+          seed: int = typer.Option(0, "--seed", **limits.SEED),
           steps_per_teammate: Optional[str] = typer.Option(None, "--steps-per-teammate",
                                                            help="Override the spec's budget (e.g. 200000, 200k, 1.5M)."),
           out: Optional[Path] = typer.Option(None, "--out", help="Run folder (default results/<stream>__<algo>__s<seed>)."),
@@ -25,7 +27,7 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
                                                help="Ablation: the critic has no individual Q for the teammates."),
           zoo: Optional[Path] = typer.Option(None, "--zoo", help="Use this zoo file instead of the spec's."),
           set_: list[str] = typer.Option([], "--set", help="Learner setting key=value (repeatable), e.g. --set beta_reg=1.0."),
-          threads: Optional[int] = typer.Option(None, "--threads", min=1, help="Torch threads (default: the machine's cores, at most 2)."),
+          threads: Optional[int] = typer.Option(None, "--threads", **limits.THREADS, help="Torch threads (default: the machine's cores, at most 2)."),
           quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
           ) -> None:
     """Train ALGO on the stream's teammates one after another; a checkpoint after each teammate.
@@ -37,11 +39,12 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
     from concordctl.learners.run import prepare_run, train as run_train
     from concordctl.streams import load_stream
 
+    steps = None if steps_per_teammate is None else steps_option(steps_per_teammate, "--steps-per-teammate")
     spec = load_stream(stream, zoo_override=zoo)
     if zoo is not None:
         spec = dataclasses.replace(spec, zoo=zoo)
-    if steps_per_teammate is not None:
-        spec = dataclasses.replace(spec, steps_per_teammate=steps_option(steps_per_teammate, "--steps-per-teammate"))
+    if steps is not None:
+        spec = dataclasses.replace(spec, steps_per_teammate=steps)
     overrides = parse_set(set_)
     label = algo
     if no_human_critic:

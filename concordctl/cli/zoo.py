@@ -13,6 +13,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from concordctl.cli import limits
 from concordctl.errors import ConcordError
 
 app = typer.Typer(help="Teammate zoo: build self-play / MEP populations and BC proxies of the 2019 players, import "
@@ -53,10 +54,10 @@ def _progress():
 
 @app.command("build")
 def build(layout: str = typer.Option(..., help="Layout to build teammates for (name, alias or file)."),
-          mep: int = typer.Option(0, "--mep", min=0, help="Size of an MEP population to train (init / mid / final of each)."),
-          alpha: float = typer.Option(0.01, help="MEP population-entropy bonus weight."),
-          hsp: int = typer.Option(0, "--hsp", min=0, help="HSP biased policies to keep (the most diverse of the candidates)."),
-          hsp_candidates: Optional[int] = typer.Option(None, "--hsp-candidates", min=1,
+          mep: int = typer.Option(0, "--mep", **limits.POPULATION, help="Size of an MEP population to train (init / mid / final of each)."),
+          alpha: float = typer.Option(0.01, min=0.0, max=10.0, callback=limits.finite, help="MEP population-entropy bonus weight."),
+          hsp: int = typer.Option(0, "--hsp", **limits.POPULATION, help="HSP biased policies to keep (the most diverse of the candidates)."),
+          hsp_candidates: Optional[int] = typer.Option(None, "--hsp-candidates", **limits.HSP_CANDIDATES,
                                                        help="HSP pairs to train (default 2 x --hsp)."),
           bc_human: bool = typer.Option(False, "--bc-human",
                                         help="Behaviour-cloned proxies of the 2019 human players (one per worker, one pooled)."),
@@ -64,10 +65,10 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                                         help="Rule-based teammates with fixed roles: script-onion (only fetches onions), "
                                              "script-dish (only serves) and script-all (both)."),
           budget: str = typer.Option("quick", help="quick, default, paper, or env steps per member for --mep."),
-          seed: int = typer.Option(0),
+          seed: int = typer.Option(0, **limits.SEED),
           force: bool = typer.Option(False, help="Rebuild entries that already exist with the same budget and seed."),
-          threads: int = typer.Option(1, min=1, help="Torch threads (the small policies gain little from more)."),
-          jobs: int = typer.Option(0, min=0, help="Processes for the MEP and HSP stages: 2 trains both at once, "
+          threads: int = typer.Option(1, **limits.THREADS, help="Torch threads (the small policies gain little from more)."),
+          jobs: int = typer.Option(0, min=0, max=2, help="Processes for the MEP and HSP stages: 2 trains both at once, "
                                    "1 one after the other; 0 (default): 2 where the machine has 2 cores or more."),
           out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/<layout>.h5).")):
     """Train teammates and add them to the zoo.  Entries already built with the same budget and
@@ -228,10 +229,10 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
 
 @app.command("bench")
 def bench(layout: str = typer.Option("coordination_ring", help="Layout name, alias or file."),
-          members: int = typer.Option(1, min=1, help="Population size (1: plain self-play; more: MEP with its bonus)."),
-          updates: int = typer.Option(10, min=1, help="PPO updates per run (64 envs x 100 steps per member each)."),
-          repeats: int = typer.Option(3, min=1, help="Runs of each, interleaved; the best of each counts."),
-          seed: int = typer.Option(0),
+          members: int = typer.Option(1, min=1, max=limits.POPULATION["max"], help="Population size (1: plain self-play; more: MEP with its bonus)."),
+          updates: int = typer.Option(10, **limits.PPO_UPDATES, help="PPO updates per run (64 envs x 100 steps per member each)."),
+          repeats: int = typer.Option(3, **limits.REPEATS, help="Runs of each, interleaved; the best of each counts."),
+          seed: int = typer.Option(0, **limits.SEED),
           json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
     """Time self-play PPO as `zoo build` trains (rollout and learning, one torch thread, the
     default budget's settings) against the same trainer with the full first-layer product
@@ -259,14 +260,14 @@ def bench(layout: str = typer.Option("coordination_ring", help="Layout name, ali
 @app.command("build-combat")
 def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m, 4m, 2s1z or 2z1s."),
                  steps: str = typer.Option("default", help="Env steps of the DOP team (e.g. 2M; default: 2M)."),
-                 seed: int = typer.Option(0),
+                 seed: int = typer.Option(0, **limits.SEED),
                  eval_every: str = typer.Option("50k", "--eval-every", help="Env steps between evaluated snapshots."),
-                 eval_episodes: int = typer.Option(64, "--eval-episodes", min=8,
+                 eval_episodes: int = typer.Option(64, "--eval-episodes", min=8, max=limits.EPISODES["max"],
                                                    help="Battles per snapshot evaluation."),
-                 final_episodes: int = typer.Option(256, "--final-episodes", min=8,
+                 final_episodes: int = typer.Option(256, "--final-episodes", min=8, max=limits.EPISODES["max"],
                                                     help="Battles measuring each kept teammate's win rate."),
                  force: bool = typer.Option(False, help="Retrain a team already in the zoo with the same steps and seed."),
-                 threads: int = typer.Option(1, min=1, help="Torch threads."),
+                 threads: int = typer.Option(1, **limits.THREADS, help="Torch threads."),
                  out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/combat.h5).")):
     """Train a DOP team on a combat map and keep three of its snapshots as poor / medium / expert
     teammates (ids <map>/dop-<seed>/poor|medium|expert) with their measured win rates."""
@@ -322,10 +323,10 @@ def import_policies(files: list[Path] = typer.Argument(..., metavar="FILE...", h
                                                        "order given (default <layout>/<file stem>/final)."),
                     encoding: Optional[str] = typer.Option(None, help="lossless or lossless20 (default: lossless20 "
                                                            "for onion-only layouts, else lossless)."),
-                    episodes: int = typer.Option(16, min=1, help="Self-play episodes measured for the stats."),
-                    seed: int = typer.Option(0),
+                    episodes: int = typer.Option(16, **limits.EPISODES, help="Self-play episodes measured for the stats."),
+                    seed: int = typer.Option(0, **limits.SEED),
                     force: bool = typer.Option(False, help="Replace entries of these ids that hold other weights."),
-                    threads: int = typer.Option(1, min=1, help="Torch threads for the self-play games."),
+                    threads: int = typer.Option(1, **limits.THREADS, help="Torch threads for the self-play games."),
                     zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default zoo/<layout>.h5).")):
     """Import actor checkpoints trained elsewhere as zoo policies (kind ``imported``, the file's
     name and sha256 in the provenance), with their self-play stats measured in our engine.
@@ -378,7 +379,7 @@ def import_policies(files: list[Path] = typer.Argument(..., metavar="FILE...", h
 @app.command("import-human")
 def import_human(layout: str = typer.Option(..., help="One of the five layouts of the 2019 data."),
                  split: str = typer.Option("both", help="train, test or both."),
-                 cook_time_cap: int = typer.Option(20, help="Cap of the JavaScript game's cook counter."),
+                 cook_time_cap: int = typer.Option(20, **limits.COOK_TIME_CAP, help="Cap of the JavaScript game's cook counter."),
                  zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default zoo/<layout>.h5).")):
     """Store the 2019 human-human trials of a layout in the zoo as trajectory sets
     (``human/<layout>/<split>``: the recorded states as JSON, joint actions, rewards, workers, games)."""
@@ -557,8 +558,8 @@ def _write_atomic(path: Path, write) -> None:
 @app.command("crossplay")
 def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default: the only zoo/*.h5)."),
               ids: Optional[str] = typer.Option(None, help="Comma-separated ids or patterns (default: every policy)."),
-              episodes: int = typer.Option(8, min=1, help="Episodes per ordered pair."),
-              seed: int = typer.Option(0),
+              episodes: int = typer.Option(8, min=1, max=256, help="Episodes per ordered pair."),
+              seed: int = typer.Option(0, **limits.SEED),
               out_dir: Optional[Path] = typer.Option(None, help="Folder for crossplay.csv / .png "
                                                                 "(default results/zoo/<layout>/)."),
               json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
@@ -570,6 +571,9 @@ def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
 
     chosen, layout, team = _load_members(zoo, ids, "crossplay")
     n = len(chosen)
+    if n * n * episodes > limits.ENVS["max"]:
+        raise ConcordError(f"crossplay: {n} members x {n} x --episodes {episodes} is {n * n * episodes:,} games in "
+                           f"one batch, more than {limits.ENVS['max']:,}; lower --episodes or choose fewer --ids")
     first, second = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     members0 = np.repeat(first.reshape(-1), episodes)
     members1 = np.repeat(second.reshape(-1), episodes)
@@ -615,8 +619,8 @@ def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
 @app.command("diversity")
 def diversity(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default: the only zoo/*.h5)."),
               ids: Optional[str] = typer.Option(None, help="Comma-separated ids or patterns (default: every policy)."),
-              episodes: int = typer.Option(8, min=2, help="Self-play episodes per member."),
-              seed: int = typer.Option(0),
+              episodes: int = typer.Option(8, min=2, max=256, help="Self-play episodes per member."),
+              seed: int = typer.Option(0, **limits.SEED),
               out_dir: Optional[Path] = typer.Option(None, help="Folder for diversity.csv / .png "
                                                                 "(default results/zoo/<layout>/)."),
               json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):

@@ -6,6 +6,9 @@ import re
 
 _STEPS = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*([kKmM]?)\s*$")
 
+# the most env steps any one budget may ask for (ten billion: far beyond the paper's 5M a teammate)
+MAX_STEPS = 10_000_000_000
+
 
 def parse_steps(text: str | int) -> int:
     """``"5M"`` -> 5_000_000; ``"200k"`` -> 200_000; raises ValueError on anything else."""
@@ -30,4 +33,6 @@ def steps_option(text: str, option: str) -> int:
         raise ConcordError(f"{option}: {exc}") from None
     if n <= 0:
         raise ConcordError(f"{option} must be positive, got {text}")
+    if n > MAX_STEPS:
+        raise ConcordError(f"{option} {text}: at most {MAX_STEPS:,} env steps")
     return n

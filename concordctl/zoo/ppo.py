@@ -478,13 +478,17 @@ def budget_config(budget: str, **overrides) -> PPOConfig:
     if budget in BUDGETS:
         params = dict(BUDGETS[budget])
     else:
+        from concordctl.learners.budget import MAX_STEPS, parse_steps
+
         try:
-            steps = int(float(budget))
+            steps = parse_steps(budget)  # an integer count (500000, 500k, 1.5M), never through a float
         except ValueError:
             raise ConcordError(f"--budget {budget!r}: allowed values are {', '.join(BUDGETS)} or a number of "
-                               "env steps per member") from None
+                               "env steps per member (500000, 500k, 1.5M)") from None
         if steps <= 0:
             raise ConcordError(f"--budget {budget!r}: a number of env steps must be positive")
+        if steps > MAX_STEPS:
+            raise ConcordError(f"--budget {budget!r}: at most {MAX_STEPS:,} env steps per member")
         params = {"total_steps": steps, "shaping_horizon": steps * 2 // 3,
                   "eval_every": max(1, steps // (PPOConfig.envs_per_member * PPOConfig.rollout * 12))}
     params.update(overrides)
