@@ -7,6 +7,7 @@ description: >-
   `concordctl zoo build --layout asymmetric_advantages_s8 --mep 8 --hsp 4 --budget default`.
 env: {family: overcooked, layout: asymmetric_advantages_s8, horizon: 400}
 zoo: zoo/asymmetric_advantages_s8.h5
+zoo_budget: default     # the `zoo build --budget` its teammates come from (train warns about quick ones)
 teammates:
   - select: {kind: mep, checkpoint: final, count: 8}
   - select: {kind: hsp, checkpoint: final, count: 4}

@@ -15,6 +15,7 @@ description: >-
   `concordctl zoo build --layout coordination_ring --mep 8 --hsp 4 --budget default`.
 env: {family: overcooked, layout: coordination_ring, horizon: 400}
 zoo: zoo/coordination_ring.h5
+zoo_budget: default     # the `zoo build --budget` its teammates come from (train warns about quick ones)
 teammates:
   - select: {kind: mep, checkpoint: final, count: 8}
   - select: {kind: hsp, checkpoint: final, count: 4}

@@ -8,6 +8,7 @@ description: >-
   each. Build the zoo with `concordctl zoo build --layout cramped_room --mep 1 --hsp 2 --budget quick`.
 env: {family: overcooked, layout: cramped_room, horizon: 400}
 zoo: zoo/cramped_room.h5
+zoo_budget: quick       # the `zoo build --budget` its teammates come from
 teammates:
   - select: {kind: [mep, sp], checkpoint: final, count: 1}
   - select: {kind: hsp, checkpoint: final, count: 2}

@@ -6,6 +6,7 @@ description: >-
   `concordctl zoo build --layout many_orders --mep 8 --hsp 4 --budget default`.
 env: {family: overcooked, layout: many_orders, horizon: 400}
 zoo: zoo/many_orders.h5
+zoo_budget: default     # the `zoo build --budget` its teammates come from (train warns about quick ones)
 teammates:
   - select: {kind: mep, checkpoint: final, count: 8}
   - select: {kind: hsp, checkpoint: final, count: 4}

@@ -6,6 +6,7 @@ description: >-
   with `concordctl zoo build --layout open_asymmetric_advantages --mep 8 --hsp 4 --budget default`.
 env: {family: overcooked, layout: open_asymmetric_advantages, horizon: 400}
 zoo: zoo/open_asymmetric_advantages.h5
+zoo_budget: default     # the `zoo build --budget` its teammates come from (train warns about quick ones)
 teammates:
   - select: {kind: mep, checkpoint: final, count: 8}
   - select: {kind: hsp, checkpoint: final, count: 4}

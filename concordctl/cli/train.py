@@ -45,6 +45,7 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
         spec = dataclasses.replace(spec, zoo=zoo)
     if steps is not None:
         spec = dataclasses.replace(spec, steps_per_teammate=steps)
+    _warn_quick_teammates(spec)
     overrides = parse_set(set_)
     label = algo
     if no_human_critic:
@@ -61,6 +62,24 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
     else:
         state = _with_progress(run_dir, config, rows, run_train)
     _summary(rows, state, run_dir)
+
+
+def _warn_quick_teammates(spec) -> None:
+    """Say so when the stream's teammates come from a quick-budget (test-only) zoo build and the
+    stream does not ask for one (its ``zoo_budget``)."""
+    from concordctl.streams.spec import _build_hint
+    from concordctl.zoo.store import Zoo
+
+    if spec.env.family != "overcooked" or spec.zoo_budget == "quick":
+        return
+    with Zoo(spec.zoo) as z:
+        quick = [i for i in spec.teammate_ids if str(z.summary(i)["provenance"].get("budget")) == "quick"]
+    if quick:
+        console.print(f"[yellow]warning:[/] {len(quick)} of the stream's {len(spec.teammate_ids)} teammates "
+                      f"({', '.join(quick[:3])}{', ...' if len(quick) > 3 else ''}) come from a quick-budget zoo "
+                      f"build, which is for tests (some of its members score 0 in self-play); for the stream's "
+                      f"teammates {_build_hint(spec).replace('build it', 'rebuild the zoo')}",
+                      highlight=False, soft_wrap=True)
 
 
 def _with_progress(run_dir, config, rows, run_train):

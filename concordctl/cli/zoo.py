@@ -426,6 +426,7 @@ def _list_rows(path: Path) -> list[dict]:
             prov, stats = s["provenance"], s["stats"]
             rows.append({"id": i, "kind": prov.get("kind"), "layout": prov.get("layout"),
                          "checkpoint": prov.get("checkpoint"),
+                         "budget": None if prov.get("budget") is None else str(prov["budget"]),
                          "self_play_return": (stats.get("sparse_return") or {}).get("mean"),
                          "self_play_return_std": (stats.get("sparse_return") or {}).get("std"),
                          "win_rate": stats.get("win_rate"),
@@ -449,7 +450,7 @@ def list_zoo(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (d
         return
     table = Table(title=f"{path}: {sum(r['kind'] != 'trajectories' for r in rows)} policies, "
                         f"{sum(r['kind'] == 'trajectories' for r in rows)} trajectory sets")
-    for col in ("id", "kind", "layout", "checkpoint", "self-play return"):
+    for col in ("id", "kind", "layout", "checkpoint", "budget", "self-play return"):
         table.add_column(col, justify="right" if col == "self-play return" else "left", no_wrap=col == "id")
     for r in rows:
         ret = "" if r["self_play_return"] is None else f"{r['self_play_return']:.1f} ± {r['self_play_return_std']:.1f}"
@@ -457,7 +458,8 @@ def list_zoo(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (d
             ret = f"{r['transitions']:,} steps"
         elif r.get("win_rate") is not None:
             ret += f" (win rate {r['win_rate']:.2f})"
-        table.add_row(escape(r["id"]), r["kind"] or "", r["layout"] or "", r["checkpoint"] or "", ret)
+        table.add_row(escape(r["id"]), r["kind"] or "", r["layout"] or "", r["checkpoint"] or "",
+                      escape(r.get("budget") or "-"), ret)
     console.print(table)
 
 

@@ -38,7 +38,8 @@ LOCAL_DIR = Path("stream_specs")  # relative to the current working directory
 
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 _ID = re.compile(r"^[A-Za-z0-9_.+-]+(/[A-Za-z0-9_.+-]+)*$")  # as concordctl.zoo.store.check_id
-_TOP_KEYS = ("name", "description", "env", "zoo", "teammates", "steps_per_teammate", "eval", "learner")
+_TOP_KEYS = ("name", "description", "env", "zoo", "teammates", "steps_per_teammate", "eval", "learner", "zoo_budget")
+ZOO_BUDGETS = ("quick", "default", "paper")  # `zoo build --budget` names a spec's zoo_budget may take
 _ENV_KEYS = ("family", "layout", "horizon")
 _EVAL_KEYS = ("test_episodes", "recognition_episodes", "epsilon")
 _TASK_KEYS = ("id", "ids", "label", "select")
@@ -118,6 +119,9 @@ class StreamSpec:
     eval: EvalSpec = field(default_factory=EvalSpec)
     learner: dict[str, Any] = field(default_factory=dict, hash=False)
     description: str = ""
+    # the `zoo build --budget` the stream's teammates are meant to come from ("": not said); used
+    # for the build hint and train's warning, not recorded in a run's config
+    zoo_budget: str = ""
 
     @property
     def resolved(self) -> bool:
@@ -473,6 +477,11 @@ def _parse(data: Any, source: str, path: Path | None, default_name: str | None,
         zoo = Path(zoo_raw)
     else:
         raise ctx.error("zoo", f"expected the path of a zoo file, got {_type_name(zoo_raw)} ({zoo_raw!r})")
+    zoo_budget = top.get("zoo_budget")
+    if zoo_budget is None:
+        zoo_budget = ""
+    elif zoo_budget not in ZOO_BUDGETS:
+        raise ctx.error("zoo_budget", f"{zoo_budget!r} is not a zoo build budget; allowed: {', '.join(ZOO_BUDGETS)}")
     if "steps_per_teammate" not in top:
         raise ctx.error("steps_per_teammate", "missing; give the env steps per task, e.g. 200000 or \"5M\"")
     steps = parse_budget(top["steps_per_teammate"], "steps_per_teammate", source)
@@ -505,7 +514,8 @@ def _parse(data: Any, source: str, path: Path | None, default_name: str | None,
                 raise ctx.error(w, f"{len(t.ids)} teammate(s), but map {env.layout} has {len(units)} teammate "
                                 f"unit(s) (ally {', '.join(map(str, units))}); give one zoo id per unit")
     return StreamSpec(name=name, path=path, env=env, zoo=zoo, tasks=_finish_labels(ctx, tasks, wheres, env.family),
-                      steps_per_teammate=steps, eval=ev_spec, learner=learner, description=description.strip())
+                      steps_per_teammate=steps, eval=ev_spec, learner=learner, description=description.strip(),
+                      zoo_budget=zoo_budget)
 
 
 class _Loader(yaml.SafeLoader):
@@ -557,11 +567,15 @@ def read_yaml(path: Path) -> Any:
 # ----------------------------------------------------------------------------------------------
 
 def _build_hint(spec: StreamSpec) -> str:
-    """How to build the teammates the spec asks for ("build it with `...`")."""
+    """The exact command that builds the teammates the spec asks for, with its expected time
+    ("build it with `...` (about 34 min on ...)")."""
+    from concordctl.zoo import budget_costs
+
     if spec.env.family == "combat":
         return f"build it with `concordctl zoo build-combat --map {spec.env.layout}`"
     mep = hsp = 0
-    sp_ok = False
+    by_id = {"mep": 0, "hsp": 0}  # members that explicit ids need (mep-7: 8)
+    sp_ok = scripted = bc = False
     for t in spec.tasks:
         if isinstance(t, Selector) and t.kind:
             n = t.count or 1
@@ -570,10 +584,33 @@ def _build_hint(spec: StreamSpec) -> str:
                 sp_ok = sp_ok or "sp" in t.kind
             elif "hsp" in t.kind:
                 hsp += n
+            scripted = scripted or "scripted" in t.kind
+            bc = bc or "bc" in t.kind
+        elif isinstance(t, TaskSpec):  # ids as zoo build names them: <layout>/<member>/<checkpoint>
+            for x in t.ids:
+                member = default_label(x)
+                scripted = scripted or member.startswith("script-")
+                bc = bc or member.startswith("bc-")
+                m = re.fullmatch(r"(mep|hsp|sp)-(\d+)", member)
+                if m:
+                    kind = "hsp" if m.group(1) == "hsp" else "mep"
+                    by_id[kind] = max(by_id[kind], int(m.group(2)) + 1)
+                    sp_ok = sp_ok or m.group(1) == "sp"
+    mep, hsp = max(mep, by_id["mep"]), max(hsp, by_id["hsp"])
     if mep == 1 and not sp_ok:
         mep = 2  # `--mep 1` stores a self-play member (kind sp), not kind mep
+    budget = spec.zoo_budget or "default"
     opts = (f" --mep {mep}" if mep else "") + (f" --hsp {hsp}" if hsp else "")
-    return f"build it with `concordctl zoo build --layout {spec.env.layout}{opts or ' ...'}`"
+    if opts:
+        opts += f" --budget {budget}"
+    opts += (" --scripted" if scripted else "") + (" --bc-human" if bc else "")
+    cmd = f"build it with `concordctl zoo build --layout {spec.env.layout}{opts or ' ...'}`"
+    if mep or hsp:
+        seconds = budget_costs.build_seconds(mep, hsp, budget)
+        cmd += f" ({budget_costs.duration(seconds)} on {budget_costs.MEASURED_ON})"
+    elif scripted:
+        cmd += " (seconds)"
+    return cmd
 
 
 def _layout_of(prov: dict[str, Any], family: str) -> str:
@@ -657,7 +694,8 @@ def resolve(spec: StreamSpec, zoo_override: Path | str | None = None) -> StreamS
     relabelled = [TaskSpec(label=t.label if _was_explicit(t) else "", ids=t.ids) for t in tasks]
     return StreamSpec(name=spec.name, path=spec.path, env=spec.env, zoo=zoo_path,
                       tasks=_finish_labels(ctx, relabelled, wheres, spec.env.family), steps_per_teammate=spec.steps_per_teammate,
-                      eval=spec.eval, learner=spec.learner, description=spec.description)
+                      eval=spec.eval, learner=spec.learner, description=spec.description,
+                      zoo_budget=spec.zoo_budget)
 
 
 def _was_explicit(t: TaskSpec) -> bool:
@@ -676,7 +714,7 @@ def load_stream(name_or_path: str | Path, *, resolve: bool = True, zoo_override:
     if zoo_override is not None and not resolve:
         spec = StreamSpec(name=spec.name, path=spec.path, env=spec.env, zoo=Path(zoo_override), tasks=spec.tasks,
                           steps_per_teammate=spec.steps_per_teammate, eval=spec.eval, learner=spec.learner,
-                          description=spec.description)
+                          description=spec.description, zoo_budget=spec.zoo_budget)
     return _resolve(spec, zoo_override) if resolve else spec
 
 

@@ -1,0 +1,150 @@
+"""What a newcomer meets (issue 26): the next command to run, honest statistics, readable help,
+the zoo build's output, the report's figures, a lean test install.  Fast: fake zoos of uniform
+policies, synthetic run folders, help texts."""
+
+from __future__ import annotations
+
+import io
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from rich.console import Console
+from typer.testing import CliRunner
+
+from concordctl.errors import ConcordError
+
+RING = "coordination_ring"
+
+
+def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    import os
+
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "COLUMNS": "120"}
+    return subprocess.run([sys.executable, "-m", "concordctl.cli.main", *args], capture_output=True, text=True,
+                          timeout=120, cwd=cwd, env=env)
+
+
+def _record(entry_id: str, kind: str, layout: str, checkpoint: str | None, budget: str | None = None,
+            stats: dict | None = None):
+    from concordctl.zoo.policies import UniformPolicy, to_arrays
+    from concordctl.zoo.store import PolicyRecord
+
+    net = UniformPolicy()
+    prov = {"kind": kind, "layout": layout}
+    if checkpoint is not None:
+        prov["checkpoint"] = checkpoint
+    if budget is not None:
+        prov["budget"] = budget
+    return PolicyRecord(entry_id, net.architecture(), "lossless", to_arrays(net), prov, stats or {})
+
+
+def _ring_zoo(path: Path, budget: str) -> Path:
+    """coordination_ring's 8 MEP and 4 HSP finals, recorded as built with ``budget``."""
+    from concordctl.zoo.store import ZooWriter
+
+    with ZooWriter(path) as w:
+        for m in range(8):
+            w.put(_record(f"{RING}/mep-{m}/final", "mep", RING, "final", budget))
+        for k in range(4):
+            w.put(_record(f"{RING}/hsp-{k}/final", "hsp", RING, "final", budget))
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# 2. the right next command
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("stream,command", [
+    ("coord_ring", f"concordctl zoo build --layout {RING} --mep 8 --hsp 4 --budget default"),
+    ("coord_ring_1M", f"concordctl zoo build --layout {RING} --mep 8 --hsp 4 --budget default"),
+    ("cramped_room_pop", "concordctl zoo build --layout cramped_room --mep 1 --hsp 2 --budget quick"),
+    ("quickstart", "concordctl zoo build --layout cramped_room --scripted"),
+])
+def test_missing_zoo_names_the_exact_build_command(tmp_path, monkeypatch, stream, command):
+    from concordctl.streams import load_stream
+
+    monkeypatch.chdir(tmp_path)  # no zoo/ here
+    with pytest.raises(ConcordError) as exc:
+        load_stream(stream)
+    msg = str(exc.value)
+    assert f"`{command}`" in msg, msg
+
+
+def test_missing_zoo_gives_the_expected_time_of_the_build(tmp_path, monkeypatch):
+    from concordctl.streams import load_stream
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ConcordError) as exc:
+        load_stream("coord_ring")
+    assert "(about 34 min on a 2-core AMD EPYC" in str(exc.value)  # docs/zoo.md: 34 min 13 s measured
+
+
+def test_build_time_estimate_follows_the_budget_and_jobs():
+    from concordctl.zoo import budget_costs as bc
+
+    default = bc.build_seconds(8, 4, "default")
+    assert 33 * 60 <= default <= 36 * 60
+    assert bc.build_seconds(8, 4, "paper") == pytest.approx(2.5 * default)
+    assert bc.build_seconds(8, 4, "default", jobs=1) > 1.8 * default  # one stage after the other
+    assert bc.build_seconds(8, 0, "500k") == pytest.approx(8 * 500_000 / bc.MEP_STEPS_PER_S * bc.OVERHEAD)
+    assert bc.build_seconds(8, 4, "enormous") is None
+
+
+def test_budget_costs_mirror_the_trainer_budgets():
+    from concordctl.zoo import budget_costs, ppo
+
+    assert budget_costs.STEPS_PER_MEMBER == {k: v["total_steps"] for k, v in ppo.BUDGETS.items()}
+
+
+def test_zoo_budget_field_is_checked(tmp_path):
+    from concordctl.streams import BUILTIN_DIR, load_stream
+
+    spec = yaml.safe_load((BUILTIN_DIR / "coord_ring.yaml").read_text())
+    spec["zoo_budget"] = "huge"
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(spec))
+    with pytest.raises(ConcordError) as exc:
+        load_stream(p, resolve=False)
+    assert "field 'zoo_budget'" in str(exc.value) and "quick, default, paper" in str(exc.value)
+
+
+def _warnings_of(spec) -> str:
+    from concordctl.cli import train as train_cli
+
+    buf = io.StringIO()
+    old = train_cli.console
+    train_cli.console = Console(file=buf, width=400)
+    try:
+        train_cli._warn_quick_teammates(spec)
+    finally:
+        train_cli.console = old
+    return buf.getvalue()
+
+
+def test_train_warns_when_teammates_come_from_a_quick_build(tmp_path):
+    from concordctl.streams import load_stream
+
+    quick = load_stream("coord_ring", zoo_override=_ring_zoo(tmp_path / "quick.h5", "quick"))
+    out = _warnings_of(quick)
+    assert "warning:" in out and "12 of the stream's 12 teammates" in out
+    assert f"concordctl zoo build --layout {RING} --mep 8 --hsp 4 --budget default" in out
+    default = load_stream("coord_ring", zoo_override=_ring_zoo(tmp_path / "default.h5", "default"))
+    assert _warnings_of(default) == ""
+
+
+def test_zoo_list_shows_each_entrys_budget(tmp_path):
+    from concordctl.cli.main import app
+
+    zoo = _ring_zoo(tmp_path / "z.h5", "quick")
+    res = CliRunner().invoke(app, ["zoo", "list", "--zoo", str(zoo), "--json"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.output)
+    assert {r["budget"] for r in rows} == {"quick"}
+    res = CliRunner().invoke(app, ["zoo", "list", "--zoo", str(zoo)], terminal_width=200)
+    assert "budget" in res.output and "quick" in res.output
+    res = CliRunner().invoke(app, ["zoo", "show", f"{RING}/mep-0/final", "--zoo", str(zoo), "--json"])
+    assert json.loads(res.output)["provenance"]["budget"] == "quick"
