@@ -148,3 +148,55 @@ def test_zoo_list_shows_each_entrys_budget(tmp_path):
     assert "budget" in res.output and "quick" in res.output
     res = CliRunner().invoke(app, ["zoo", "show", f"{RING}/mep-0/final", "--zoo", str(zoo), "--json"])
     assert json.loads(res.output)["provenance"]["budget"] == "quick"
+
+
+# --------------------------------------------------------------------------------------------
+# 7. statistics that say what they are
+# --------------------------------------------------------------------------------------------
+
+def _runs(root: Path, seeds: dict[str, int]) -> Path:
+    from test_report import concord_P, vanilla_P, write_run
+
+    for algo, n in seeds.items():
+        for s in range(n):
+            write_run(root, algo, s, concord_P(s) if algo == "concord" else vanilla_P(s), embeddings=algo == "concord")
+    return root
+
+
+def test_one_seed_gets_no_test_mark(tmp_path):
+    from concordctl.report import build_report
+
+    root = _runs(tmp_path, {"concord": 1, "vanilla": 1})
+    rep = build_report([str(root / "toy__*")], out=tmp_path / "rep")
+    cell = rep.summary.get("toy", "vanilla", "average")
+    assert cell.mark == "" and cell.no_test == "1 seed: no test"
+    md = (tmp_path / "rep" / "table4.md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| toy"))
+    assert "(1 seed: no test)" in row and "~" not in row and "±" not in row
+    assert "1 seed: no test" in (tmp_path / "rep" / "report.md").read_text()
+    import csv
+
+    rows = {r["algo"]: r for r in csv.DictReader(io.StringIO((tmp_path / "rep" / "table4.csv").read_text()))}
+    assert rows["vanilla"]["mark"] == "" and rows["vanilla"]["std"] == ""
+
+
+def test_two_seeds_show_std_and_a_mark(tmp_path):
+    from concordctl.report import build_report
+
+    root = _runs(tmp_path, {"concord": 2, "vanilla": 2})
+    rep = build_report([str(root / "toy__*")], out=tmp_path / "rep")
+    cell = rep.summary.get("toy", "vanilla", "average")
+    assert cell.std is not None and cell.mark in "+-~" and cell.mark and not cell.no_test
+    row = next(line for line in (tmp_path / "rep" / "table4.md").read_text().splitlines() if line.startswith("| toy"))
+    assert row.count("±") == 2 and "no test" not in row
+
+
+def test_report_title_does_not_promise_a_std_for_one_seed(tmp_path):
+    from concordctl.cli.main import app
+
+    root = _runs(tmp_path, {"concord": 1, "vanilla": 1})
+    res = CliRunner().invoke(app, ["report", "--runs", str(root / "toy__*"), "--out", str(tmp_path / "rep")],
+                             terminal_width=200)
+    assert res.exit_code == 0, res.output
+    text = " ".join(res.output.split())
+    assert "one seed: means only, no test" in text and "mean ± std" not in text

@@ -29,7 +29,7 @@ def report(runs: list[str] = typer.Option(..., "--runs", help="Glob of run folde
     left out of the statistics.
     """
     from concordctl.report import build_report
-    from concordctl.report.tables import table4_rows
+    from concordctl.report.tables import seeds_phrase, table4_rows
 
     rep = build_report(runs, out=out, reference=reference)
     err = Console(stderr=True)
@@ -43,7 +43,8 @@ def report(runs: list[str] = typer.Option(..., "--runs", help="Glob of run folde
         err.print(f"[dim]note:[/] {escape(note)}", highlight=False, soft_wrap=True)
     if rep.groups:
         header, rows = table4_rows(rep.summary)
-        table = Table(title=f"Average coordination performance (mean ± std over seeds; +/-/~ vs "
+        phrase = seeds_phrase(c["average"] for c in rep.summary.cells.values())
+        table = Table(title=f"Average coordination performance ({phrase}; +/-/~ vs "
                             f"{escape(reference)}, Wilcoxon rank-sum 0.05)")
         for k, h in enumerate(header):
             table.add_column(escape(h), justify="left" if k == 0 else "right")

@@ -224,9 +224,10 @@ def _markdown(rep: Report) -> str:
         lines += [f"- `{r.path}`: {r.reason}" for r in rep.incomplete]
         lines.append("")
     if rep.groups:
-        marks = (f"Mean ± std (sample, ddof 1) over seeds; `+`, `-`, `~`: significantly better than, worse than, not "
-                 f"different from {algo_name(rep.reference)} in the same stream (two-sided Wilcoxon rank-sum test, "
-                 f"`scipy.stats.ranksums`, level {tables.LEVEL}); the reference itself has no mark.")
+        marks = (f"Mean ± std (sample, ddof 1) over seeds, the mean alone for one seed; `+`, `-`, `~`: significantly "
+                 f"better than, worse than, not different from {algo_name(rep.reference)} in the same stream "
+                 f"(two-sided Wilcoxon rank-sum test, `scipy.stats.ranksums`, level {tables.LEVEL}); the reference "
+                 "itself has no mark, and where either side has one seed there is no test (`1 seed: no test`).")
         lines += ["## Table 4 analogue: average coordination performance", "",
                   "Average over teammates of the final checkpoint, `1/N Σ_i P_i(N)`. " + marks, "",
                   tables.table4_markdown(s), "Files: [table4.md](table4.md), [table4.tex](table4.tex), "

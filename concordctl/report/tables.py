@@ -44,6 +44,7 @@ class Cell:
     values: list[float] = field(default_factory=list)
     mark: str = ""                     # "+", "-", "~" against the reference; "" for the reference or no test
     p_value: Optional[float] = None
+    no_test: str = ""                  # why there is no mark though there is a reference ("1 seed: no test")
 
     @property
     def mean(self) -> Optional[float]:
@@ -56,7 +57,26 @@ class Cell:
 
     def as_dict(self) -> dict:
         return {"seeds": self.seeds, "values": self.values, "mean": self.mean, "std": self.std, "mark": self.mark,
-                "p_value": self.p_value}
+                "p_value": self.p_value, **({"no_test": self.no_test} if self.no_test else {})}
+
+
+def mark_against(cell: Cell, ref: Cell, level: float = LEVEL) -> None:
+    """Give ``cell`` its rank-sum mark against ``ref``, or, when either side has a single seed (a rank
+    test of one value says nothing), no mark and ``no_test = "1 seed: no test"``."""
+    if not (cell.values and ref.values):
+        return
+    if min(len(cell.values), len(ref.values)) < 2:
+        cell.mark, cell.p_value, cell.no_test = "", None, "1 seed: no test"
+        return
+    cell.mark, cell.p_value = wilcoxon_test(cell.values, ref.values, True, level)
+
+
+def seeds_phrase(cells) -> str:
+    """How a table's cells are summarised: ``mean ± std over seeds`` where some cell has two seeds or
+    more, else ``one seed: means only, no test``."""
+    if any(len(c.values) >= 2 for c in cells):
+        return "mean ± std over seeds"
+    return "one seed: means only, no test"
 
 
 @dataclass
@@ -86,8 +106,7 @@ def summarise(groups: dict[tuple[str, str], list[Run]], reference: str, level: f
         if algo == reference or ref is None:
             continue
         for metric, cell in by_metric.items():
-            if cell.values and ref[metric].values:
-                cell.mark, cell.p_value = wilcoxon_test(cell.values, ref[metric].values, True, level)
+            mark_against(cell, ref[metric], level)
     streams = sorted({s for s, _ in cells})
     return Summary(streams=streams, algos=order_algos(a for _, a in cells), reference=reference, cells=cells)
 
@@ -97,15 +116,17 @@ def _num(v: float) -> str:
 
 
 def format_cell(cell: Optional[Cell], latex: bool = False) -> str:
-    """``mean ± std mark`` (``mean`` alone for one seed, a dash when there is no value)."""
+    """``mean ± std mark`` (``mean`` alone for one seed, with ``(1 seed: no test)`` where a test against
+    the reference was not possible; a dash when there is no value)."""
     if cell is None or not cell.values:
         return "--" if latex else "—"
     std = cell.std
+    note = f" ({cell.no_test})" if cell.no_test else ""
     if latex:
         text = f"${_num(cell.mean)} \\pm {_num(std)}$" if std is not None else f"${_num(cell.mean)}$"
-        return text + (" $" + {"+": "+", "-": "-", "~": "\\sim"}[cell.mark] + "$" if cell.mark else "")
+        return text + (" $" + {"+": "+", "-": "-", "~": "\\sim"}[cell.mark] + "$" if cell.mark else "") + note
     text = f"{_num(cell.mean)} ± {_num(std)}" if std is not None else _num(cell.mean)
-    return text + (f" {cell.mark}" if cell.mark else "")
+    return text + (f" {cell.mark}" if cell.mark else "") + note
 
 
 def mark_counts(summary: Summary, algo: str, metrics=("average",)) -> str:
@@ -283,8 +304,7 @@ def summarise_heldout(groups: dict[tuple[str, str], list[Run]], reference: str, 
         ref = cells[(stream, reference)]
         pairs = [(cell, ref[t]) for t, cell in by_teammate.items()]
         for cell, ref_cell in pairs + [(means[(stream, algo)], means[(stream, reference)])]:
-            if cell.values and ref_cell.values:
-                cell.mark, cell.p_value = wilcoxon_test(cell.values, ref_cell.values, True, level)
+            mark_against(cell, ref_cell, level)
     return HeldOut(streams=sorted(teammates), teammates=teammates, mean_teammates=common,
                    algos=order_algos(a for _, a in cells), reference=reference, cells=cells, means=means)
 
