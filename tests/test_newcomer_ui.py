@@ -200,3 +200,88 @@ def test_report_title_does_not_promise_a_std_for_one_seed(tmp_path):
     assert res.exit_code == 0, res.output
     text = " ".join(res.output.split())
     assert "one seed: means only, no test" in text and "mean ± std" not in text
+
+
+# --------------------------------------------------------------------------------------------
+# 8. help text, a missing spec file, run folders as arguments
+# --------------------------------------------------------------------------------------------
+
+def _commands():
+    from concordctl.cli.main import app
+
+    yield [], app
+    for group in app.registered_groups:
+        yield [group.name], group.typer_instance
+
+
+def _every_command() -> list[list[str]]:
+    out = []
+    for prefix, sub in _commands():
+        out += [prefix + [c.name] for c in sub.registered_commands]
+    return out
+
+
+def test_command_lists_show_one_short_sentence():
+    from concordctl.cli.main import app
+
+    for prefix, sub in _commands():
+        for c in sub.registered_commands:
+            assert c.short_help and len(c.short_help) <= 72 and "\n" not in c.short_help, (prefix, c.name, c.short_help)
+    for group in app.registered_groups:
+        assert len(group.short_help) <= 72, group.short_help
+
+
+@pytest.mark.parametrize("args", [[], ["zoo"], ["env"], ["zoo", "build"], ["train"], ["report"], ["eval", "matrix"]])
+def test_help_has_no_bool_labels_and_no_ragged_paragraphs(args):
+    import os
+
+    env = {**os.environ, "COLUMNS": "400"}
+    r = subprocess.run([sys.executable, "-m", "concordctl.cli.main", *args, "--help"], capture_output=True,
+                       text=True, timeout=60, env=env)
+    assert r.returncode == 0, r.stderr
+    assert "<bool>" not in r.stdout
+    if args == ["zoo", "build"]:
+        # one docstring paragraph is one line at this width: no break left from the source
+        assert "Entries already built with the same budget and seed are kept, so rerunning an interrupted build " \
+               "only trains what is missing." in r.stdout
+        assert "--no-force" not in r.stdout
+
+
+def test_zoo_build_help_says_what_each_budget_costs():
+    from concordctl.zoo.budget_costs import budget_help
+
+    text = budget_help()
+    for needle in ("quick: 160k", "for tests only", "default: 4M", "34 min on a 2-core AMD EPYC", "paper: 10M"):
+        assert needle in text, text
+    import os
+
+    r = subprocess.run([sys.executable, "-m", "concordctl.cli.main", "zoo", "build", "--help"], capture_output=True,
+                       text=True, timeout=60, env={**os.environ, "COLUMNS": "600"})
+    assert "34 min on a 2-core AMD EPYC" in r.stdout
+
+
+def test_a_missing_spec_file_fails_at_once_and_points_at_stream_specs(tmp_path):
+    """The error comes before torch is imported (the check runs first), and names the built-in."""
+    code = ("import sys\nfrom concordctl.cli.main import main\n"
+            "sys.argv = ['concordctl', 'train', '--stream', 'specs/coord_ring.yaml']\n"
+            "try:\n    main()\nexcept SystemExit as e:\n    print('exit', e.code, 'torch' in sys.modules)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                       cwd=Path(__file__).resolve().parents[1])
+    assert "exit 2 False" in r.stdout, (r.stdout, r.stderr)
+    assert "specs/coord_ring.yaml: stream spec file not found; did you mean stream_specs/coord_ring.yaml" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_report_takes_run_folders_as_arguments(tmp_path):
+    """`report --runs results/quickstart__*` unquoted: the shell hands over several folders."""
+    root = _runs(tmp_path, {"concord": 1, "vanilla": 1})
+    folders = sorted(str(p) for p in root.glob("toy__*"))
+    assert len(folders) == 2
+    r = cli("report", "--runs", folders[0], folders[1], "--out", str(tmp_path / "rep"), "--json")
+    assert r.returncode == 0, r.stderr
+    assert {g["algo"] for g in json.loads(r.stdout)["groups"]} == {"concord", "vanilla"}
+    r = cli("report", *folders, "--out", str(tmp_path / "rep2"), "--json")
+    assert r.returncode == 0, r.stderr
+    assert len(json.loads(r.stdout)["groups"]) == 2
+    r = cli("report", "--out", str(tmp_path / "rep3"))
+    assert r.returncode == 2 and "no runs given" in r.stderr

@@ -17,8 +17,8 @@ from concordctl.envs.combat.maps import MAPS as COMBAT_MAPS
 from concordctl.envs.combat.maps import is_combat_map
 from concordctl.envs.overcooked.layouts import LAYOUTS, LayoutError, get_layout
 
-app = typer.Typer(help="Environments: list and show Overcooked layouts and combat maps, benchmark the engines, "
-                       "replay the 2019 human data.",
+app = typer.Typer(help="Layouts and combat maps, engine benchmarks, the human-data replay.\n\nList and show "
+                       "Overcooked layouts and combat maps, benchmark the engines, replay the 2019 human data.",
                   no_args_is_help=True)
 console = Console()
 
@@ -52,7 +52,9 @@ def _combat_entry(m) -> dict:
 @app.command("list")
 def list_layouts(json_out: bool = typer.Option(False, "--json", help="Print one JSON array instead of tables."),
                  family: Optional[str] = typer.Option(None, help="Only this family: overcooked or combat.")):
-    """List the built-in Overcooked layouts (name, aliases, size, orders) and combat maps (units,
+    """List the layouts and combat maps.
+
+    The built-in Overcooked layouts (name, aliases, size, orders) and combat maps (units,
     AI agents and teammates, episode limit)."""
     from concordctl.errors import ConcordError
 
@@ -144,7 +146,9 @@ def _show_combat(name: str) -> None:
 
 @app.command("show")
 def show(layout: str = typer.Argument(..., help="Layout name, alias, path to a layout file, or combat map.")):
-    """Draw a layout's grid in colour, with its recipes; or a combat map's units and start."""
+    """Draw a layout or a combat map.
+
+    A layout's grid in colour, with its recipes; or a combat map's units and start."""
     if is_combat_map(layout):
         _show_combat(layout)
         return
@@ -177,7 +181,9 @@ def bench(layout: str = typer.Option("coordination_ring", help="Layout name, ali
           repeats: int = typer.Option(5, **limits.REPEATS, help="Runs of each, interleaved; the best of each counts."),
           seed: int = typer.Option(0, **limits.SEED),
           json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """Time the engine (random actions, observations of every agent) against a reference on one env
+    """Time the engine against its reference.
+
+    Times the engine (random actions, observations of every agent) against a reference on one env
     doing the same work, in the same run, and print the ratio.  Overcooked: the reference package;
     combat maps: the plain-Python reference of the same rules (concordctl.envs.combat.reference)."""
     combat = is_combat_map(layout)
@@ -218,7 +224,9 @@ def replay_human(layout: Optional[str] = typer.Option(None, help="One of the fiv
                  split: str = typer.Option("test", help="train, test or both."),
                  cook_time_cap: int = typer.Option(20, **limits.COOK_TIME_CAP, help="Cap of the JavaScript game's cook counter."),
                  json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """Put every recorded state of the 2019 human-human trials into the engine, step the recorded
+    """Replay the 2019 human trials in the engine.
+
+    Puts every recorded state of the 2019 human-human trials into the engine, step the recorded
     joint action, and count the recorded next states and rewards (x4) it reproduces."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 

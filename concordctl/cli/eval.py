@@ -12,7 +12,7 @@ from rich.table import Table
 
 from concordctl.cli import limits
 
-app = typer.Typer(help="Evaluate trained runs: the matrix P_i(t) of returns with every teammate after every teammate.",
+app = typer.Typer(help="Evaluate trained runs.\n\nThe matrix P_i(t) of returns with every teammate after every teammate.",
                   no_args_is_help=True)
 console = Console()
 
@@ -32,7 +32,9 @@ def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by 
                                                         "unless set)."),
            as_json: bool = typer.Option(False, "--json", help="Print the matrix record as one JSON object."),
            ) -> None:
-    """P_i(t) for every checkpoint t and teammate i; writes RUN/eval/matrix.json, matrix.csv (and
+    """The matrix P_i(t) of a trained run.
+
+    P_i(t) for every checkpoint t and teammate i; writes RUN/eval/matrix.json, matrix.csv (and
     embeddings.json for Concord)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 

@@ -11,6 +11,7 @@ from rich.markup import escape
 from concordctl import __version__
 from concordctl.cli import env as env_cli
 from concordctl.cli import eval as eval_cli
+from concordctl.cli import helptext
 from concordctl.cli import quickstart as quickstart_cli
 from concordctl.cli import report as report_cli
 from concordctl.cli import train as train_cli
@@ -30,6 +31,7 @@ app.add_typer(eval_cli.app, name="eval")
 app.command("quickstart")(quickstart_cli.quickstart)
 app.command("train")(train_cli.train)
 app.command("report")(report_cli.report)
+helptext.tidy(app)  # one-line paragraphs and summaries, no `<bool>` (see helptext)
 
 
 def _version(value: bool) -> None:

@@ -99,7 +99,9 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
                jobs: int = typer.Option(0, "--jobs", **limits.JOBS, help="Runs trained at once, one torch thread each "
                                                                  "(0: one per core, at most 2)."),
                ) -> None:
-    """Zoo, training, evaluation and report on the built-in default; prints the report's path."""
+    """The whole pipeline on the built-in default: zoo, train, eval, report.
+
+    Prints the report's path at the end."""
     from concordctl.learners.run import config_differences, read_json, run_config, run_name
     from concordctl.streams import load_stream
 

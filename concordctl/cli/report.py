@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Optional
 
 import typer
 from rich.console import Console
@@ -15,8 +16,11 @@ console = Console()
 
 
 @app.command("report")
-def report(runs: list[str] = typer.Option(..., "--runs", help="Glob of run folders, quoted (repeatable), e.g. "
-                                                               "'results/coord_ring__*'."),
+def report(folders: Optional[list[str]] = typer.Argument(None, metavar="[RUN]...",
+                                                       help="Run folders (an unquoted glob that the shell expands, "
+                                                            "e.g. results/quickstart__*)."),
+           runs: list[str] = typer.Option([], "--runs", help="Glob of run folders, quoted (repeatable), e.g. "
+                                                              "'results/coord_ring__*'."),
            out: Path = typer.Option(Path("results/report"), "--out", help="Folder for report.md, tables, figures."),
            reference: str = typer.Option("concord", "--reference",
                                          help="Algorithm the Wilcoxon rank-sum marks compare against."),
@@ -31,7 +35,16 @@ def report(runs: list[str] = typer.Option(..., "--runs", help="Glob of run folde
     from concordctl.report import build_report
     from concordctl.report.tables import seeds_phrase, table4_rows
 
-    rep = build_report(runs, out=out, reference=reference)
+    import glob as globmod
+
+    from concordctl.errors import ConcordError
+
+    # folders named one by one are patterns that match only themselves
+    patterns = list(runs) + [globmod.escape(f) for f in folders or []]
+    if not patterns:
+        raise ConcordError("no runs given: name run folders (concordctl report results/quickstart__*) or a quoted "
+                           "glob (--runs 'results/quickstart__*')")
+    rep = build_report(patterns, out=out, reference=reference)
     err = Console(stderr=True)
     for r in rep.incomplete:
         err.print(f"[yellow]warning:[/] {escape(str(r.path))} is incomplete ({escape(r.reason)}); "

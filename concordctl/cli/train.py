@@ -30,10 +30,15 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
           threads: Optional[int] = typer.Option(None, "--threads", **limits.THREADS, help="Torch threads (default: the machine's cores, at most 2)."),
           quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
           ) -> None:
-    """Train ALGO on the stream's teammates one after another; a checkpoint after each teammate.
+    """Train a continual learner on a stream of teammates.
+
+    Trains ALGO on the stream's teammates one after another; a checkpoint after each teammate.
 
     Writes results/<stream>__<algo>__s<seed>/: config.json, curves.jsonl, checkpoints/task-XX/,
     state.json (see docs/run-format.md)."""
+    from concordctl.streams import find_stream
+
+    find_stream(stream)  # a missing spec file fails at once, before torch is imported
     from concordctl.learners.budget import steps_option
     from concordctl.learners.config import parse_set
     from concordctl.learners.run import prepare_run, train as run_train

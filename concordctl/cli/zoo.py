@@ -14,9 +14,11 @@ from rich.markup import escape
 from rich.table import Table
 
 from concordctl.cli import limits
+from concordctl.zoo import budget_costs
 from concordctl.errors import ConcordError
 
-app = typer.Typer(help="Teammate zoo: build self-play / MEP populations and BC proxies of the 2019 players, import "
+app = typer.Typer(help="Teammate zoo: build, import, list, show, remove, cross-play.\n\nBuild self-play / MEP / HSP "
+                       "populations, scripted teammates and BC proxies of the 2019 players, import checkpoints and "
                        "the human trials, list, show, remove, cross-play and diversity.", no_args_is_help=True)
 console = Console()
 ZOO_DIR = Path("zoo")
@@ -64,9 +66,10 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
           scripted: bool = typer.Option(False, "--scripted",
                                         help="Rule-based teammates with fixed roles: script-onion (only fetches onions), "
                                              "script-dish (only serves) and script-all (both)."),
-          budget: str = typer.Option("quick", help="quick, default, paper, or env steps per member for --mep."),
+          budget: str = typer.Option("quick", help="Env steps a member for --mep / --hsp: "
+                                                   + budget_costs.budget_help()),
           seed: int = typer.Option(0, **limits.SEED),
-          force: bool = typer.Option(False, help="Rebuild entries that already exist with the same budget and seed."),
+          force: bool = typer.Option(False, "--force", help="Rebuild entries that already exist with the same budget and seed."),
           threads: int = typer.Option(1, **limits.THREADS, help="Torch threads (the small policies gain little from more)."),
           jobs: int = typer.Option(0, min=0, max=2, help="Processes for the MEP and HSP stages: 2 trains both at once, "
                                    "1 one after the other; 0 (default): 2 where the machine has 2 cores or more."),
@@ -234,9 +237,11 @@ def bench(layout: str = typer.Option("coordination_ring", help="Layout name, ali
           repeats: int = typer.Option(3, **limits.REPEATS, help="Runs of each, interleaved; the best of each counts."),
           seed: int = typer.Option(0, **limits.SEED),
           json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """Time self-play PPO as `zoo build` trains (rollout and learning, one torch thread, the
+    """Time self-play PPO as `zoo build` trains it.
+
+    Times it (rollout and learning, one torch thread, the
     default budget's settings) against the same trainer with the full first-layer product
-    (`compact_inputs: false`), in the same run, and print both rates and their ratio."""
+    (`compact_inputs: false`), in the same run, and prints both rates and their ratio."""
     from concordctl.envs.overcooked.layouts import get_layout
     from concordctl.zoo.ppo import bench as run_bench
 
@@ -266,10 +271,12 @@ def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m
                                                    help="Battles per snapshot evaluation."),
                  final_episodes: int = typer.Option(256, "--final-episodes", min=8, max=limits.EPISODES["max"],
                                                     help="Battles measuring each kept teammate's win rate."),
-                 force: bool = typer.Option(False, help="Retrain a team already in the zoo with the same steps and seed."),
+                 force: bool = typer.Option(False, "--force", help="Retrain a team already in the zoo with the same steps and seed."),
                  threads: int = typer.Option(1, **limits.THREADS, help="Torch threads."),
                  out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/combat.h5).")):
-    """Train a DOP team on a combat map and keep three of its snapshots as poor / medium / expert
+    """Train a DOP team on a combat map: poor, medium and expert teammates.
+
+    Trains the team and keeps three of its snapshots as poor / medium / expert
     teammates (ids <map>/dop-<seed>/poor|medium|expert) with their measured win rates."""
     from concordctl.envs.combat.maps import get_map
     from concordctl.learners.budget import steps_option
@@ -325,10 +332,12 @@ def import_policies(files: list[Path] = typer.Argument(..., metavar="FILE...", h
                                                            "for onion-only layouts, else lossless)."),
                     episodes: int = typer.Option(16, **limits.EPISODES, help="Self-play episodes measured for the stats."),
                     seed: int = typer.Option(0, **limits.SEED),
-                    force: bool = typer.Option(False, help="Replace entries of these ids that hold other weights."),
+                    force: bool = typer.Option(False, "--force", help="Replace entries of these ids that hold other weights."),
                     threads: int = typer.Option(1, **limits.THREADS, help="Torch threads for the self-play games."),
                     zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default zoo/<layout>.h5).")):
-    """Import actor checkpoints trained elsewhere as zoo policies (kind ``imported``, the file's
+    """Import actor checkpoints trained elsewhere.
+
+    They become zoo policies (kind ``imported``, the file's
     name and sha256 in the provenance), with their self-play stats measured in our engine.
     Checkpoints are read with ``torch.load(weights_only=True)``: plain state dicts only."""
     from concordctl.envs.overcooked import get_layout
@@ -381,7 +390,9 @@ def import_human(layout: str = typer.Option(..., help="One of the five layouts o
                  split: str = typer.Option("both", help="train, test or both."),
                  cook_time_cap: int = typer.Option(20, **limits.COOK_TIME_CAP, help="Cap of the JavaScript game's cook counter."),
                  zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default zoo/<layout>.h5).")):
-    """Store the 2019 human-human trials of a layout in the zoo as trajectory sets
+    """Store the 2019 human trials of a layout in the zoo.
+
+    As trajectory sets
     (``human/<layout>/<split>``: the recorded states as JSON, joint actions, rewards, workers, games)."""
     from concordctl.envs.overcooked import get_layout
     from concordctl.envs.overcooked import human_data as hd
@@ -467,7 +478,9 @@ def list_zoo(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (d
 def show(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or trajectory-set id."),
          zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default: the only zoo/*.h5)."),
          json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """Show one entry: architecture, encoding, provenance and statistics (or a trajectory set's arrays)."""
+    """Show one entry of the zoo.
+
+    Its architecture, encoding, provenance and statistics (or a trajectory set's arrays)."""
     from concordctl.zoo.store import Zoo
 
     path = resolve_zoo(zoo)
@@ -565,7 +578,9 @@ def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
               out_dir: Optional[Path] = typer.Option(None, help="Folder for crossplay.csv / .png "
                                                                 "(default results/zoo/<layout>/)."),
               json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """Mean sparse return of every ordered pair of members (row: chef 1's member, column: chef 2's),
+    """Cross-play every ordered pair of members: a CSV and a heatmap.
+
+    The mean sparse return of every ordered pair of members (row: chef 1's member, column: chef 2's),
     all pairs in one batch; writes a CSV and a seaborn heatmap."""
     import csv
 
@@ -626,8 +641,10 @@ def diversity(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
               out_dir: Optional[Path] = typer.Option(None, help="Folder for diversity.csv / .png "
                                                                 "(default results/zoo/<layout>/)."),
               json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """t-SNE of each member's per-episode action distribution in self-play (one point per episode
-    and chef, coloured by member; the paper's Fig. 11); writes the coordinates as CSV and a PNG."""
+    """t-SNE of the members' action distributions in self-play (Fig. 11).
+
+    Each member's per-episode action distribution in self-play, one point per episode and chef,
+    coloured by member (the paper's Fig. 11); writes the coordinates as CSV and a PNG."""
     import csv
 
     from sklearn.manifold import TSNE

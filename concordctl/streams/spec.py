@@ -176,6 +176,10 @@ def find_stream(name_or_path: str | Path) -> Path:
             return p
         if p.is_dir():
             raise StreamError(f"{p}: is a directory, not a stream spec file")
+        builtin = _spec_files(LOCAL_DIR).get(p.stem) or _spec_files(BUILTIN_DIR).get(p.stem)
+        if builtin is not None:  # specs/coord_ring.yaml: the built-in of that name is in stream_specs/
+            raise StreamError(f"{p}: stream spec file not found; did you mean {_shown(builtin)} "
+                              f"(or the built-in name {p.stem!r})?")
         raise StreamError(f"{p}: stream spec file not found" + _known_hint())
     if not text:
         raise StreamError("empty stream name" + _known_hint())
@@ -188,6 +192,14 @@ def find_stream(name_or_path: str | Path) -> Path:
     close = difflib.get_close_matches(text, names, n=1)
     raise StreamError(f"unknown stream {text!r}" + (f" (did you mean {close[0]!r}?)" if close else "")
                       + _known_hint() + "; or give a path to a .yaml file")
+
+
+def _shown(path: Path) -> str:
+    """A spec path as the user would type it: relative to the working directory where it can be."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 def _known_hint() -> str:
