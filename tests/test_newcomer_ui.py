@@ -285,3 +285,58 @@ def test_report_takes_run_folders_as_arguments(tmp_path):
     assert len(json.loads(r.stdout)["groups"]) == 2
     r = cli("report", "--out", str(tmp_path / "rep3"))
     assert r.returncode == 2 and "no runs given" in r.stderr
+
+
+# --------------------------------------------------------------------------------------------
+# 9. zoo build's output
+# --------------------------------------------------------------------------------------------
+
+def _sp(mean: float) -> dict:
+    return {"sparse_return": {"mean": mean, "std": 1.0}}
+
+
+def _built_records(bc: bool = False) -> list:
+    recs = [_record(f"cramped_room/script-{r}", "scripted", "cramped_room", None, "scripted",
+                    {**_sp(0.0 if r != "all" else 99.0),
+                     "partner_sparse_return": {f"script-{o}": {"mean": 60.0 + k, "std": 1.0, "episodes": 4}
+                                               for k, o in enumerate(("onion", "dish", "all")) if o != r}})
+            for r in ("onion", "dish", "all")]
+    recs[0].provenance["role"], recs[1].provenance["role"], recs[2].provenance["role"] = "onion", "dish", "all"
+    recs += [_record(f"cramped_room/mep-{m}/{cp}", "mep", "cramped_room", cp, "default", _sp(10.0 * m))
+             for m in range(2) for cp in ("init", "mid", "final")]
+    if bc:
+        recs.append(_record("cramped_room/bc-pooled/final", "bc", "cramped_room", "final", "quick",
+                            {**_sp(20.0), "heldout": {"accuracy": 0.61, "majority_accuracy": 0.70}}))
+    return recs
+
+
+def _render(table) -> str:
+    buf = io.StringIO()
+    Console(file=buf, width=300).print(table)
+    return buf.getvalue()
+
+
+def test_build_table_shows_finals_grouped_and_only_columns_with_values():
+    from concordctl.cli.zoo import build_table
+
+    out = _render(build_table(Path("z.h5"), _built_records()))
+    assert "held-out accuracy" not in out  # no BC proxy built: no empty column
+    assert "mep-0/final" in out and "mep-0/init" not in out and "mep-1/mid" not in out
+    assert "4 init / mid checkpoints not shown (--all lists them)" in out
+    assert "by design" in out and "script-dish 61.0" in out
+    every = _render(build_table(Path("z.h5"), _built_records(), all_rows=True))
+    assert "mep-0/init" in every and "mep-1/mid" in every and "not shown" not in every
+    with_bc = _render(build_table(Path("z.h5"), _built_records(bc=True)))
+    assert "held-out accuracy (majority)" in with_bc and "0.610 (0.700)" in with_bc
+
+
+def test_rerun_of_the_scripted_zoo_names_no_budget(tmp_path):
+    from concordctl.cli.main import app
+
+    args = ["zoo", "build", "--layout", "cramped_room", "--scripted", "--out", str(tmp_path / "z.h5")]
+    first = CliRunner().invoke(app, args, terminal_width=200)
+    assert first.exit_code == 0, first.output
+    again = CliRunner().invoke(app, args, terminal_width=200)
+    assert again.exit_code == 0, again.output
+    text = " ".join(again.output.split())
+    assert "already built" in text and "budget quick" not in text and "the scripted teammates" in text

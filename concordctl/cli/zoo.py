@@ -73,7 +73,9 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
           threads: int = typer.Option(1, **limits.THREADS, help="Torch threads (the small policies gain little from more)."),
           jobs: int = typer.Option(0, min=0, max=2, help="Processes for the MEP and HSP stages: 2 trains both at once, "
                                    "1 one after the other; 0 (default): 2 where the machine has 2 cores or more."),
-          out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/<layout>.h5).")):
+          out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/<layout>.h5)."),
+          all_rows: bool = typer.Option(False, "--all", help="List every entry built (init and mid checkpoints "
+                                                             "too), not only the finals, grouped by kind.")):
     """Train teammates and add them to the zoo.  Entries already built with the same budget and
     seed are kept, so rerunning an interrupted build only trains what is missing.  Each stage
     (scripted, MEP, HSP, BC) is written as soon as it is done; the file is replaced atomically every
@@ -190,7 +192,7 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                 timing = population(kind.upper(), f"{kind}{mep}", lambda snap: ppo.mep_records(
                     lay.name, mep, budget, seed, alpha, progress=step, snapshot=snap))
                 progress.remove_task(task)
-                console.print(f"{kind.upper()}: {timing['env_steps']:,} env steps, "
+                progress.console.print(f"{kind.upper()}: {timing['env_steps']:,} env steps, "
                               f"{timing['env_steps_per_s']:,.0f} env steps/s learning included")
             if hsp_todo:
                 if hsp_worker is not None:
@@ -199,7 +201,7 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                     timing = population("HSP", f"hsp{n_cand}", lambda snap: ppo.hsp_records(
                         lay.name, hsp, n_cand, budget, seed, progress=hsp_step, snapshot=snap))
                 progress.remove_task(hsp_task)
-                console.print(f"HSP: {timing['env_steps']:,} env steps, "
+                progress.console.print(f"HSP: {timing['env_steps']:,} env steps, "
                               f"{timing['env_steps_per_s']:,.0f} env steps/s learning included; kept "
                               f"{hsp} of {n_cand} by event-profile diversity")
         finally:
@@ -217,17 +219,53 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                 save(bc.build_bc_proxies(lay.name, budget=budget, seed=seed, progress=bc_step))
                 progress.remove_task(task)
     if not records:
-        console.print(f"{path}: everything asked is already built (budget {budget}, seed {seed}); --force rebuilds")
+        trained = ([f"{'MEP' if mep > 1 else 'self-play'} x{mep}"] if mep else []) + (
+            [f"HSP x{hsp}"] if hsp else []) + (["BC proxies"] if bc_human else [])
+        asked = (["the scripted teammates (no budget: rule-based)"] if scripted else []) + (
+            [f"{', '.join(trained)} (budget {budget}, seed {seed})"] if trained else [])
+        console.print(f"{path}: already built: {'; '.join(asked)}; --force rebuilds")
         return
-    table = Table(title=f"{path}: {len(records)} entries built")
-    for col in ("id", "self-play return", "held-out accuracy (majority)"):
-        table.add_column(col, justify="left" if col == "id" else "right", no_wrap=col == "id")
-    for rec in records:
+    console.print(build_table(path, records, all_rows))
+
+
+def build_table(path: Path, records: list, all_rows: bool = False) -> Table:
+    """The table ``zoo build`` ends with: one section per kind; the final checkpoints only unless
+    ``all_rows`` (init and mid too); the held-out column only where BC proxies were built; scripted
+    teammates with their partners' returns (alone, each plays one role and scores 0 by design)."""
+    shown = [r for r in records if all_rows or r.provenance.get("checkpoint") in (None, "final")]
+    bc = any(r.stats.get("heldout") for r in shown)
+    scripted = any(r.provenance.get("kind") == "scripted" for r in shown)
+    hidden = len(records) - len(shown)
+    table = Table(title=f"{path}: {len(records)} entries built" + (f", {len(shown)} shown" if hidden else ""),
+                  caption=(f"{hidden} init / mid checkpoints not shown (--all lists them)" if hidden else None))
+    cols = ["id", "budget", "self-play return"] + (["with the other roles"] if scripted else []) + (
+        ["held-out accuracy (majority)"] if bc else [])
+    for col in cols:
+        table.add_column(col, justify="left" if col in ("id", "budget", "with the other roles") else "right",
+                         no_wrap=col == "id")
+    kind = None
+    for rec in shown:
+        k = rec.provenance.get("kind")
+        if kind is not None and k != kind:
+            table.add_section()
+        kind = k
         sp = rec.stats["sparse_return"]
-        h = rec.stats.get("heldout")
-        table.add_row(escape(rec.id), f"{sp['mean']:.1f} ± {sp['std']:.1f}",
-                      f"{h['accuracy']:.3f} ({h['majority_accuracy']:.3f})" if h else "")
-    console.print(table)
+        ret = f"{sp['mean']:.1f} ± {sp['std']:.1f}"
+        row = [escape(rec.id), escape(str(rec.provenance.get("budget", "-"))), ret]
+        if scripted:
+            partners = rec.stats.get("partner_sparse_return") or {}
+            row.append(", ".join(f"{escape(n)} {v['mean']:.1f}" for n, v in partners.items()))
+            if k == "scripted" and rec.provenance.get("role") != "all":
+                row[2] += " *"
+        if bc:
+            h = rec.stats.get("heldout")
+            row.append(f"{h['accuracy']:.3f} ({h['majority_accuracy']:.3f})" if h else "")
+        table.add_row(*row)
+    if scripted:
+        note = ("* plays one role only (fetching onions or serving), so two copies of it score 0 by "
+                "design; its returns with the other roles are beside it")
+        table.caption = f"{table.caption}; {note}" if table.caption else note
+    return table
 
 
 @app.command("bench")
