@@ -223,7 +223,7 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
             [f"HSP x{hsp}"] if hsp else []) + (["BC proxies"] if bc_human else [])
         asked = (["the scripted teammates (no budget: rule-based)"] if scripted else []) + (
             [f"{', '.join(trained)} (budget {budget}, seed {seed})"] if trained else [])
-        console.print(f"{path}: already built: {'; '.join(asked)}; --force rebuilds")
+        console.print(f"{path}: already built: {'; '.join(asked)}; --force rebuilds", soft_wrap=True)
         return
     console.print(build_table(path, records, all_rows))
 
