@@ -340,3 +340,85 @@ def test_rerun_of_the_scripted_zoo_names_no_budget(tmp_path):
     assert again.exit_code == 0, again.output
     text = " ".join(again.output.split())
     assert "already built" in text and "budget quick" not in text and "the scripted teammates" in text
+
+
+# --------------------------------------------------------------------------------------------
+# 10. figures
+# --------------------------------------------------------------------------------------------
+
+TEAM3 = ["toy/mep-0/final", "toy/mep-1/final", "toy/hsp-0/final"]
+
+
+@pytest.fixture
+def captured(monkeypatch):
+    """The figures the report module would save, kept open for inspection."""
+    from concordctl.report import figures
+
+    figs = []
+
+    def keep(fig, path):
+        figs.append(fig)
+        return path
+
+    monkeypatch.setattr(figures, "save_figure", keep)
+    return figs
+
+
+def test_heatmap_rows_are_named_after_the_teammates(captured):
+    import numpy as np
+
+    from concordctl.report import figures
+
+    P = np.arange(9, dtype=float).reshape(3, 3)
+    figures.p_heatmaps("toy", [("Vanilla", P, [1, 2, 3], 1), ("Concord", P, [1, 2, 3], 1)], "sparse_return",
+                       Path("h.png"), TEAM3)
+    rows = [t.get_text() for t in captured[0].axes[0].get_yticklabels()]
+    assert rows == ["1. mep-0", "2. mep-1", "3. hsp-0"]
+    assert figures.teammate_labels(["a/mep-0/final", "b/mep-0/final"]) == ["1. a/mep-0/final", "2. b/mep-0/final"]
+
+
+def test_forgetting_bars_leave_out_the_last_teammate(captured):
+    import numpy as np
+
+    from concordctl.report import figures
+
+    values = np.array([[60.0, 40.0, 0.0], [58.0, 41.0, 0.0]])
+    figures.forgetting_bars("toy", [("Vanilla", values)], "sparse_return", Path("f.png"), TEAM3)
+    ax = captured[0].axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["1. mep-0", "2. mep-1"]
+    assert ax.get_ylabel().startswith("forgotten sparse return")
+    assert figures.forgetting_bars("toy", [("Vanilla", values[:, :1])], "sparse_return", Path("g.png"),
+                                   TEAM3[:1]) is None
+
+
+def test_tsne_is_skipped_with_a_reason_when_points_are_few(tmp_path):
+    import numpy as np
+
+    from concordctl.report import figures
+
+    assert "too few for a t-SNE" in figures.tsne_skip_reason(2, 6)
+    assert "too few for a t-SNE" in figures.tsne_skip_reason(4, 8)
+    assert figures.tsne_skip_reason(3, 9) is None and figures.tsne_skip_reason(4, 16) is None
+    learned = np.eye(2, 4)
+    assert figures.tsne_embeddings("two", TEAM3[:2], learned, np.repeat(learned, 2, 0), np.array([0, 0, 1, 1]),
+                                   tmp_path / "t.png") is None
+    assert not (tmp_path / "t.png").exists()
+    rng = np.random.default_rng(0)
+    learned = rng.normal(size=(4, 4))
+    pred = np.repeat(learned, 3, 0) + 0.1 * rng.normal(size=(12, 4))
+    assert figures.tsne_embeddings("four", TEAM3 + ["toy/hsp-1/final"], learned, pred, np.repeat(np.arange(4), 3),
+                                   tmp_path / "t4.png") == tmp_path / "t4.png"
+
+
+def test_report_says_why_there_is_no_tsne(tmp_path):
+    from concordctl.report import build_report
+
+    root = _runs(tmp_path, {"concord": 1, "vanilla": 1})
+    emb = root / "toy__concord__s0" / "eval" / "embeddings.json"  # as the quick start's: 2 teammates
+    data = json.loads(emb.read_text())
+    data["teammates"], data["learned"] = data["teammates"][:2], data["learned"][:2]
+    data["predicted"] = [p for p in data["predicted"] if p["teammate"] < 2]
+    emb.write_text(json.dumps(data))
+    rep = build_report([str(root / "toy__*")], out=tmp_path / "rep")
+    assert any("no t-SNE" in n and "too few" in n for n in rep.notes), rep.notes
+    assert "too few for a t-SNE" in (tmp_path / "rep" / "report.md").read_text()

@@ -140,13 +140,17 @@ def _write_figures(rep: Report) -> None:
         metric = rep.groups[(stream, algos[0])][0].metric
         panels = [(algo_name(a), np.mean([r.P for r in rep.groups[(stream, a)]], axis=0),
                    rep.groups[(stream, a)][0].checkpoints, len(rep.groups[(stream, a)])) for a in algos]
-        heat.append(figures.p_heatmaps(stream, panels, metric, fig_dir / f"heatmaps_{slug}.png"))
+        heat.append(figures.p_heatmaps(stream, panels, metric, fig_dir / f"heatmaps_{slug}.png",
+                                       rep.groups[(stream, algos[0])][0].teammates))
 
         square = [(algo_name(a), np.stack([r.max_forgetting for r in rep.groups[(stream, a)]])) for a in algos
                   if all(np.isfinite(r.max_forgetting).all() for r in rep.groups[(stream, a)])]
-        if square:
-            bars.append(figures.forgetting_bars(stream, square, metric, fig_dir / f"forgetting_{slug}.png",
-                                                rep.groups[(stream, algos[0])][0].teammates))
+        bar = square and figures.forgetting_bars(stream, square, metric, fig_dir / f"forgetting_{slug}.png",
+                                                 rep.groups[(stream, algos[0])][0].teammates)
+        if bar:
+            bars.append(bar)
+        elif square:
+            rep.notes.append(f"{stream}: one teammate, nothing that can be forgotten: no forgetting bar chart.")
         else:
             rep.notes.append(f"{stream}: no square P matrix, no forgetting bar chart.")
 
@@ -171,6 +175,10 @@ def _write_figures(rep: Report) -> None:
                 continue
             r = with_emb[0]  # one seed: embedding spaces of different seeds are not comparable
             emb = read_embeddings(r.path / "eval" / "embeddings.json")
+            why = figures.tsne_skip_reason(len(emb["teammates"]), len(emb["learned"]) + len(emb["predicted"]))
+            if why is not None:
+                rep.notes.append(f"{r.name}: no t-SNE: {why}.")
+                continue
             path = figures.tsne_embeddings(f"{stream}: {algo_name(a)}, seed {r.seed}", emb["teammates"],
                                            emb["learned"], emb["predicted"], emb["predicted_teammate"],
                                            fig_dir / f"tsne_{slug}_{_slug(a)}.png")
@@ -261,7 +269,9 @@ def _markdown(rep: Report) -> str:
                       "seed of each algorithm that has them.", ""]
             lines += [f"![t-SNE]({_rel(rep, p)})" for p in rep.files["tsne"]] + [""]
         else:
-            lines += ["Skipped: no complete run has `eval/embeddings.json`.", ""]
+            few = [n for n in rep.notes if ": no t-SNE: " in n]
+            lines += [("Skipped: " + " ".join(few)) if few else "Skipped: no complete run has `eval/embeddings.json`.",
+                      ""]
     if rep.ignored:
         lines += ["## Ignored", "", "Matched by `--runs` but not run folders: "
                   + ", ".join(f"`{p}`" for p in rep.ignored) + ".", ""]

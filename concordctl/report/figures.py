@@ -22,24 +22,41 @@ def _palette(n: int) -> list:
     return sns.color_palette("tab10" if n <= 10 else "tab20" if n <= 20 else "husl", n)
 
 
+def teammate_labels(teammates: Sequence[str]) -> list[str]:
+    """Short axis labels for a stream's teammates: ``1. mep-0`` for ``coordination_ring/mep-0/final``
+    (the full id where two short ones would be the same)."""
+    from concordctl.streams.spec import default_label
+
+    short = ["+".join(default_label(x) for x in t.split("+")) for t in teammates]
+    if len(set(short)) < len(short):
+        short = list(teammates)
+    return [f"{i + 1}. {name}" for i, name in enumerate(short)]
+
+
 def p_heatmaps(stream: str, panels: Sequence[tuple[str, np.ndarray, list[int], int]], metric: str,
-               path: Path) -> Path:
+               path: Path, teammates: Sequence[str] | None = None) -> Path:
     """Side-by-side heatmaps of mean P matrices, one panel per algorithm ``(name, P [N, T], checkpoints,
-    seeds)``, on one colour scale; row = teammate, column = checkpoint after training on that task."""
+    seeds)``, on one colour scale; row = teammate (named by ``teammates`` on the first panel), column =
+    checkpoint after training on that task."""
     import seaborn as sns
 
     finite = np.concatenate([p[np.isfinite(p)] for _, p, _, _ in panels])
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     n = max(p.shape[0] for _, p, _, _ in panels)
     widths = [p.shape[1] for _, p, _, _ in panels]
+    names = teammate_labels(teammates) if teammates is not None and len(teammates) == n else None
+    margin = 0.07 * max((len(x) for x in names), default=0) if names else 0.0  # inches for the row names
     fig, axes = plt.subplots(1, len(panels), squeeze=False, gridspec_kw={"width_ratios": widths},
-                             figsize=(0.6 * sum(widths) + 2.2 * len(panels) + 1, 0.5 * n + 2))
+                             figsize=(0.6 * sum(widths) + 2.2 * len(panels) + 1 + margin, 0.5 * n + 2))
     fmt = ".2f" if metric == "win_rate" or vmax <= 1 else ".0f"
     for k, (ax, (name, P, checkpoints, seeds)) in enumerate(zip(axes[0], panels)):
         last = k == len(panels) - 1
+        rows = names if names is not None and P.shape[0] == n else list(range(1, P.shape[0] + 1))
         sns.heatmap(P, ax=ax, annot=P.shape[0] <= 16, fmt=fmt, cmap="viridis", vmin=vmin, vmax=vmax, square=False,
-                    xticklabels=checkpoints, yticklabels=list(range(1, P.shape[0] + 1)), cbar=last,
-                    cbar_kws={"label": f"mean {metric}"} if last else None, mask=~np.isfinite(P))
+                    xticklabels=checkpoints, yticklabels=rows if k == 0 else False, cbar=last,
+                    cbar_kws={"label": f"mean {metric.replace('_', ' ')}"} if last else None, mask=~np.isfinite(P))
+        if k == 0:
+            ax.tick_params(axis="y", rotation=0)
         ax.set_title(f"{name} ({seeds} seed{'s' if seeds != 1 else ''})")
         ax.set_xlabel("after training on task")
         ax.set_ylabel("teammate" if k == 0 else "")
@@ -47,15 +64,32 @@ def p_heatmaps(stream: str, panels: Sequence[tuple[str, np.ndarray, list[int], i
     return save_figure(fig, path)
 
 
+# a t-SNE of two teammates (two stars over a few dots) or of fewer points shows nothing a reader can use
+TSNE_MIN_TEAMMATES = 3
+TSNE_MIN_POINTS_PER_TEAMMATE = 3  # the learned embedding and two recognised episodes
+
+
+def tsne_skip_reason(n_teammates: int, n_points: int) -> Optional[str]:
+    """Why a t-SNE of ``n_points`` embeddings (learned + predicted) of ``n_teammates`` is not drawn,
+    or None when it is."""
+    need = TSNE_MIN_POINTS_PER_TEAMMATE * max(n_teammates, TSNE_MIN_TEAMMATES)
+    if n_teammates < TSNE_MIN_TEAMMATES or n_points < need:
+        return (f"{n_teammates} teammates and {n_points} embeddings are too few for a t-SNE (it needs "
+                f"{TSNE_MIN_TEAMMATES} teammates or more and {TSNE_MIN_POINTS_PER_TEAMMATE} points a teammate "
+                "to show clusters); the embeddings are in eval/embeddings.json")
+    return None
+
+
 def tsne_embeddings(title: str, teammates: list[str], learned: np.ndarray, predicted: np.ndarray,
                     predicted_teammate: np.ndarray, path: Path, random_state: int = 0) -> Optional[Path]:
     """t-SNE of the learned embeddings (stars) together with the recogniser's per-episode predictions
-    (dots), coloured by teammate (the paper's Fig. 3); None when there are fewer than 2 points."""
+    (dots, drawn over the stars), coloured by teammate (the paper's Fig. 3); None when
+    :func:`tsne_skip_reason` gives a reason."""
     from sklearn.manifold import TSNE
 
     X = np.concatenate([learned, predicted], axis=0)
     n = X.shape[0]
-    if n < 2:
+    if tsne_skip_reason(len(teammates), n) is not None:
         return None
     perplexity = float(min(30.0, max(1.0, (n - 1) / 3)))  # scikit-learn needs perplexity < number of points
     xy = TSNE(n_components=2, perplexity=perplexity, init="pca" if X.shape[1] >= 2 else "random",
@@ -66,9 +100,10 @@ def tsne_embeddings(title: str, teammates: list[str], learned: np.ndarray, predi
     for i, name in enumerate(teammates):
         pts = xy[k:][predicted_teammate == i]
         if len(pts):
-            ax.scatter(pts[:, 0], pts[:, 1], s=22, color=colours[i], alpha=0.7)
+            ax.scatter(pts[:, 0], pts[:, 1], s=22, color=colours[i], alpha=0.8, edgecolor="white", linewidth=0.4,
+                       zorder=3)
         ax.scatter(xy[i, 0], xy[i, 1], s=220, marker="*", color=colours[i], edgecolor="black", linewidth=0.8,
-                   label=f"{i + 1}: {name}")
+                   alpha=0.6, zorder=2, label=f"{i + 1}: {name}")
         ax.annotate(str(i + 1), xy[i], textcoords="offset points", xytext=(6, 6), fontsize=8)
     ax.set_title(f"{title}\nstars: learned embeddings, dots: recogniser predictions (perplexity {perplexity:.1f})",
                  fontsize=10)
@@ -104,24 +139,31 @@ def learning_curves(stream: str, panels: Sequence[tuple[str, list[tuple[int, lis
 
 
 def forgetting_bars(stream: str, bars: Sequence[tuple[str, np.ndarray]], metric: str, path: Path,
-                    labels: Sequence[str] | None = None) -> Path:
+                    labels: Sequence[str] | None = None) -> Optional[Path]:
     """Per teammate, the highest test score from its task on minus the final one, mean over seeds with the
     std as error bar, one bar colour per algorithm ``(name, values [seeds, N])`` (the paper's Fig. 4b);
-    ``labels`` name the teammates on the x axis (P&P, P&E, ... on 4m)."""
+    ``labels`` name the teammates on the x axis (P&P, P&E, ... on 4m).  The last teammate is left out:
+    its task ends the stream, so its final score is its best and it cannot be forgotten.  None with a
+    single teammate."""
     import pandas as pd
     import seaborn as sns
 
-    rows = [{"teammate": i + 1, "algorithm": name, "value": float(v)}
-            for name, values in bars for seed_values in values for i, v in enumerate(seed_values) if np.isfinite(v)]
-    n = max(values.shape[1] for _, values in bars)
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.45 * n * len(bars) + 2.5), 4.5))
+    n = max(values.shape[1] for _, values in bars) - 1
+    if n < 1:
+        return None
+    names = teammate_labels(labels)[:n] if labels is not None and len(labels) == n + 1 else \
+        [str(i + 1) for i in range(n)]
+    rows = [{"teammate": names[i], "algorithm": name, "value": float(v)}
+            for name, values in bars for seed_values in values for i, v in enumerate(seed_values[:n])
+            if np.isfinite(v)]
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.45 * n * len(bars) + 3.0), 4.5))
     sns.barplot(data=pd.DataFrame(rows, columns=["teammate", "algorithm", "value"]), x="teammate", y="value",
-                hue="algorithm", errorbar="sd", ax=ax)
-    if labels is not None and len(labels) == n:
-        ax.set_xticks(range(n))
-        ax.set_xticklabels([f"{i + 1}. {t}" for i, t in enumerate(labels)], rotation=30 if n > 6 else 0,
-                           ha="right" if n > 6 else "center", fontsize=8)
-    ax.set_ylabel(f"best {metric.replace('_', ' ')} from its task on - final", fontsize=9)
-    ax.set_xlabel("teammate")
-    ax.set_title(f"{stream}: forgetting per teammate\n(mean over seeds, error bar: std)", fontsize=10)
+                hue="algorithm", order=names, errorbar="sd", ax=ax)
+    long = n > 6 or max(len(x) for x in names) > 14
+    ax.set_xticks(range(n))
+    ax.set_xticklabels(names, rotation=30 if long else 0, ha="right" if long else "center", fontsize=8)
+    score = metric.replace("_", " ")
+    ax.set_ylabel(f"forgotten {score}\n(best after its task - final)", fontsize=10)
+    ax.set_xlabel("teammate (the last, trained on at the end, cannot be forgotten: not shown)", fontsize=9)
+    ax.set_title(f"{stream}: forgetting per teammate (mean over seeds, error bar: std)", fontsize=10)
     return save_figure(fig, path)
