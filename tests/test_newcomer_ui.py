@@ -422,3 +422,42 @@ def test_report_says_why_there_is_no_tsne(tmp_path):
     rep = build_report([str(root / "toy__*")], out=tmp_path / "rep")
     assert any("no t-SNE" in n and "too few" in n for n in rep.notes), rep.notes
     assert "too few for a t-SNE" in (tmp_path / "rep" / "report.md").read_text()
+
+
+# --------------------------------------------------------------------------------------------
+# 11. a lean test install
+# --------------------------------------------------------------------------------------------
+
+HEAVY = ("IPython", "ipywidgets", "gym", "tqdm")  # what the reference packages' own lists pull in
+
+
+def _extras() -> dict:
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    return tomllib.loads((root / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+
+
+def test_the_test_extra_does_not_pull_the_reference_packages_dependency_lists():
+    import re
+
+    names = {re.split(r"[<>=!~\[ ]", r, maxsplit=1)[0].lower() for r in _extras()["test"]}
+    assert not names & {"overcooked", "overcooked-ai", "multi-agent-rlenv"}, names
+    ci = (Path(__file__).resolve().parents[1] / ".ci" / "run").read_text()
+    assert "--no-deps" in ci and "overcooked-ai==1.1.0" in ci and "multi-agent-rlenv" in ci
+
+
+def test_the_references_import_without_ipython_gym_or_tqdm():
+    """What the tests use of the reference packages works with those modules blocked: the --no-deps
+    install plus the test extra is enough."""
+    code = ("import sys\n"
+            f"for m in {HEAVY!r}:\n    sys.modules[m] = None\n"
+            "from overcooked.mdp import overcooked_mdp\n"
+            "from concordctl.envs.overcooked import reference\n"
+            "from concordctl.envs.overcooked.human_data import human_data_path\n"
+            "overcooked_mdp.OvercookedGridworld.from_layout_name('cramped_room', old_dynamics=True)\n"
+            "print(human_data_path('test').is_file())\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       env={**__import__("os").environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "True"
