@@ -16,7 +16,7 @@ console = Console()
 
 
 @app.command("report")
-def report(folders: Optional[list[str]] = typer.Argument(None, metavar="[RUN]...",
+def report(folders: Optional[list[str]] = typer.Argument(None, metavar="RUN",
                                                        help="Run folders (an unquoted glob that the shell expands, "
                                                             "e.g. results/quickstart__*)."),
            runs: list[str] = typer.Option([], "--runs", help="Glob of run folders, quoted (repeatable), e.g. "
