@@ -12,12 +12,13 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
+from concordctl.cli import limits
 from concordctl.envs.combat.maps import MAPS as COMBAT_MAPS
 from concordctl.envs.combat.maps import is_combat_map
 from concordctl.envs.overcooked.layouts import LAYOUTS, LayoutError, get_layout
 
-app = typer.Typer(help="Environments: list and show Overcooked layouts and combat maps, benchmark the engines, "
-                       "replay the 2019 human data.",
+app = typer.Typer(help="Layouts and combat maps, engine benchmarks, the human-data replay.\n\nList and show "
+                       "Overcooked layouts and combat maps, benchmark the engines, replay the 2019 human data.",
                   no_args_is_help=True)
 console = Console()
 
@@ -51,7 +52,9 @@ def _combat_entry(m) -> dict:
 @app.command("list")
 def list_layouts(json_out: bool = typer.Option(False, "--json", help="Print one JSON array instead of tables."),
                  family: Optional[str] = typer.Option(None, help="Only this family: overcooked or combat.")):
-    """List the built-in Overcooked layouts (name, aliases, size, orders) and combat maps (units,
+    """List the layouts and combat maps.
+
+    The built-in Overcooked layouts (name, aliases, size, orders) and combat maps (units,
     AI agents and teammates, episode limit)."""
     from concordctl.errors import ConcordError
 
@@ -143,7 +146,9 @@ def _show_combat(name: str) -> None:
 
 @app.command("show")
 def show(layout: str = typer.Argument(..., help="Layout name, alias, path to a layout file, or combat map.")):
-    """Draw a layout's grid in colour, with its recipes; or a combat map's units and start."""
+    """Draw a layout or a combat map.
+
+    A layout's grid in colour, with its recipes; or a combat map's units and start."""
     if is_combat_map(layout):
         _show_combat(layout)
         return
@@ -169,14 +174,16 @@ def show(layout: str = typer.Argument(..., help="Layout name, alias, path to a l
 @app.command("bench")
 def bench(layout: str = typer.Option("coordination_ring", help="Layout name, alias or file, or a combat map "
                                                                 "(3m, 4m, 2s1z, 2z1s)."),
-          num_envs: int = typer.Option(1024, "--num-envs", min=1, help="Games stepped together."),
-          steps: int = typer.Option(300, min=1, help="Batched steps of the engine per run."),
-          reference_steps: int = typer.Option(2000, "--reference-steps", min=1,
+          num_envs: int = typer.Option(1024, "--num-envs", **limits.ENVS, help="Games stepped together."),
+          steps: int = typer.Option(300, **limits.BENCH_STEPS, help="Batched steps of the engine per run."),
+          reference_steps: int = typer.Option(2000, "--reference-steps", **limits.BENCH_STEPS,
                                               help="Steps of the reference (one env) per run."),
-          repeats: int = typer.Option(5, min=1, help="Runs of each, interleaved; the best of each counts."),
-          seed: int = typer.Option(0),
+          repeats: int = typer.Option(5, **limits.REPEATS, help="Runs of each, interleaved; the best of each counts."),
+          seed: int = typer.Option(0, **limits.SEED),
           json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """Time the engine (random actions, observations of every agent) against a reference on one env
+    """Time the engine against its reference.
+
+    Times the engine (random actions, observations of every agent) against a reference on one env
     doing the same work, in the same run, and print the ratio.  Overcooked: the reference package;
     combat maps: the plain-Python reference of the same rules (concordctl.envs.combat.reference)."""
     combat = is_combat_map(layout)
@@ -215,9 +222,11 @@ def bench(layout: str = typer.Option("coordination_ring", help="Layout name, ali
 @app.command("replay-human")
 def replay_human(layout: Optional[str] = typer.Option(None, help="One of the five layouts of the 2019 data; default all."),
                  split: str = typer.Option("test", help="train, test or both."),
-                 cook_time_cap: int = typer.Option(20, help="Cap of the JavaScript game's cook counter."),
+                 cook_time_cap: int = typer.Option(20, **limits.COOK_TIME_CAP, help="Cap of the JavaScript game's cook counter."),
                  json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """Put every recorded state of the 2019 human-human trials into the engine, step the recorded
+    """Replay the 2019 human trials in the engine.
+
+    Puts every recorded state of the 2019 human-human trials into the engine, step the recorded
     joint action, and count the recorded next states and rewards (x4) it reproduces."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 

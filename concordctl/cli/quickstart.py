@@ -15,6 +15,8 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
+from concordctl.cli import limits
+
 console = Console(stderr=True)
 
 QUICK_LAYOUT = "cramped_room"
@@ -121,14 +123,16 @@ def _finished_tasks(run: Path) -> int:
 
 def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
                                                help="Learners to train and compare (repeatable)."),
-               seeds: int = typer.Option(1, "--seeds", min=1, help="Seeds per learner (0, 1, ...)."),
+               seeds: int = typer.Option(1, "--seeds", **limits.QUICKSTART_SEEDS, help="Seeds per learner (0, 1, ...)."),
                out: Path = typer.Option(Path("results/quickstart-report"), "--out", help="Report folder."),
                force: bool = typer.Option(False, "--force", help="Retrain and re-evaluate the runs even where they exist "
                                                                  "(the zoo is still reused)."),
-               jobs: int = typer.Option(0, "--jobs", min=0, help="Runs trained at once, one torch thread each "
+               jobs: int = typer.Option(0, "--jobs", **limits.JOBS, help="Runs trained at once, one torch thread each "
                                                                  "(0: one per core, at most 2)."),
                ) -> None:
-    """Zoo, training, evaluation and report on the built-in default; prints the report's path."""
+    """The whole pipeline on the built-in default: zoo, train, eval, report.
+
+    Prints the report's path at the end."""
     from concordctl.learners.run import config_differences, read_json, run_config, run_name
     from concordctl.streams import load_stream
 

@@ -11,13 +11,15 @@ from typing import Optional
 import typer
 from rich.console import Console
 
+from concordctl.cli import limits
+
 
 console = Console(stderr=True)
 
 
 def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, or a built-in name (coord_ring, quickstart, ...)."),
           algo: str = typer.Option("concord", "--algo", help="concord, concord-id, vanilla, ewc, clear or oracle."),
-          seed: int = typer.Option(0, "--seed"),
+          seed: int = typer.Option(0, "--seed", **limits.SEED),
           steps_per_teammate: Optional[str] = typer.Option(None, "--steps-per-teammate",
                                                            help="Override the spec's budget (e.g. 200000, 200k, 1.5M)."),
           out: Optional[Path] = typer.Option(None, "--out", help="Run folder (default results/<stream>__<algo>__s<seed>)."),
@@ -27,24 +29,31 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
                                                help="Ablation: the critic has no individual Q for the teammates."),
           zoo: Optional[Path] = typer.Option(None, "--zoo", help="Use this zoo file instead of the spec's."),
           set_: list[str] = typer.Option([], "--set", help="Learner setting key=value (repeatable), e.g. --set beta_reg=1.0."),
-          threads: Optional[int] = typer.Option(None, "--threads", min=1, help="Torch threads (default: the machine's cores, at most 2)."),
+          threads: Optional[int] = typer.Option(None, "--threads", **limits.THREADS, help="Torch threads (default: the machine's cores, at most 2)."),
           quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
           profile: bool = typer.Option(False, "--profile", help="At the end, print where the run's time went."),
           ) -> None:
-    """Train ALGO on the stream's teammates one after another; a checkpoint after each teammate.
+    """Train a continual learner on a stream of teammates.
+
+    Trains ALGO on the stream's teammates one after another; a checkpoint after each teammate.
 
     Writes results/<stream>__<algo>__s<seed>/: config.json, curves.jsonl, checkpoints/task-XX/,
     state.json (see docs/run-format.md)."""
+    from concordctl.streams import find_stream
+
+    find_stream(stream)  # a missing spec file fails at once, before torch is imported
     from concordctl.learners.budget import steps_option
     from concordctl.learners.config import parse_set
     from concordctl.learners.run import prepare_run, train as run_train
     from concordctl.streams import load_stream
 
+    steps = None if steps_per_teammate is None else steps_option(steps_per_teammate, "--steps-per-teammate")
     spec = load_stream(stream, zoo_override=zoo)
     if zoo is not None:
         spec = dataclasses.replace(spec, zoo=zoo)
-    if steps_per_teammate is not None:
-        spec = dataclasses.replace(spec, steps_per_teammate=steps_option(steps_per_teammate, "--steps-per-teammate"))
+    if steps is not None:
+        spec = dataclasses.replace(spec, steps_per_teammate=steps)
+    _warn_quick_teammates(spec)
     overrides = parse_set(set_)
     label = algo
     if no_human_critic:
@@ -109,6 +118,24 @@ def _plain_line(r: dict, rows: list[dict]) -> None:
         print(f"teammate {r['stage']}/{r['tasks']} {r['label']}: {r['task_steps']:,} steps, return "
               f"{r['train_return']:.1f}, {r['steps_per_s']:,.0f} steps/s, elapsed {fmt_seconds(r['elapsed'])}, "
               f"remaining ~{fmt_seconds(r['remaining'])}", flush=True)
+
+
+def _warn_quick_teammates(spec) -> None:
+    """Say so when the stream's teammates come from a quick-budget (test-only) zoo build and the
+    stream does not ask for one (its ``zoo_budget``)."""
+    from concordctl.streams.spec import _build_hint
+    from concordctl.zoo.store import Zoo
+
+    if spec.env.family != "overcooked" or spec.zoo_budget == "quick":
+        return
+    with Zoo(spec.zoo) as z:
+        quick = [i for i in spec.teammate_ids if str(z.summary(i)["provenance"].get("budget")) == "quick"]
+    if quick:
+        console.print(f"[yellow]warning:[/] {len(quick)} of the stream's {len(spec.teammate_ids)} teammates "
+                      f"({', '.join(quick[:3])}{', ...' if len(quick) > 3 else ''}) come from a quick-budget zoo "
+                      f"build, which is for tests (some of its members score 0 in self-play); for the stream's "
+                      f"teammates {_build_hint(spec).replace('build it', 'rebuild the zoo')}",
+                      highlight=False, soft_wrap=True)
 
 
 def _with_progress(run_dir, config, rows, run_train):

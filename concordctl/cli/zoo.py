@@ -13,9 +13,12 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from concordctl.cli import limits
+from concordctl.zoo import budget_costs
 from concordctl.errors import ConcordError
 
-app = typer.Typer(help="Teammate zoo: build self-play / MEP populations and BC proxies of the 2019 players, import "
+app = typer.Typer(help="Teammate zoo: build, import, list, show, remove, cross-play.\n\nBuild self-play / MEP / HSP "
+                       "populations, scripted teammates and BC proxies of the 2019 players, import checkpoints and "
                        "the human trials, list, show, remove, cross-play and diversity.", no_args_is_help=True)
 console = Console()
 ZOO_DIR = Path("zoo")
@@ -53,23 +56,26 @@ def _progress():
 
 @app.command("build")
 def build(layout: str = typer.Option(..., help="Layout to build teammates for (name, alias or file)."),
-          mep: int = typer.Option(0, "--mep", min=0, help="Size of an MEP population to train (init / mid / final of each)."),
-          alpha: float = typer.Option(0.01, help="MEP population-entropy bonus weight."),
-          hsp: int = typer.Option(0, "--hsp", min=0, help="HSP biased policies to keep (the most diverse of the candidates)."),
-          hsp_candidates: Optional[int] = typer.Option(None, "--hsp-candidates", min=1,
+          mep: int = typer.Option(0, "--mep", **limits.POPULATION, help="Size of an MEP population to train (init / mid / final of each)."),
+          alpha: float = typer.Option(0.01, min=0.0, max=10.0, callback=limits.finite, help="MEP population-entropy bonus weight."),
+          hsp: int = typer.Option(0, "--hsp", **limits.POPULATION, help="HSP biased policies to keep (the most diverse of the candidates)."),
+          hsp_candidates: Optional[int] = typer.Option(None, "--hsp-candidates", **limits.HSP_CANDIDATES,
                                                        help="HSP pairs to train (default 2 x --hsp)."),
           bc_human: bool = typer.Option(False, "--bc-human",
                                         help="Behaviour-cloned proxies of the 2019 human players (one per worker, one pooled)."),
           scripted: bool = typer.Option(False, "--scripted",
                                         help="Rule-based teammates with fixed roles: script-onion (only fetches onions), "
                                              "script-dish (only serves) and script-all (both)."),
-          budget: str = typer.Option("quick", help="quick, default, paper, or env steps per member for --mep."),
-          seed: int = typer.Option(0),
-          force: bool = typer.Option(False, help="Rebuild entries that already exist with the same budget and seed."),
-          threads: int = typer.Option(1, min=1, help="Torch threads (the small policies gain little from more)."),
-          jobs: int = typer.Option(0, min=0, help="Processes for the MEP and HSP stages: 2 trains both at once, "
+          budget: str = typer.Option("quick", help="Env steps a member for --mep / --hsp: "
+                                                   + budget_costs.budget_help()),
+          seed: int = typer.Option(0, **limits.SEED),
+          force: bool = typer.Option(False, "--force", help="Rebuild entries that already exist with the same budget and seed."),
+          threads: int = typer.Option(1, **limits.THREADS, help="Torch threads (the small policies gain little from more)."),
+          jobs: int = typer.Option(0, min=0, max=2, help="Processes for the MEP and HSP stages: 2 trains both at once, "
                                    "1 one after the other; 0 (default): 2 where the machine has 2 cores or more."),
-          out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/<layout>.h5).")):
+          out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/<layout>.h5)."),
+          all_rows: bool = typer.Option(False, "--all", help="List every entry built (init and mid checkpoints "
+                                                             "too), not only the finals, grouped by kind.")):
     """Train teammates and add them to the zoo.  Entries already built with the same budget and
     seed are kept, so rerunning an interrupted build only trains what is missing.  Each stage
     (scripted, MEP, HSP, BC) is written as soon as it is done; the file is replaced atomically every
@@ -186,7 +192,7 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                 timing = population(kind.upper(), f"{kind}{mep}", lambda snap: ppo.mep_records(
                     lay.name, mep, budget, seed, alpha, progress=step, snapshot=snap))
                 progress.remove_task(task)
-                console.print(f"{kind.upper()}: {timing['env_steps']:,} env steps, "
+                progress.console.print(f"{kind.upper()}: {timing['env_steps']:,} env steps, "
                               f"{timing['env_steps_per_s']:,.0f} env steps/s learning included")
             if hsp_todo:
                 if hsp_worker is not None:
@@ -195,7 +201,7 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                     timing = population("HSP", f"hsp{n_cand}", lambda snap: ppo.hsp_records(
                         lay.name, hsp, n_cand, budget, seed, progress=hsp_step, snapshot=snap))
                 progress.remove_task(hsp_task)
-                console.print(f"HSP: {timing['env_steps']:,} env steps, "
+                progress.console.print(f"HSP: {timing['env_steps']:,} env steps, "
                               f"{timing['env_steps_per_s']:,.0f} env steps/s learning included; kept "
                               f"{hsp} of {n_cand} by event-profile diversity")
         finally:
@@ -213,29 +219,67 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                 save(bc.build_bc_proxies(lay.name, budget=budget, seed=seed, progress=bc_step))
                 progress.remove_task(task)
     if not records:
-        console.print(f"{path}: everything asked is already built (budget {budget}, seed {seed}); --force rebuilds")
+        trained = ([f"{'MEP' if mep > 1 else 'self-play'} x{mep}"] if mep else []) + (
+            [f"HSP x{hsp}"] if hsp else []) + (["BC proxies"] if bc_human else [])
+        asked = (["the scripted teammates (no budget: rule-based)"] if scripted else []) + (
+            [f"{', '.join(trained)} (budget {budget}, seed {seed})"] if trained else [])
+        console.print(f"{path}: already built: {'; '.join(asked)}; --force rebuilds", soft_wrap=True)
         return
-    table = Table(title=f"{path}: {len(records)} entries built")
-    for col in ("id", "self-play return", "held-out accuracy (majority)"):
-        table.add_column(col, justify="left" if col == "id" else "right", no_wrap=col == "id")
-    for rec in records:
+    console.print(build_table(path, records, all_rows))
+
+
+def build_table(path: Path, records: list, all_rows: bool = False) -> Table:
+    """The table ``zoo build`` ends with: one section per kind; the final checkpoints only unless
+    ``all_rows`` (init and mid too); the held-out column only where BC proxies were built; scripted
+    teammates with their partners' returns (alone, each plays one role and scores 0 by design)."""
+    shown = [r for r in records if all_rows or r.provenance.get("checkpoint") in (None, "final")]
+    bc = any(r.stats.get("heldout") for r in shown)
+    scripted = any(r.provenance.get("kind") == "scripted" for r in shown)
+    hidden = len(records) - len(shown)
+    table = Table(title=f"{path}: {len(records)} entries built" + (f", {len(shown)} shown" if hidden else ""),
+                  caption=(f"{hidden} init / mid checkpoints not shown (--all lists them)" if hidden else None))
+    cols = ["id", "budget", "self-play return"] + (["with the other roles"] if scripted else []) + (
+        ["held-out accuracy (majority)"] if bc else [])
+    for col in cols:
+        table.add_column(col, justify="left" if col in ("id", "budget", "with the other roles") else "right",
+                         no_wrap=col == "id")
+    kind = None
+    for rec in shown:
+        k = rec.provenance.get("kind")
+        if kind is not None and k != kind:
+            table.add_section()
+        kind = k
         sp = rec.stats["sparse_return"]
-        h = rec.stats.get("heldout")
-        table.add_row(escape(rec.id), f"{sp['mean']:.1f} ± {sp['std']:.1f}",
-                      f"{h['accuracy']:.3f} ({h['majority_accuracy']:.3f})" if h else "")
-    console.print(table)
+        ret = f"{sp['mean']:.1f} ± {sp['std']:.1f}"
+        row = [escape(rec.id), escape(str(rec.provenance.get("budget", "-"))), ret]
+        if scripted:
+            partners = rec.stats.get("partner_sparse_return") or {}
+            row.append(", ".join(f"{escape(n)} {v['mean']:.1f}" for n, v in partners.items()))
+            if k == "scripted" and rec.provenance.get("role") != "all":
+                row[2] += " *"
+        if bc:
+            h = rec.stats.get("heldout")
+            row.append(f"{h['accuracy']:.3f} ({h['majority_accuracy']:.3f})" if h else "")
+        table.add_row(*row)
+    if scripted:
+        note = ("* plays one role only (fetching onions or serving), so two copies of it score 0 by "
+                "design; its returns with the other roles are beside it")
+        table.caption = f"{table.caption}; {note}" if table.caption else note
+    return table
 
 
 @app.command("bench")
 def bench(layout: str = typer.Option("coordination_ring", help="Layout name, alias or file."),
-          members: int = typer.Option(1, min=1, help="Population size (1: plain self-play; more: MEP with its bonus)."),
-          updates: int = typer.Option(10, min=1, help="PPO updates per run (64 envs x 100 steps per member each)."),
-          repeats: int = typer.Option(3, min=1, help="Runs of each, interleaved; the best of each counts."),
-          seed: int = typer.Option(0),
+          members: int = typer.Option(1, min=1, max=limits.POPULATION["max"], help="Population size (1: plain self-play; more: MEP with its bonus)."),
+          updates: int = typer.Option(10, **limits.PPO_UPDATES, help="PPO updates per run (64 envs x 100 steps per member each)."),
+          repeats: int = typer.Option(3, **limits.REPEATS, help="Runs of each, interleaved; the best of each counts."),
+          seed: int = typer.Option(0, **limits.SEED),
           json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """Time self-play PPO as `zoo build` trains (rollout and learning, one torch thread, the
+    """Time self-play PPO as `zoo build` trains it.
+
+    Times it (rollout and learning, one torch thread, the
     default budget's settings) against the same trainer with the full first-layer product
-    (`compact_inputs: false`), in the same run, and print both rates and their ratio."""
+    (`compact_inputs: false`), in the same run, and prints both rates and their ratio."""
     from concordctl.envs.overcooked.layouts import get_layout
     from concordctl.zoo.ppo import bench as run_bench
 
@@ -259,16 +303,18 @@ def bench(layout: str = typer.Option("coordination_ring", help="Layout name, ali
 @app.command("build-combat")
 def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m, 4m, 2s1z or 2z1s."),
                  steps: str = typer.Option("default", help="Env steps of the DOP team (e.g. 2M; default: 2M)."),
-                 seed: int = typer.Option(0),
+                 seed: int = typer.Option(0, **limits.SEED),
                  eval_every: str = typer.Option("50k", "--eval-every", help="Env steps between evaluated snapshots."),
-                 eval_episodes: int = typer.Option(64, "--eval-episodes", min=8,
+                 eval_episodes: int = typer.Option(64, "--eval-episodes", min=8, max=limits.EPISODES["max"],
                                                    help="Battles per snapshot evaluation."),
-                 final_episodes: int = typer.Option(256, "--final-episodes", min=8,
+                 final_episodes: int = typer.Option(256, "--final-episodes", min=8, max=limits.EPISODES["max"],
                                                     help="Battles measuring each kept teammate's win rate."),
-                 force: bool = typer.Option(False, help="Retrain a team already in the zoo with the same steps and seed."),
-                 threads: int = typer.Option(1, min=1, help="Torch threads."),
+                 force: bool = typer.Option(False, "--force", help="Retrain a team already in the zoo with the same steps and seed."),
+                 threads: int = typer.Option(1, **limits.THREADS, help="Torch threads."),
                  out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/combat.h5).")):
-    """Train a DOP team on a combat map and keep three of its snapshots as poor / medium / expert
+    """Train a DOP team on a combat map: poor, medium and expert teammates.
+
+    Trains the team and keeps three of its snapshots as poor / medium / expert
     teammates (ids <map>/dop-<seed>/poor|medium|expert) with their measured win rates."""
     from concordctl.envs.combat.maps import get_map
     from concordctl.learners.budget import steps_option
@@ -322,13 +368,15 @@ def import_policies(files: list[Path] = typer.Argument(..., metavar="FILE...", h
                                                        "order given (default <layout>/<file stem>/final)."),
                     encoding: Optional[str] = typer.Option(None, help="lossless or lossless20 (default: lossless20 "
                                                            "for onion-only layouts, else lossless)."),
-                    episodes: int = typer.Option(32, min=1, help="Self-play episodes (400 steps, sampled actions) "
+                    episodes: int = typer.Option(32, **limits.EPISODES, help="Self-play episodes (400 steps, sampled actions) "
                                                  "measured in our engine for the stats: mean and standard error."),
-                    seed: int = typer.Option(0),
-                    force: bool = typer.Option(False, help="Replace entries of these ids that hold other weights."),
-                    threads: int = typer.Option(1, min=1, help="Torch threads for the self-play games."),
+                    seed: int = typer.Option(0, **limits.SEED),
+                    force: bool = typer.Option(False, "--force", help="Replace entries of these ids that hold other weights."),
+                    threads: int = typer.Option(1, **limits.THREADS, help="Torch threads for the self-play games."),
                     zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default zoo/<layout>.h5).")):
-    """Import actor checkpoints trained elsewhere as zoo policies (kind ``imported``, the file's
+    """Import actor checkpoints trained elsewhere.
+
+    They become zoo policies (kind ``imported``, the file's
     name and sha256 in the provenance), with their self-play stats measured in our engine.
     Checkpoints are read with ``torch.load(weights_only=True)``: plain state dicts only."""
     from concordctl.envs.overcooked import get_layout
@@ -383,9 +431,11 @@ def import_policies(files: list[Path] = typer.Argument(..., metavar="FILE...", h
 @app.command("import-human")
 def import_human(layout: str = typer.Option(..., help="One of the five layouts of the 2019 data."),
                  split: str = typer.Option("both", help="train, test or both."),
-                 cook_time_cap: int = typer.Option(20, help="Cap of the JavaScript game's cook counter."),
+                 cook_time_cap: int = typer.Option(20, **limits.COOK_TIME_CAP, help="Cap of the JavaScript game's cook counter."),
                  zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default zoo/<layout>.h5).")):
-    """Store the 2019 human-human trials of a layout in the zoo as trajectory sets
+    """Store the 2019 human trials of a layout in the zoo.
+
+    As trajectory sets
     (``human/<layout>/<split>``: the recorded states as JSON, joint actions, rewards, workers, games)."""
     from concordctl.envs.overcooked import get_layout
     from concordctl.envs.overcooked import human_data as hd
@@ -439,6 +489,7 @@ def _list_rows(path: Path) -> list[dict]:
             prov, stats = s["provenance"], s["stats"]
             rows.append({"id": i, "kind": prov.get("kind"), "layout": prov.get("layout"),
                          "checkpoint": prov.get("checkpoint"),
+                         "budget": None if prov.get("budget") is None else str(prov["budget"]),
                          "self_play_return": (stats.get("sparse_return") or {}).get("mean"),
                          "self_play_return_std": (stats.get("sparse_return") or {}).get("std"),
                          "win_rate": stats.get("win_rate"),
@@ -462,7 +513,7 @@ def list_zoo(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (d
         return
     table = Table(title=f"{path}: {sum(r['kind'] != 'trajectories' for r in rows)} policies, "
                         f"{sum(r['kind'] == 'trajectories' for r in rows)} trajectory sets")
-    for col in ("id", "kind", "layout", "checkpoint", "self-play return"):
+    for col in ("id", "kind", "layout", "checkpoint", "budget", "self-play return"):
         table.add_column(col, justify="right" if col == "self-play return" else "left", no_wrap=col == "id")
     for r in rows:
         ret = "" if r["self_play_return"] is None else f"{r['self_play_return']:.1f} ± {r['self_play_return_std']:.1f}"
@@ -470,7 +521,8 @@ def list_zoo(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (d
             ret = f"{r['transitions']:,} steps"
         elif r.get("win_rate") is not None:
             ret += f" (win rate {r['win_rate']:.2f})"
-        table.add_row(escape(r["id"]), r["kind"] or "", r["layout"] or "", r["checkpoint"] or "", ret)
+        table.add_row(escape(r["id"]), r["kind"] or "", r["layout"] or "", r["checkpoint"] or "",
+                      escape(r.get("budget") or "-"), ret)
     console.print(table)
 
 
@@ -478,7 +530,9 @@ def list_zoo(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (d
 def show(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or trajectory-set id."),
          zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default: the only zoo/*.h5)."),
          json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """Show one entry: architecture, encoding, provenance and statistics (or a trajectory set's arrays)."""
+    """Show one entry of the zoo.
+
+    Its architecture, encoding, provenance and statistics (or a trajectory set's arrays)."""
     from concordctl.zoo.store import Zoo
 
     path = resolve_zoo(zoo)
@@ -572,12 +626,14 @@ def _write_atomic(path: Path, write) -> None:
 @app.command("crossplay")
 def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default: the only zoo/*.h5)."),
               ids: Optional[str] = typer.Option(None, help="Comma-separated ids or patterns (default: every policy)."),
-              episodes: int = typer.Option(8, min=1, help="Episodes per ordered pair."),
-              seed: int = typer.Option(0),
+              episodes: int = typer.Option(8, min=1, max=256, help="Episodes per ordered pair."),
+              seed: int = typer.Option(0, **limits.SEED),
               out_dir: Optional[Path] = typer.Option(None, help="Folder for crossplay.csv / .png "
                                                                 "(default results/zoo/<layout>/)."),
               json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """Mean sparse return of every ordered pair of members (row: chef 1's member, column: chef 2's),
+    """Cross-play every ordered pair of members: a CSV and a heatmap.
+
+    The mean sparse return of every ordered pair of members (row: chef 1's member, column: chef 2's),
     all pairs in one batch; writes a CSV and a seaborn heatmap."""
     import csv
 
@@ -585,6 +641,9 @@ def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
 
     chosen, layout, team = _load_members(zoo, ids, "crossplay")
     n = len(chosen)
+    if n * n * episodes > limits.ENVS["max"]:
+        raise ConcordError(f"crossplay: {n} members x {n} x --episodes {episodes} is {n * n * episodes:,} games in "
+                           f"one batch, more than {limits.ENVS['max']:,}; lower --episodes or choose fewer --ids")
     first, second = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     members0 = np.repeat(first.reshape(-1), episodes)
     members1 = np.repeat(second.reshape(-1), episodes)
@@ -630,13 +689,15 @@ def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
 @app.command("diversity")
 def diversity(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default: the only zoo/*.h5)."),
               ids: Optional[str] = typer.Option(None, help="Comma-separated ids or patterns (default: every policy)."),
-              episodes: int = typer.Option(8, min=2, help="Self-play episodes per member."),
-              seed: int = typer.Option(0),
+              episodes: int = typer.Option(8, min=2, max=256, help="Self-play episodes per member."),
+              seed: int = typer.Option(0, **limits.SEED),
               out_dir: Optional[Path] = typer.Option(None, help="Folder for diversity.csv / .png "
                                                                 "(default results/zoo/<layout>/)."),
               json_out: bool = typer.Option(False, "--json", help="Print one JSON object.")):
-    """t-SNE of each member's per-episode action distribution in self-play (one point per episode
-    and chef, coloured by member; the paper's Fig. 11); writes the coordinates as CSV and a PNG."""
+    """t-SNE of the members' action distributions in self-play (Fig. 11).
+
+    Each member's per-episode action distribution in self-play, one point per episode and chef,
+    coloured by member (the paper's Fig. 11); writes the coordinates as CSV and a PNG."""
     import csv
 
     from sklearn.manifold import TSNE

@@ -140,13 +140,17 @@ def _write_figures(rep: Report) -> None:
         metric = rep.groups[(stream, algos[0])][0].metric
         panels = [(algo_name(a), np.mean([r.P for r in rep.groups[(stream, a)]], axis=0),
                    rep.groups[(stream, a)][0].checkpoints, len(rep.groups[(stream, a)])) for a in algos]
-        heat.append(figures.p_heatmaps(stream, panels, metric, fig_dir / f"heatmaps_{slug}.png"))
+        heat.append(figures.p_heatmaps(stream, panels, metric, fig_dir / f"heatmaps_{slug}.png",
+                                       rep.groups[(stream, algos[0])][0].teammates))
 
         square = [(algo_name(a), np.stack([r.max_forgetting for r in rep.groups[(stream, a)]])) for a in algos
                   if all(np.isfinite(r.max_forgetting).all() for r in rep.groups[(stream, a)])]
-        if square:
-            bars.append(figures.forgetting_bars(stream, square, metric, fig_dir / f"forgetting_{slug}.png",
-                                                rep.groups[(stream, algos[0])][0].teammates))
+        bar = square and figures.forgetting_bars(stream, square, metric, fig_dir / f"forgetting_{slug}.png",
+                                                 rep.groups[(stream, algos[0])][0].teammates)
+        if bar:
+            bars.append(bar)
+        elif square:
+            rep.notes.append(f"{stream}: one teammate, nothing that can be forgotten: no forgetting bar chart.")
         else:
             rep.notes.append(f"{stream}: no square P matrix, no forgetting bar chart.")
 
@@ -171,6 +175,10 @@ def _write_figures(rep: Report) -> None:
                 continue
             r = with_emb[0]  # one seed: embedding spaces of different seeds are not comparable
             emb = read_embeddings(r.path / "eval" / "embeddings.json")
+            why = figures.tsne_skip_reason(len(emb["teammates"]), len(emb["learned"]) + len(emb["predicted"]))
+            if why is not None:
+                rep.notes.append(f"{r.name}: no t-SNE: {why}.")
+                continue
             path = figures.tsne_embeddings(f"{stream}: {algo_name(a)}, seed {r.seed}", emb["teammates"],
                                            emb["learned"], emb["predicted"], emb["predicted_teammate"],
                                            fig_dir / f"tsne_{slug}_{_slug(a)}.png")
@@ -224,9 +232,10 @@ def _markdown(rep: Report) -> str:
         lines += [f"- `{r.path}`: {r.reason}" for r in rep.incomplete]
         lines.append("")
     if rep.groups:
-        marks = (f"Mean ± std (sample, ddof 1) over seeds; `+`, `-`, `~`: significantly better than, worse than, not "
-                 f"different from {algo_name(rep.reference)} in the same stream (two-sided Wilcoxon rank-sum test, "
-                 f"`scipy.stats.ranksums`, level {tables.LEVEL}); the reference itself has no mark.")
+        marks = (f"Mean ± std (sample, ddof 1) over seeds, the mean alone for one seed; `+`, `-`, `~`: significantly "
+                 f"better than, worse than, not different from {algo_name(rep.reference)} in the same stream "
+                 f"(two-sided Wilcoxon rank-sum test, `scipy.stats.ranksums`, level {tables.LEVEL}); the reference "
+                 "itself has no mark, and where either side has one seed there is no test (`1 seed: no test`).")
         lines += ["## Table 4 analogue: average coordination performance", "",
                   "Average over teammates of the final checkpoint, `1/N Σ_i P_i(N)`. " + marks, "",
                   tables.table4_markdown(s), "Files: [table4.md](table4.md), [table4.tex](table4.tex), "
@@ -260,7 +269,9 @@ def _markdown(rep: Report) -> str:
                       "seed of each algorithm that has them.", ""]
             lines += [f"![t-SNE]({_rel(rep, p)})" for p in rep.files["tsne"]] + [""]
         else:
-            lines += ["Skipped: no complete run has `eval/embeddings.json`.", ""]
+            few = [n for n in rep.notes if ": no t-SNE: " in n]
+            lines += [("Skipped: " + " ".join(few)) if few else "Skipped: no complete run has `eval/embeddings.json`.",
+                      ""]
     if rep.ignored:
         lines += ["## Ignored", "", "Matched by `--runs` but not run folders: "
                   + ", ".join(f"`{p}`" for p in rep.ignored) + ".", ""]
