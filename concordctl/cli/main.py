@@ -13,6 +13,7 @@ from concordctl.cli import env as env_cli
 from concordctl.cli import eval as eval_cli
 from concordctl.cli import quickstart as quickstart_cli
 from concordctl.cli import report as report_cli
+from concordctl.cli import sweep as sweep_cli
 from concordctl.cli import train as train_cli
 from concordctl.cli import zoo as zoo_cli
 from concordctl.errors import ConcordError
@@ -30,6 +31,7 @@ app.add_typer(eval_cli.app, name="eval")
 app.command("quickstart")(quickstart_cli.quickstart)
 app.command("train")(train_cli.train)
 app.command("report")(report_cli.report)
+app.command("sweep")(sweep_cli.sweep)
 
 
 def _version(value: bool) -> None:

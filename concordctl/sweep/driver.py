@@ -1,0 +1,153 @@
+"""The sweep's driver: prepare every run folder, hand the unfinished runs to a backend, follow them
+in a live table and a status file, then write the report of the whole grid."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Optional
+
+from rich.console import Console
+from rich.live import Live
+
+from concordctl.errors import ConcordError
+from concordctl.fileio import write_json
+from concordctl.sweep.backends import Interrupted, log_path
+from concordctl.sweep.progress import RunState, summary, table
+from concordctl.sweep.spec import Job, SweepSpec
+from concordctl.sweep.worker import evaluated, finished
+
+
+def status_path(root: Path, sweep: str) -> Path:
+    """Where the driver keeps the sweep's state while it runs (``--json``'s summary, updated)."""
+    return root / ".sweeps" / f"{sweep}.json"
+
+
+def prepare(jobs: list[Job], force: bool) -> list[RunState]:
+    """Write each run's config.json (a run already there must have the same configuration, as
+    ``train --resume`` asks) and say which runs are finished and evaluated."""
+    from concordctl.learners.run import RUN_FORMAT, config_differences, read_json
+
+    states = []
+    for job in jobs:
+        cfg = job.run_dir / "config.json"
+        if cfg.exists():
+            old = read_json(cfg)
+            if force:
+                if old.get("format") != RUN_FORMAT:
+                    raise ConcordError(f"{job.run_dir}: not a concordctl run folder; refusing to delete it")
+                import shutil
+
+                shutil.rmtree(job.run_dir)
+            else:
+                diff = config_differences(old, job.config)
+                if diff:
+                    raise ConcordError(f"{job.run_dir}: a run with another configuration is there ({', '.join(diff)} "
+                                       "differ); move it away, or pass --force to train it again")
+        s = RunState(name=job.name, stream=job.stream, algo=job.label, seed=job.seed, teammates=job.teammates,
+                     run_dir=str(job.run_dir), steps_per_teammate=job.steps_per_teammate)
+        if not force and evaluated(job.run_dir):
+            s.state, s.finished_teammates = "reused", job.teammates
+        else:
+            s.finished_teammates = finished(job.run_dir)
+        states.append(s)
+    return states
+
+
+def write_configs(jobs: list[Job]) -> None:
+    """The new runs' config.json (only once every run was checked and the backend reached: a bad
+    run or an unreachable cluster stops the sweep before anything is written)."""
+    for job in jobs:
+        if not (job.run_dir / "config.json").exists():
+            job.run_dir.mkdir(parents=True, exist_ok=True)
+            write_json(job.run_dir / "config.json", job.config)
+
+
+def run_sweep(sweep: SweepSpec, jobs: list[Job], backend, root: Path, console: Console, live: bool = True,
+              force: bool = False, report: bool = True, resume_hint: str = "") -> dict:
+    """Run the grid; returns the summary (see :func:`concordctl.sweep.progress.summary`)."""
+    t_start = time.time()
+    states = prepare(jobs, force)
+    by_name = {s.name: s for s in states}
+    todo = [j for j, s in zip(jobs, states) if s.state != "reused"]
+    status = status_path(root, sweep.name)
+    if todo and hasattr(backend, "start"):
+        backend.start()
+    write_configs(jobs)
+    title = f"sweep {sweep.name}: {len(jobs)} runs, {backend.describe()}"
+    last_write = [0.0]
+
+    def save(final: bool = False, interrupted: bool = False, rep: Optional[Path] = None) -> dict:
+        out = summary(sweep.name, backend.name, states, rep, interrupted, time.time() - t_start)
+        if final or time.time() - last_write[0] > 1.0:
+            last_write[0] = time.time()
+            write_json(status, out)
+        return out
+
+    def events(name: str, rec: dict) -> None:
+        s = by_name[name]
+        if "received" in rec:
+            s.bytes_sent.append(int(rec["received"]))
+            save(final=True)  # a teammate is safe with the driver: say so at once
+            return
+        state = rec.get("state")
+        if state == "done":
+            s.state, s.ended_at = "done", time.time()
+            s.finished_teammates = s.teammates
+            s.metrics = rec.get("metrics")
+            s.train_seconds, s.eval_seconds = rec.get("train_seconds"), rec.get("eval_seconds")
+            if rec.get("bytes_sent") and not s.bytes_sent:
+                s.bytes_sent = list(rec["bytes_sent"])
+        elif state == "failed":
+            s.state, s.error, s.ended_at = "failed", rec.get("error"), time.time()
+            s.log = rec.get("log") or str(log_path(root, sweep.name, name))
+        else:
+            s.update(rec)
+        save(final="pid" in rec or state in ("done", "failed"))
+
+    interrupted = False
+    save(final=True)
+    show = Live(table(states, title, limit=_rows(console)), console=console, refresh_per_second=2,
+                transient=False, auto_refresh=False) if live else None
+    try:
+        if show is not None:
+            show.start()
+        if todo:
+            def tick(name: str, rec: dict) -> None:
+                events(name, rec)
+                if show is not None:
+                    show.update(table(states, title, limit=_rows(console)), refresh=True)
+
+            backend.run([_job_dict(j) for j in todo], tick, root, sweep.name)
+    except Interrupted:
+        interrupted = True
+        for s in states:
+            if s.state in ("queued", "running", "evaluating"):
+                s.state = "interrupted"
+                s.finished_teammates = finished(Path(s.run_dir))
+    finally:
+        if show is not None:
+            show.update(table(states, title), refresh=True)
+            show.stop()
+    rep_path = None
+    if interrupted:
+        done = sum(s.state in ("done", "reused") for s in states)
+        console.print(f"[yellow]interrupted[/]: {done}/{len(states)} runs finished; every run keeps its "
+                      f"finished teammates. To resume: {resume_hint}")
+        return save(final=True, interrupted=True)
+    if report:
+        from concordctl.report import build_report
+
+        complete = [s for s in states if s.state in ("done", "reused")]
+        if complete:
+            rep = build_report([str(Path(s.run_dir)) for s in complete], out=sweep.report_dir, reference=sweep.reference)
+            rep_path = rep.report_md
+    return save(final=True, rep=rep_path)
+
+
+def _rows(console: Console) -> int:
+    return max(5, console.size.height - 8)
+
+
+def _job_dict(job: Job) -> dict:
+    return {"name": job.name, "run_dir": str(job.run_dir), "config": job.config}

@@ -1,0 +1,287 @@
+"""``concordctl sweep`` on a real local Ray cluster and on the local backend: the runs' files equal
+those of the same runs trained one by one, a worker killed mid-run costs only its teammate, an
+interrupted sweep finishes only what was missing, and bad sweep files give one error."""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import ray
+import yaml
+from typer.testing import CliRunner
+
+from concordctl.cli.main import app
+from concordctl.evaluation.matrix import evaluate_run
+from concordctl.learners.run import prepare_run, train
+from concordctl.streams import load_stream
+from concordctl.zoo.policies import CategoricalPolicy, to_arrays
+from concordctl.zoo.store import PolicyRecord, ZooWriter
+
+LEARNER = {"batch_episodes": 4, "minibatches": 2, "critic_hidden": 32, "buffer_episodes": 16, "rollout_batches": 1,
+           "ewc_batches": 2}
+# fields that say when or how fast, not what was learned
+TIME_FIELDS = {"steps_per_s", "task_seconds"}
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory) -> Path:
+    """Two scripted teammates on cramped_room; ``tiny.yaml`` (160 steps a teammate, seconds) and
+    ``long.yaml`` (3200, long enough to kill a worker in the middle of its second teammate)."""
+    d = tmp_path_factory.mktemp("sweep")
+    with ZooWriter(d / "cramped_room.h5") as w:
+        for name, logits in (("mover", [2.0, 2.0, 2.0, 2.0, -2.0, 0.0]), ("sitter", [-2.0, -2.0, -2.0, -2.0, 3.0, 1.0])):
+            net = CategoricalPolicy(logits=logits)
+            w.put(PolicyRecord(f"cramped_room/{name}/final", net.architecture(), "lossless", to_arrays(net),
+                               {"kind": "scripted", "layout": "cramped_room", "checkpoint": "final"}))
+    for name, steps in (("tiny", 160), ("long", 3200)):
+        spec = {"name": name, "env": {"family": "overcooked", "layout": "cramped_room", "horizon": 20},
+                "zoo": str(d / "cramped_room.h5"), "teammates": ["cramped_room/mover/final", "cramped_room/sitter/final"],
+                "steps_per_teammate": steps, "eval": {"test_episodes": 2, "recognition_episodes": 2},
+                "learner": LEARNER}
+        (d / f"{name}.yaml").write_text(yaml.safe_dump(spec))
+    return d
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A real Ray cluster of 2 CPUs, its head in this process (with a fresh temp dir and auth
+    token); yields its address for ``--address``."""
+    tmp = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))  # short: Ray's socket paths must fit 107 bytes
+    token = tmp / "token"
+    token.write_text(secrets.token_hex(32))
+    old = os.environ.get("RAY_AUTH_TOKEN_PATH")
+    os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)  # the sweeps this test starts connect with it
+    ctx = ray.init(num_cpus=2, _temp_dir=str(tmp), include_dashboard=False, log_to_driver=False,
+                   logging_level="warning")
+    try:
+        yield ctx.address_info["gcs_address"]
+    finally:
+        ray.shutdown()
+        if old is None:
+            os.environ.pop("RAY_AUTH_TOKEN_PATH", None)
+        else:
+            os.environ["RAY_AUTH_TOKEN_PATH"] = old
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _npz(path: Path) -> dict:
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
+
+
+def _content(run: Path) -> dict:
+    """Every file of a run folder by relative path: arrays, JSON without the time fields, JSON lines."""
+    out = {}
+    for p in sorted(run.rglob("*")):
+        if not p.is_file():
+            continue
+        rel = p.relative_to(run).as_posix()
+        if p.suffix == ".npz":
+            out[rel] = {k: v.tolist() for k, v in _npz(p).items()}
+        elif p.suffix == ".json":
+            d = json.loads(p.read_text())
+            out[rel] = {k: v for k, v in d.items() if k not in TIME_FIELDS} if isinstance(d, dict) else d
+        elif p.suffix == ".jsonl":
+            out[rel] = [{k: v for k, v in json.loads(l).items() if k not in TIME_FIELDS}
+                        for l in p.read_text().splitlines()]
+        elif p.suffix == ".csv":
+            out[rel] = p.read_text()
+    return out
+
+
+def _alone(tiny: Path, stream: str, algo: str, seed: int, out: Path) -> Path:
+    """The run trained and evaluated by itself in this process, as `train --threads 1` + `eval matrix`."""
+    spec = load_stream(tiny / f"{stream}.yaml")
+    run, config = prepare_run(spec, algo, seed, {"threads": 1}, out / f"{stream}__{algo}__s{seed}", False, False)
+    train(run, config)
+    evaluate_run(run)
+    return run
+
+
+def _sweep(*args: str) -> tuple[int, dict, str]:
+    res = CliRunner().invoke(app, ["sweep", *args, "--json"])
+    assert res.exception is None or isinstance(res.exception, SystemExit), res.exception
+    out = res.stdout.strip().splitlines()
+    return res.exit_code, (json.loads(out[-1]) if out else {}), res.output
+
+
+def test_ray_and_local_sweeps_equal_the_runs_trained_one_by_one(tiny, cluster, tmp_path):
+    grid = ["--streams", str(tiny / "tiny.yaml"), "--algos", "vanilla,ewc", "--seeds", "0,1"]
+    code, ray_out, text = _sweep(*grid, "--backend", "ray", "--address", cluster, "--results", str(tmp_path / "ray"))
+    assert code == 0, text
+    assert ray_out["counts"] == {"done": 4} and ray_out["backend"] == "ray"
+    runs = sorted(r["run"] for r in ray_out["runs"])
+    assert runs == sorted(f"tiny__{a}__s{s}" for a in ("vanilla", "ewc") for s in (0, 1))
+    for r in ray_out["runs"]:
+        assert r["starts"] == [0] and r["node"] and r["metrics"] is not None
+        assert len(r["bytes_sent"]) == 3 and all(b > 0 for b in r["bytes_sent"])  # 2 teammates, then the matrix
+    assert Path(ray_out["report"]).exists()  # the report of the whole grid
+    assert "tiny" in Path(ray_out["report"]).read_text()
+
+    # the local backend (a process per run) on seed 1's two runs, side by side
+    local = grid[:4] + ["--seeds", "1"]
+    code, local_out, text = _sweep(*local, "--backend", "local", "--jobs", "2", "--no-report",
+                                   "--results", str(tmp_path / "local"))
+    assert code == 0 and local_out["counts"] == {"done": 2}, text
+    for name in runs:
+        algo, seed = name.split("__")[1], int(name.rsplit("__s", 1)[1])
+        alone = _content(_alone(tiny, "tiny", algo, seed, tmp_path / "alone"))
+        assert "eval/matrix.json" in alone and "checkpoints/task-02/weights.npz" in alone
+        by_ray = _content(tmp_path / "ray" / name)
+        assert by_ray.keys() == alone.keys()
+        for rel in alone:
+            assert by_ray[rel] == alone[rel], (name, rel)
+        if seed == 1:
+            by_local = _content(tmp_path / "local" / name)
+            assert by_local.keys() == alone.keys()
+            for rel in alone:
+                assert by_local[rel] == alone[rel], (name, rel)
+    # a second sweep over the same folders has nothing left to do
+    code, again, _ = _sweep(*local, "--backend", "local", "--no-report", "--results", str(tmp_path / "local"))
+    assert code == 0 and again["counts"] == {"reused": 2}
+
+
+def _status(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _driver(args: list[str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "concordctl.cli.main", "sweep", *args],
+                            stdout=subprocess.PIPE, stderr=log.open("w"), text=True)
+
+
+def _wait_for(proc: subprocess.Popen, status: Path, ok, what: str, log: Path) -> dict:
+    for _ in range(2400):
+        s = _status(status)
+        if s and ok(s):
+            return s
+        if proc.poll() is not None:
+            break
+        time.sleep(0.1)
+    proc.kill()
+    raise AssertionError(f"never saw {what}: {_status(status)} / {log.read_text()[-2000:]}")
+
+
+def test_a_worker_killed_mid_run_costs_only_its_teammate(tiny, cluster, tmp_path):
+    results = tmp_path / "results"
+    log = tmp_path / "driver.log"
+    proc = _driver(["--streams", str(tiny / "long.yaml"), "--algos", "vanilla", "--seeds", "0", "--backend", "ray",
+                    "--address", cluster, "--results", str(results), "--no-report", "--json"], log)
+    status = results / ".sweeps" / "sweep.json"
+    # the first teammate is with the driver and the second one is being trained: kill the worker
+    s = _wait_for(proc, status, lambda s: s["runs"][0]["finished_teammates"] == 1 and s["runs"][0]["pid"]
+                  and s["runs"][0]["state"] == "running", "the second teammate start", log)
+    pid = s["runs"][0]["pid"]
+    assert pid != proc.pid
+    os.kill(pid, signal.SIGKILL)
+    out, _ = proc.communicate(timeout=600)
+    assert proc.returncode == 0, log.read_text()[-3000:]
+    summary = json.loads(out.strip().splitlines()[-1])
+    run = summary["runs"][0]
+    assert run["state"] == "done" and run["starts"] == [0, 1]  # the retry resumed from teammate 1
+    alone = _content(_alone(tiny, "long", "vanilla", 0, tmp_path / "alone"))
+    swept = _content(results / "long__vanilla__s0")
+    assert swept.keys() == alone.keys()
+    for rel in alone:
+        assert swept[rel] == alone[rel], rel
+
+
+def test_an_interrupted_sweep_finishes_only_what_was_missing(tiny, cluster, tmp_path):
+    results = tmp_path / "results"
+    log = tmp_path / "driver.log"
+    # two runs on the cluster's two CPUs: interrupted once one of them is past its first teammate
+    grid = ["--streams", str(tiny / "long.yaml"), "--algos", "vanilla", "--seeds", "0,1", "--backend", "ray",
+            "--address", cluster, "--results", str(results), "--no-report"]
+    proc = _driver(grid, log)
+    status = results / ".sweeps" / "sweep.json"
+    s = _wait_for(proc, status, lambda s: any(r["state"] == "running" and r["finished_teammates"] == 1
+                                              for r in s["runs"]), "a run past its first teammate", log)
+    ahead = next(r["run"] for r in s["runs"] if r["finished_teammates"] == 1)
+    os.kill(proc.pid, signal.SIGINT)  # Ctrl-C on the driver
+    proc.communicate(timeout=120)
+    said = " ".join(log.read_text().split())
+    assert proc.returncode == 130, said[-2000:]
+    assert "interrupted" in said and "To resume" in said and "sweep --streams" in said
+    before = {r["run"]: r for r in _status(status)["runs"]}
+    assert all(r["state"] == "interrupted" for r in before.values()) and before[ahead]["finished_teammates"] == 1
+    kept = {p: p.stat().st_mtime_ns for p in (results / ahead / "checkpoints").rglob("*") if p.is_file()}
+    assert kept  # its first teammate survived the interruption
+
+    code, out, text = _sweep(*grid)
+    assert code == 0 and out["counts"] == {"done": 2}, text
+    for r in out["runs"]:  # each resumed from what it had finished, not from scratch
+        assert r["starts"] == [before[r["run"]]["finished_teammates"]]
+    assert {p: p.stat().st_mtime_ns for p in kept} == kept  # the finished teammate was not trained again
+    code, out, _ = _sweep(*grid)
+    assert code == 0 and out["counts"] == {"reused": 2}
+
+
+@pytest.mark.parametrize("sweep, message", [
+    ({"streams": ["no_such_stream"], "learners": ["vanilla"], "seeds": [0]}, "field 'streams[0]': unknown stream"),
+    ({"streams": ["TINY"], "learners": ["vanilla", "dqn"], "seeds": [0]}, "field 'learners[1]': unknown learner 'dqn'"),
+    ({"streams": ["TINY"], "learners": ["vanilla", "vanilla"], "seeds": [0]}, "field 'learners[1]': duplicate runs"),
+    ({"streams": ["TINY"], "learners": ["vanilla"], "seeds": [0, 0]}, "field 'seeds[1]': duplicate runs"),
+    ({"streams": ["TINY"], "learners": ["vanilla"], "seeds": [0, "one"]}, "field 'seeds[1]': expected a non-negative integer"),
+    ({"streams": ["TINY"], "learners": ["vanilla"], "seeds": [0.5]}, "field 'seeds[0]': expected a non-negative integer"),
+    ({"streams": ["TINY"], "learners": [{"algo": "ewc", "set": {"no_such": 1}}], "seeds": [0]},
+     "field 'learners[0].set': unknown learner setting 'no_such'"),
+    ({"streams": ["TINY"], "learners": ["vanilla"], "seeds": [0], "budget": 5}, "field 'budget': unknown key"),
+    ({"streams": ["TINY"], "learners": ["vanilla"]}, "field 'seeds': missing"),
+])
+def test_bad_sweep_files_give_one_error_naming_the_field(tiny, tmp_path, monkeypatch, capsys, sweep, message):
+    from concordctl.cli.main import main
+
+    sweep = json.loads(json.dumps(sweep).replace("TINY", str(tiny / "tiny.yaml")))
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(sweep))
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["concordctl", "sweep", str(path)])
+    with pytest.raises(SystemExit) as exc:
+        main()
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2
+    assert err.startswith("error:") and "\n" not in err and f"{path}: {message}" in err, err
+    assert not (tmp_path / "results").exists()  # nothing written
+
+
+def test_seeds_flag_that_is_not_integers_and_an_address_that_does_not_answer(tiny, tmp_path, monkeypatch, capsys):
+    from concordctl.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    for args, message in ((["--seeds", "0,x"], "--seeds: 'x' is not an integer"),
+                          (["--seeds", "0", "--backend", "ray", "--address", f"127.0.0.1:{port}"],
+                           f"--address 127.0.0.1:{port}: no Ray cluster answers there")):
+        monkeypatch.setattr(sys, "argv", ["concordctl", "sweep", "--streams", str(tiny / "tiny.yaml"),
+                                          "--algos", "vanilla", *args])
+        with pytest.raises(SystemExit) as exc:
+            main()
+        err = capsys.readouterr().err.strip()
+        assert exc.value.code == 2 and err.startswith("error:") and "\n" not in err and message in err, err
+    assert not (tmp_path / "results").exists()
+
+
+def test_the_papers_sweep_file_expands_to_its_grid():
+    from concordctl.sweep.spec import load_sweep
+
+    root = Path(__file__).resolve().parents[1]
+    spec = load_sweep(root / "sweeps" / "paper_overcooked.yaml")
+    assert len(spec.streams) == 4 and len(spec.seeds) == 5
+    assert {l.algo for l in spec.learners} >= {"concord", "vanilla", "ewc", "clear", "oracle"}
