@@ -204,9 +204,10 @@ def test_a_worker_killed_mid_run_costs_only_its_teammate(tiny, cluster, tmp_path
 def test_an_interrupted_sweep_finishes_only_what_was_missing(tiny, cluster, tmp_path):
     results = tmp_path / "results"
     log = tmp_path / "driver.log"
-    # two runs on the cluster's two CPUs: interrupted once one of them is past its first teammate
+    # two runs on the cluster's two CPUs, written by the workers into a shared folder (--storage):
+    # interrupted once one of them is past its first teammate
     grid = ["--streams", str(tiny / "long.yaml"), "--algos", "vanilla", "--seeds", "0,1", "--backend", "ray",
-            "--address", cluster, "--results", str(results), "--no-report"]
+            "--address", cluster, "--storage", str(results), "--no-report"]
     proc = _driver(grid, log)
     status = results / ".sweeps" / "sweep.json"
     s = _wait_for(proc, status, lambda s: any(r["state"] == "running" and r["finished_teammates"] == 1

@@ -191,9 +191,18 @@ class _ActorFiles:
         return self.actor.put.remote(name, files)
 
 
+def _await(ref):
+    """An object's value, waited for without ``ray.get``: a task blocked in ``ray.get`` or ``ray.wait``
+    gives its CPU back to the scheduler, which then starts another run on it (two runs on one core
+    for the rest of their lives)."""
+    fut = ref.future()
+    while not fut.done():
+        time.sleep(0.01)
+    return fut.result()
+
+
 def _ray_entry(job: dict, zoo_bytes: Optional[bytes], sink, storage: Optional[str]) -> dict:
     """One run as a Ray task (the worker's side)."""
-    import ray
     import torch
 
     from concordctl.sweep.worker import FileSink, run_through_sink
@@ -204,10 +213,10 @@ def _ray_entry(job: dict, zoo_bytes: Optional[bytes], sink, storage: Optional[st
     try:
         if storage is not None:
             return run_through_sink(job, zoo_bytes, FileSink(storage), report)
-        return run_through_sink(job, zoo_bytes, _ActorFiles(sink), report, call=ray.get)
+        return run_through_sink(job, zoo_bytes, _ActorFiles(sink), report, call=_await)
     except Exception as exc:
         text = "".join(traceback.format_exception(exc))
-        log = ray.get(sink.log.remote(name, f"{name} on {socket.gethostname()} (pid {os.getpid()})\n{text}"))
+        log = _await(sink.log.remote(name, f"{name} on {socket.gethostname()} (pid {os.getpid()})\n{text}"))
         raise ConcordError(f"{first_line(str(exc)) if isinstance(exc, ConcordError) else first_line(f'{type(exc).__name__}: {exc}')}"
                            f" [log: {log}]") from None
 
