@@ -88,7 +88,9 @@ def table(runs: list[RunState], title: str, limit: Optional[int] = None) -> Tabl
     if limit is not None and len(shown) > limit:
         hidden, shown = len(shown) - limit, shown[:limit]
     for r in shown:
-        k = r.teammate if r.state in ("running", "evaluating") else r.finished_teammates
+        k = r.finished_teammates
+        if r.state == "running":  # the teammate being trained (before its first iteration reports: the next one)
+            k = max(r.teammate, min(r.finished_teammates + 1, r.teammates))
         frac = ""
         if r.state == "running" and r.steps_per_teammate:
             frac = f" ({100 * min(r.task_steps, r.steps_per_teammate) / r.steps_per_teammate:.0f}%)"
