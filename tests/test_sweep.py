@@ -232,6 +232,27 @@ def test_an_interrupted_sweep_finishes_only_what_was_missing(tiny, cluster, tmp_
     assert code == 0 and out["counts"] == {"reused": 2}
 
 
+def test_a_failing_run_is_reported_with_its_log_and_the_others_finish(tiny, cluster, tmp_path):
+    from concordctl.learners.run import run_config
+
+    results = tmp_path / "results"
+    broken = results / "tiny__vanilla__s0"
+    (broken / "checkpoints" / "task-01").mkdir(parents=True)
+    config = run_config(load_stream(tiny / "tiny.yaml"), "vanilla", 0, {"threads": 1})
+    (broken / "config.json").write_text(json.dumps(config))
+    (broken / "state.json").write_text(json.dumps({"finished_tasks": 1, "total_tasks": 2, "complete": False}))
+    (broken / "checkpoints" / "task-01" / "meta.json").write_text("{}")
+    (broken / "checkpoints" / "task-01" / "weights.npz").write_bytes(b"not an npz file")
+    code, out, text = _sweep("--streams", str(tiny / "tiny.yaml"), "--algos", "vanilla", "--seeds", "0,1",
+                             "--backend", "ray", "--address", cluster, "--results", str(results), "--no-report")
+    assert code == 1, text
+    runs = {r["run"]: r for r in out["runs"]}
+    assert runs["tiny__vanilla__s1"]["state"] == "done"
+    bad = runs["tiny__vanilla__s0"]
+    assert bad["state"] == "failed" and "weights.npz: not a readable weights file" in bad["error"]
+    assert "\n" not in bad["error"] and "Traceback" in Path(bad["log"]).read_text()
+
+
 @pytest.mark.parametrize("sweep, message", [
     ({"streams": ["no_such_stream"], "learners": ["vanilla"], "seeds": [0]}, "field 'streams[0]': unknown stream"),
     ({"streams": ["TINY"], "learners": ["vanilla", "dqn"], "seeds": [0]}, "field 'learners[1]': unknown learner 'dqn'"),
