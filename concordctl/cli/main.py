@@ -14,6 +14,7 @@ from concordctl.cli import eval as eval_cli
 from concordctl.cli import helptext
 from concordctl.cli import quickstart as quickstart_cli
 from concordctl.cli import report as report_cli
+from concordctl.cli import sweep as sweep_cli
 from concordctl.cli import train as train_cli
 from concordctl.cli import zoo as zoo_cli
 from concordctl.errors import ConcordError
@@ -31,6 +32,7 @@ app.add_typer(eval_cli.app, name="eval")
 app.command("quickstart")(quickstart_cli.quickstart)
 app.command("train")(train_cli.train)
 app.command("report")(report_cli.report)
+app.command("sweep")(sweep_cli.sweep)
 helptext.tidy(app)  # one-line paragraphs and summaries, no `<bool>` (see helptext)
 
 
@@ -49,7 +51,9 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
 def main() -> None:
     """Entry point: user-facing errors become one red line on stderr and exit code 2."""
     try:
-        app(standalone_mode=False)
+        code = app(standalone_mode=False)  # a command's typer.Exit(n) comes back as n here
+        if isinstance(code, int) and code:
+            sys.exit(code)
     except ConcordError as exc:
         Console(stderr=True).print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
         sys.exit(2)
