@@ -5,19 +5,67 @@ from __future__ import annotations
 import os
 from pathlib import Path
 import json
+import tempfile
 from typing import Any, Callable
+
+from concordctl.errors import ConcordError
 
 
 def write_atomic(path: Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a temporary path beside ``path``, then rename it to ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Call ``write(tmp)`` on a temporary path beside ``path``, then rename it to ``path``.
+
+    On any failure (a full disk, a file-size limit, an interruption) the temporary file is removed
+    and ``path`` is left as it was; an ``OSError`` becomes one :class:`ConcordError` naming ``path``."""
+    path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         write(tmp)
         os.replace(tmp, path)
+    except OSError as exc:
+        raise ConcordError(f"{path}: cannot write ({_reason(exc)}); the previous file, if any, is unchanged") from None
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+    return path
+
+
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc) or exc.__class__.__name__
+
+
+def ensure_writable_dir(path: str | Path, what: str) -> Path:
+    """Check, before any work, that the folder ``path`` exists or can be created and that files
+    can be written in it; ``what`` names it in the error (e.g. ``"--out"``).  Creates nothing: the
+    nearest existing ancestor is probed with an unnamed temporary file."""
+    path = Path(path)
+    probe = path
+    while not probe.exists() and not probe.is_symlink():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.is_symlink() and not probe.exists():
+        raise ConcordError(f"{what} {path}: {probe} is a dangling symbolic link")
+    if not probe.is_dir():
+        where = "is a file" if probe == path else f"cannot be created: {probe} is a file, not a folder"
+        raise ConcordError(f"{what} {path}: {where}; choose a folder")
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as exc:
+        raise ConcordError(f"{what} {path}: cannot write in {probe} ({_reason(exc)})") from None
+    return path
+
+
+def ensure_writable_file(path: str | Path, what: str) -> Path:
+    """The same check for a file to be written at ``path``: its folder is writable and ``path``
+    itself is not a folder."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConcordError(f"{what} {path}: is a folder; name a file")
+    ensure_writable_dir(path.parent, what)
     return path
 
 
