@@ -475,8 +475,8 @@ def test_refuses_a_tampered_record(zoo_copy, attr):
         g = _group(f, rid)
         if attr == "encoding":
             g.attrs[attr] = "lossless20"
-        elif attr == "architecture":
-            g.attrs[attr] = json.dumps({**json.loads(g.attrs[attr]), "class": "nope"}, sort_keys=True)
+        elif attr == "architecture":  # a record that still describes the stored arrays: only the digest tells
+            g.attrs[attr] = json.dumps({**json.loads(g.attrs[attr]), "activation": "relu"}, sort_keys=True)
         else:
             g.attrs[attr] = json.dumps({**json.loads(g.attrs[attr]), "seed": 99}, sort_keys=True)
     with Zoo(zoo_copy) as z, pytest.raises(ZooError) as exc:
@@ -737,18 +737,13 @@ def test_a_killed_writer_leaves_the_old_zoo(built, zoo_copy):
         assert np.array_equal(z.policy(gone).params["head.weight"], built["records"][gone].params["head.weight"])
     lock = zoo_copy.with_name(zoo_copy.name + ".lock")
     assert lock.exists()  # nobody could remove it
-    with pytest.raises(ZooError) as exc, ZooWriter(zoo_copy):
-        pass
-    msg = str(exc.value)
-    assert names_file(exc, zoo_copy) and str(lock) in msg and "delete the lock file" in msg
-    assert zoo_copy.read_bytes() == before
-    lock.unlink()
+    assert lock.read_text().strip() != str(os.getpid())  # the dead writer's pid
+    # the next writer recovers the lock of the dead writer (its pid is gone) and removes its copy
     with ZooWriter(zoo_copy) as w:
         w.put(uniform_record(f"{LAYOUT}/after/final"))
     with Zoo(zoo_copy) as z:
         assert z.ids() == sorted([*built["records"], f"{LAYOUT}/after/final"])
-    leftovers = [p for p in listing(zoo_copy.parent) if p != zoo_copy.name]
-    assert all(p.startswith(f".{zoo_copy.name}.tmp-") for p in leftovers)  # at most the killed writer's copy
+    assert listing(zoo_copy.parent) == [zoo_copy.name]  # no lock, no temporary copy left
 
 
 # --------------------------------------------------------------------------------------------

@@ -17,6 +17,12 @@ from concordctl.compact import sequential
 from concordctl.errors import ConcordError
 
 N_ACTIONS = 6
+# Bounds on what an architecture record may ask for, checked before anything is allocated (a zoo
+# entry is untrusted input): every size field, the number of layers, and the parameter count.
+MAX_PARAMS = 25_000_000      # 100 MB of float32; the zoo's policies have 0.1-2M
+MAX_WIDTH = 1 << 16          # a hidden width, a channel count, an observation dimension
+MAX_LAYERS = 32              # hidden layers, convolutions, extra linear layers
+MAX_ACTIONS = 1024
 ARCHITECTURES: dict[str, type["PolicyNet"]] = {}
 
 
@@ -50,6 +56,16 @@ def _require(arch: dict, key: str, kind: type | tuple, where: str) -> Any:
     value = arch[key]
     if not isinstance(value, kind) or isinstance(value, bool):
         raise ConcordError(f"{where}: architecture field {key!r} has the wrong type ({type(value).__name__})")
+    if isinstance(value, int) and key == "n_actions" and not 1 <= value <= MAX_ACTIONS:
+        raise ConcordError(f"{where}: architecture field 'n_actions' is {value}; allowed: 1 to {MAX_ACTIONS}")
+    if isinstance(value, int) and key != "n_actions" and not 0 <= value <= MAX_WIDTH:
+        raise ConcordError(f"{where}: architecture field {key!r} is {value}; allowed: 0 to {MAX_WIDTH}")
+    if isinstance(value, list):
+        if len(value) > MAX_LAYERS:
+            raise ConcordError(f"{where}: architecture field {key!r} has {len(value)} entries; allowed: at most "
+                               f"{MAX_LAYERS}")
+        if not all(isinstance(v, int) and not isinstance(v, bool) and 0 < v <= MAX_WIDTH for v in value):
+            raise ConcordError(f"{where}: architecture field {key!r} must be a list of positive integers, each at most {MAX_WIDTH}")
     return value
 
 
@@ -197,8 +213,8 @@ class HSPCNNPolicy(PolicyNet):
                                                           for v in obs_shape + channels + [hidden]):
             raise ConcordError(f"{where}: 'obs_shape' must be [W, H, C] and 'conv_channels', 'hidden' positive "
                                "integers")
-        if layer_n < 0:
-            raise ConcordError(f"{where}: 'layer_n' must be 0 or more")
+        if not 0 <= layer_n <= MAX_LAYERS:
+            raise ConcordError(f"{where}: 'layer_n' is {layer_n}; allowed: 0 to {MAX_LAYERS}")
         return cls(tuple(obs_shape), tuple(channels), hidden, layer_n, _require(arch, "n_actions", int, where))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -254,15 +270,36 @@ class RecurrentActorPolicy(PolicyNet):
         raise ConcordError("a dop-gru policy is recurrent: call step(obs, prev_action, agent, hidden)")
 
 
-def build(arch: Any, where: str = "policy") -> PolicyNet:
-    """The network an architecture record describes (a registered class, never code from a file)."""
+def _class(arch: Any, where: str) -> type[PolicyNet]:
     if not isinstance(arch, dict) or not isinstance(arch.get("class"), str):
         raise ConcordError(f"{where}: architecture record must be an object with a 'class'")
     cls = ARCHITECTURES.get(arch["class"])
     if cls is None:
         raise ConcordError(f"{where}: unknown architecture class {arch['class']!r}; known: "
                            f"{', '.join(sorted(ARCHITECTURES))}")
-    return cls.from_architecture(arch, where)
+    return cls
+
+
+def expected_arrays(arch: Any, where: str = "policy") -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
+    """The arrays (state-dict name -> shape, dtype) the network of ``arch`` holds, found without
+    allocating it (built on torch's ``meta`` device); refuses a record whose fields are out of
+    range or whose parameter count is above :data:`MAX_PARAMS`."""
+    cls = _class(arch, where)
+    with torch.device("meta"):
+        net = cls.from_architecture(arch, where)
+    arrays = {k: (tuple(v.shape), v.dtype) for k, v in net.state_dict().items()}
+    count = sum(int(np.prod(shape, dtype=object)) for shape, _ in arrays.values())
+    if count > MAX_PARAMS:
+        raise ConcordError(f"{where}: the architecture record asks for {count:,} parameters; allowed: at most "
+                           f"{MAX_PARAMS:,}")
+    return arrays
+
+
+def build(arch: Any, where: str = "policy") -> PolicyNet:
+    """The network an architecture record describes (a registered class, never code from a file),
+    after checking its fields and size without allocating anything."""
+    expected_arrays(arch, where)
+    return _class(arch, where).from_architecture(arch, where)
 
 
 def to_arrays(net: nn.Module) -> dict[str, np.ndarray]:
@@ -281,6 +318,8 @@ def load_arrays(net: nn.Module, arrays: dict[str, np.ndarray], where: str = "pol
         raise ConcordError(f"{where}: unexpected array {extra[0]!r} for a {type(net).__name__}")
     for name, ref in expected.items():
         got = np.asarray(arrays[name])
+        if got.dtype.kind not in "biuf" or got.dtype.fields is not None:
+            raise ConcordError(f"{where}: array {name!r} has dtype {got.dtype}; allowed: numbers (float, integer, bool)")
         if tuple(got.shape) != tuple(ref.shape):
             raise ConcordError(f"{where}: array {name!r} has shape {tuple(got.shape)}, expected {tuple(ref.shape)}")
     net.load_state_dict({k: torch.as_tensor(np.asarray(v), dtype=expected[k].dtype) for k, v in arrays.items()})

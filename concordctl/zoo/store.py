@@ -137,6 +137,27 @@ class TrajectorySet:
         return {"id": self.id, "provenance": self.provenance}
 
 
+MAX_TRAJECTORY_BYTES = 8 << 30  # what one trajectory set may declare (the 2019 trials are ~0.3 GB)
+_STRING_ATTRS = ("format", "node", "id", "architecture", "encoding", "provenance", "stats", "sha256")
+
+
+def _attr_type(value: Any) -> str:
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape}"
+    return type(value).__name__
+
+
+def _h5_kind(obj: Any) -> str:
+    return type(obj).__name__.lower()
+
+
+def _json_object(g, attr: str, where: str) -> dict:
+    value = json.loads(g.attrs[attr])
+    if not isinstance(value, dict):
+        raise ZooError(f"{where}: attribute {attr!r} must hold a JSON object, not {type(value).__name__}")
+    return value
+
+
 def _open_error(path: Path, exc: Exception) -> ZooError:
     return ZooError(f"{path}: not a readable zoo file ({exc.__class__.__name__}: {exc}); it may be truncated "
                     "or not HDF5")
@@ -147,28 +168,144 @@ class Zoo:
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
+        self._f = None
+        if self.path.is_dir():
+            raise ZooError(f"{self.path}: is a folder, not a zoo file")
         if not self.path.is_file():
             raise ZooError(f"{self.path}: zoo file not found (build one with `concordctl zoo build`)")
+        if self.path.stat().st_size == 0:
+            raise ZooError(f"{self.path}: empty file, not a zoo (build one with `concordctl zoo build`)")
         h5py = _h5py()
         try:
             self._f = h5py.File(self.path, "r")
-        except OSError as exc:
+        except (OSError, RuntimeError, ValueError) as exc:
             raise _open_error(self.path, exc) from None
-        self._check_header()
+        try:
+            self._check_header()
+            self._check_structure()
+        except BaseException:
+            self.close()
+            raise
 
     def _check_header(self) -> None:
         attrs = self._f.attrs
-        if attrs.get("format") != FORMAT:
-            self.close()
-            raise ZooError(f"{self.path}: not a concordctl zoo (attribute 'format' is {attrs.get('format')!r})")
-        version = int(attrs.get("schema_version", -1))
+        fmt = self._attr(self._f, "format", "/")
+        if fmt != FORMAT:
+            raise ZooError(f"{self.path}: not a concordctl zoo (attribute 'format' is {fmt!r})")
+        version = self._attr(self._f, "schema_version", "/", required=False, default=-1)
+        if not isinstance(version, (int, np.integer)) or isinstance(version, (bool, np.bool_)):
+            raise ZooError(f"{self.path}: root attribute 'schema_version' must be an integer, not "
+                           f"{_attr_type(version)}")
+        version = int(version)
         if version > SCHEMA_VERSION:
-            self.close()
             raise ZooError(f"{self.path}: written with zoo schema version {version}, newer than this concordctl "
                            f"reads ({SCHEMA_VERSION}); upgrade concordctl")
         if version < 1:
-            self.close()
             raise ZooError(f"{self.path}: zoo schema version {version} is not valid")
+        del attrs
+
+    def _attr(self, obj, name: str, where: str, required: bool = True, default: Any = None) -> Any:
+        """An attribute, or one error naming the file and the HDF5 path when it cannot be read;
+        ``format`` and the string attributes of an entry must be strings."""
+        try:
+            if name not in obj.attrs:
+                if required:
+                    raise ZooError(f"{self.path}: {where}: attribute {name!r} is missing")
+                return default
+            value = obj.attrs[name]
+        except ZooError:
+            raise
+        except (OSError, RuntimeError, KeyError, TypeError, ValueError) as exc:
+            raise ZooError(f"{self.path}: {where}: attribute {name!r} cannot be read ({exc})") from None
+        if name in _STRING_ATTRS and not isinstance(value, str):
+            raise ZooError(f"{self.path}: {where}: attribute {name!r} must be a string, not {_attr_type(value)}")
+        return value
+
+    def _children(self, group, where: str) -> list[tuple[str, str, Any]]:
+        """``(name, HDF5 path, object)`` of a group's members; every one must be a hard link (a zoo
+        holds no soft or external links, so a dangling or looping link is refused here)."""
+        h5py = _h5py()
+        out = []
+        try:
+            names = list(group.keys())
+            for name in names:
+                path = f"{where.rstrip('/')}/{name}"
+                link = group.get(name, getlink=True)
+                if not isinstance(link, h5py.HardLink):
+                    kind = {h5py.SoftLink: "a soft link", h5py.ExternalLink: "an external link"}.get(type(link), "a link")
+                    raise ZooError(f"{self.path}: {path} is {kind}; a zoo holds no links")
+                out.append((name, path, group[name]))
+        except ZooError:
+            raise
+        except (OSError, RuntimeError, KeyError, TypeError, ValueError) as exc:
+            raise ZooError(f"{self.path}: {where}: cannot be read ({exc})") from None
+        return out
+
+    def _check_structure(self) -> None:
+        """The file's layout and the type of every attribute an entry needs, before anything uses
+        them (no array is read): ``/policies`` and ``/trajectories`` are groups of entry groups,
+        each with its string attributes, an ``id`` matching its key, and datasets of numbers (or
+        fixed-width text in a trajectory set) whose declared size is bounded."""
+        h5py = _h5py()
+        for name, path, obj in self._children(self._f, "/"):
+            if name in ("policies", "trajectories") and not isinstance(obj, h5py.Group):
+                raise ZooError(f"{self.path}: {path} must be a group, not a {_h5_kind(obj)}")
+        for root, node in (("policies", "policy"), ("trajectories", "trajectories")):
+            if root not in self._f:
+                continue
+            for key, path, g in self._children(self._f[root], f"/{root}"):
+                if not isinstance(g, h5py.Group):
+                    raise ZooError(f"{self.path}: {path} must be a group (one per entry), not a {_h5_kind(g)}")
+                if self._attr(g, "node", path) != node:
+                    raise ZooError(f"{self.path}: {path}: attribute 'node' is {self._attr(g, 'node', path)!r}, "
+                                   f"expected {node!r}")
+                entry_id = self._attr(g, "id", path)
+                try:
+                    check_id(entry_id)
+                except ZooError as exc:
+                    raise ZooError(f"{self.path}: {path}: attribute 'id': {exc}") from None
+                if entry_id.replace("/", "|") != key:
+                    raise ZooError(f"{self.path}: {path}: attribute 'id' is {entry_id!r}, which belongs under "
+                                   f"/{root}/{entry_id.replace('/', '|')}")
+                names = ("architecture", "encoding", "provenance", "stats", "sha256") if node == "policy" \
+                    else ("provenance", "sha256")
+                for attr in names:
+                    self._attr(g, attr, path)
+                if node == "policy":
+                    members = self._children(g, path)
+                    extra = [p for n, p, _ in members if n != "params"]
+                    if extra:
+                        raise ZooError(f"{self.path}: {extra[0]}: unexpected member of a policy entry (only params/)")
+                    if not members or not isinstance(members[0][2], h5py.Group):
+                        raise ZooError(f"{self.path}: {path}/params must be a group of datasets")
+                    for _, dpath, d in self._children(members[0][2], f"{path}/params"):
+                        self._check_dataset(d, dpath, "biuf")
+                else:
+                    total = 0
+                    for _, dpath, d in self._children(g, path):
+                        total += self._check_dataset(d, dpath, "biufS")
+                        text = self._attr(d, "text", dpath, required=False, default=False)
+                        if not isinstance(text, (bool, np.bool_)):
+                            raise ZooError(f"{self.path}: {dpath}: attribute 'text' must be a boolean, not "
+                                           f"{_attr_type(text)}")
+                    if total > MAX_TRAJECTORY_BYTES:
+                        raise ZooError(f"{self.path}: {path}: its datasets declare {total:,} bytes; allowed: at "
+                                       f"most {MAX_TRAJECTORY_BYTES:,}")
+
+    def _check_dataset(self, d, where: str, kinds: str) -> int:
+        """A dataset of plain numbers (``kinds`` of numpy dtype kinds); returns its declared bytes."""
+        h5py = _h5py()
+        if not isinstance(d, h5py.Dataset):
+            raise ZooError(f"{self.path}: {where} must be a dataset, not a {_h5_kind(d)}")
+        try:
+            dt, shape = d.dtype, d.shape
+        except (OSError, RuntimeError, TypeError, ValueError) as exc:
+            raise ZooError(f"{self.path}: {where}: its type cannot be read ({exc})") from None
+        if shape is None or dt.kind not in kinds or dt.fields is not None or h5py.check_vlen_dtype(dt) is not None \
+                or dt.subdtype is not None:
+            allowed = "numbers or fixed-width text" if "S" in kinds else "numbers (float, integer, bool)"
+            raise ZooError(f"{self.path}: {where}: dataset type {dt} is not allowed; allowed: {allowed}")
+        return int(np.prod(shape, dtype=object)) * dt.itemsize
 
     def close(self) -> None:
         if getattr(self, "_f", None) is not None:
@@ -203,12 +340,14 @@ class Zoo:
     def summary(self, entry_id: str) -> dict[str, Any]:
         """The records of a policy without its weights (cheap; for listings)."""
         g = self._group("policies", entry_id, "policy")
+        where = f"{self.path}: policy {entry_id}"
         try:
-            return {"id": entry_id, "architecture": json.loads(g.attrs["architecture"]),
-                    "encoding": str(g.attrs["encoding"]), "provenance": json.loads(g.attrs["provenance"]),
-                    "stats": json.loads(g.attrs["stats"]), "n_params": int(sum(d.size for d in g["params"].values()))}
-        except (KeyError, ValueError, TypeError) as exc:
-            raise ZooError(f"{self.path}: policy {entry_id}: damaged records ({exc})") from None
+            return {"id": entry_id, "architecture": _json_object(g, "architecture", where),
+                    "encoding": str(g.attrs["encoding"]), "provenance": _json_object(g, "provenance", where),
+                    "stats": _json_object(g, "stats", where),
+                    "n_params": int(sum(d.size for d in g["params"].values()))}
+        except (KeyError, ValueError, TypeError, RecursionError) as exc:
+            raise ZooError(f"{where}: damaged records ({exc})") from None
 
     def _group(self, root: str, entry_id: str, node: str):
         key = _key(root, entry_id)
@@ -223,12 +362,17 @@ class Zoo:
         g = self._group("policies", entry_id, "policy")
         where = f"{self.path}: policy {entry_id}"
         try:
-            rec = PolicyRecord(id=entry_id, architecture=json.loads(g.attrs["architecture"]),
-                               encoding=str(g.attrs["encoding"]), provenance=json.loads(g.attrs["provenance"]),
-                               stats=json.loads(g.attrs["stats"]),
+            architecture = _json_object(g, "architecture", where)
+        except (KeyError, ValueError, TypeError, OSError, RecursionError) as exc:
+            raise ZooError(f"{where}: damaged entry ({exc.__class__.__name__}: {exc})") from None
+        self._check_declared_params(g, architecture, where)  # before any array is read
+        try:
+            rec = PolicyRecord(id=entry_id, architecture=architecture,
+                               encoding=str(g.attrs["encoding"]), provenance=_json_object(g, "provenance", where),
+                               stats=_json_object(g, "stats", where),
                                params={k: np.asarray(d[()]) for k, d in g["params"].items()})
             stored = str(g.attrs["sha256"])
-        except (KeyError, ValueError, TypeError, OSError) as exc:
+        except (KeyError, ValueError, TypeError, OSError, RecursionError) as exc:
             raise ZooError(f"{where}: damaged entry ({exc.__class__.__name__}: {exc})") from None
         if _digest(rec.records(), rec.params) != stored:
             raise ZooError(f"{where}: checksum mismatch; the entry is corrupt or was modified outside concordctl")
@@ -237,6 +381,26 @@ class Zoo:
         except ConcordError as exc:
             raise ZooError(f"{self.path}: {exc}") from None
         return rec
+
+    def _check_declared_params(self, g, architecture: Any, where: str) -> None:
+        """The datasets in ``params/`` against what the architecture record allows (names, shapes;
+        the record's own size is bounded), from their declared shapes alone, so a small file that
+        declares a huge dataset is refused before anything is allocated."""
+        from concordctl.zoo.policies import expected_arrays
+
+        try:
+            expected = expected_arrays(architecture, f"policy {g.attrs['id']}")
+        except ConcordError as exc:
+            raise ZooError(f"{self.path}: {exc}") from None
+        declared = {k: tuple(d.shape) for k, d in g["params"].items()}
+        for name in sorted(set(declared) | set(expected)):
+            if name not in declared:
+                raise ZooError(f"{where}: array {name!r} is missing")
+            if name not in expected:
+                raise ZooError(f"{where}: unexpected array {name!r} for a {architecture['class']!r} policy")
+            if declared[name] != expected[name][0]:
+                raise ZooError(f"{where}: array {name!r} declares shape {declared[name]}, expected "
+                               f"{expected[name][0]}")
 
     def trajectories(self, entry_id: str) -> TrajectorySet:
         g = self._group("trajectories", entry_id, "trajectories")
@@ -248,13 +412,44 @@ class Zoo:
                 if d.attrs.get("text", False):
                     a = np.array([x.decode("utf-8") for x in np.asarray(a).reshape(-1)], dtype=object).reshape(a.shape)
                 arrays[k] = a
-            ts = TrajectorySet(entry_id, arrays, json.loads(g.attrs["provenance"]))
+            ts = TrajectorySet(entry_id, arrays, _json_object(g, "provenance", where))
             stored = str(g.attrs["sha256"])
-        except (KeyError, ValueError, TypeError, OSError) as exc:
+        except (KeyError, ValueError, TypeError, OSError, RecursionError, UnicodeDecodeError) as exc:
             raise ZooError(f"{where}: damaged entry ({exc.__class__.__name__}: {exc})") from None
         if _digest(ts.records(), ts.arrays) != stored:
             raise ZooError(f"{where}: checksum mismatch; the entry is corrupt or was modified outside concordctl")
         return ts
+
+
+def lock_path(path: Path) -> Path:
+    """The lock file of a zoo: ``<zoo>.lock`` beside it."""
+    return path.with_name(path.name + ".lock")
+
+
+def lock_zoo(path: str | Path):
+    """Take the zoo's writer lock (refused at once while another live process holds it); a lock
+    left by a killed writer is taken over and that writer's temporary copy removed."""
+    from concordctl.locks import acquire
+
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ZooError(f"{path}: cannot create its folder ({_reason(exc)})") from None
+    try:
+        lock = acquire(lock_path(path), path, "this zoo")
+    except ConcordError as exc:
+        raise ZooError(str(exc)) from None
+    if lock.stale_pid is not None:
+        try:
+            path.with_name(f".{path.name}.tmp-{lock.stale_pid}").unlink(missing_ok=True)
+        except OSError:
+            pass
+    return lock
+
+
+def _reason(exc: BaseException) -> str:
+    return getattr(exc, "strerror", None) or str(exc) or exc.__class__.__name__
 
 
 class ZooWriter:
@@ -265,31 +460,31 @@ class ZooWriter:
     was.  A lock file (``<zoo>.lock``) makes a second writer fail at once instead of interleaving.
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, held: Any = None):
+        """``held``: the zoo's lock, already taken by the caller (see :func:`lock_zoo`), for a
+        command that holds it from its start; the writer then neither takes nor releases it."""
         self.path = Path(path)
-        self.lock = self.path.with_name(self.path.name + ".lock")
+        self.lock = lock_path(self.path)
         self.tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
         self._f = None
+        self._held = held
+        self._own_lock = None
 
     def __enter__(self) -> "ZooWriter":
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            fd = os.open(self.lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            holder = self.lock.read_text().strip() if self.lock.exists() else "?"
-            raise ZooError(f"{self.path}: another process is writing this zoo (lock file {self.lock}, pid {holder}); "
-                           "if none is, delete the lock file") from None
-        with os.fdopen(fd, "w") as fh:
-            fh.write(str(os.getpid()))
+        if self._held is None or not self._held.held:
+            self._own_lock = lock_zoo(self.path)
         try:
             h5py = _h5py()
             self._f = h5py.File(self.tmp, "w")
             self._f.attrs["format"] = FORMAT
             self._f.attrs["schema_version"] = SCHEMA_VERSION
-            if self.path.exists():
+            if self.path.exists() or self.path.is_symlink():
                 with Zoo(self.path) as old:  # refuses a file it cannot read; copying repacks the file
                     for name in old._f:
                         old._f.copy(old._f[name], self._f, name=name)
+        except OSError as exc:
+            self._cleanup()
+            raise ZooError(f"{self.path}: cannot write the zoo ({_reason(exc)}); it is unchanged") from None
         except BaseException:
             self._cleanup()
             raise
@@ -297,35 +492,46 @@ class ZooWriter:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         try:
-            if self._f is not None:
-                self._f.flush()
-                self._f.close()
-                self._f = None
             if exc_type is None:
-                with open(self.tmp, "rb") as fh:
-                    os.fsync(fh.fileno())
-                os.replace(self.tmp, self.path)
-                try:  # make the rename itself durable
-                    dfd = os.open(self.path.parent, os.O_RDONLY)
-                    try:
-                        os.fsync(dfd)
-                    finally:
-                        os.close(dfd)
-                except OSError:
-                    pass
+                self._commit()
+            elif issubclass(exc_type, OSError):  # a write in the block failed (a full disk, a size limit)
+                raise exc
+        except (OSError, RuntimeError) as err:  # h5py reports a full disk as OSError or RuntimeError
+            raise ZooError(f"{self.path}: cannot write the zoo ({_reason(err)}); it is unchanged") from None
         finally:
             self._cleanup()
 
+    def _commit(self) -> None:
+        self._f.flush()
+        self._f.close()
+        self._f = None
+        with open(self.tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(self.tmp, self.path)
+        try:  # make the rename itself durable
+            dfd = os.open(self.path.parent, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
+        except OSError:
+            pass
+
     def _cleanup(self) -> None:
+        """Close and remove the temporary copy and release the lock, whatever fails on the way."""
         if self._f is not None:
             try:
                 self._f.close()
-            finally:
-                self._f = None
-        if self.tmp.exists():
-            self.tmp.unlink()
-        if self.lock.exists():
-            self.lock.unlink()
+            except Exception:  # a copy that could not be flushed is deleted anyway
+                pass
+            self._f = None
+        try:
+            self.tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        if self._own_lock is not None:
+            self._own_lock.release()
+            self._own_lock = None
 
     def _replace_group(self, root: str, entry_id: str):
         key = _key(root, entry_id)
