@@ -29,6 +29,7 @@ from concordctl.errors import ConcordError
 from concordctl.evaluation.metrics import all_metrics
 from concordctl.fileio import write_text
 from concordctl.learners.algos import Concord, Oracle
+from concordctl.learners.runfolder import read_config, read_state
 from concordctl.learners.run import (build_learner, checkpoint_dir, env_info, load_checkpoint, make_env, read_json,
                                      write_json)
 from concordctl.streams import from_dict
@@ -126,8 +127,9 @@ def evaluate_run(run_dir: Path, episodes: int | None = None, recognition_episode
     """Compute the matrix of a run folder; writes ``eval/matrix.json``, ``eval/matrix.csv`` and, for
     Concord, ``eval/embeddings.json``; returns the matrix record."""
     run_dir = Path(run_dir)
-    config = read_json(run_dir / "config.json")
+    config = read_config(run_dir)
     spec = from_dict(config["stream"])
+    read_state(run_dir, len(spec.tasks))  # a damaged state.json is refused here too
     E = int(episodes if episodes is not None else spec.eval.test_episodes)
     R = int(recognition_episodes if recognition_episodes is not None else spec.eval.recognition_episodes)
     if E <= 0 or R <= 0:

@@ -23,6 +23,7 @@ from concordctl.errors import ConcordError
 from concordctl.fileio import write_json, write_text
 from concordctl.learners.algos import LEARNERS, Concord
 from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
+from concordctl.learners import runfolder
 from concordctl.learners.config import LearnerConfig, settings_read_by
 from concordctl.learners.core import EpisodeBuffer, Learner, epsilon_at
 from concordctl.learners.teamenv import OvercookedTeamEnv
@@ -40,12 +41,7 @@ def run_name(stream: str, algo: str, seed: int) -> str:
 
 
 def read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConcordError(f"{path}: missing") from None
-    except json.JSONDecodeError as exc:
-        raise ConcordError(f"{path}: not valid JSON ({exc})") from None
+    return runfolder.read_json_file(path)
 
 
 def load_team(spec: StreamSpec, zoo_path: Path | None = None):
@@ -99,13 +95,7 @@ def save_checkpoint(run_dir: Path, learner: Learner, task: int, meta: dict) -> N
 
 
 def _npz(path: Path) -> dict[str, np.ndarray]:
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            return {k: f[k] for k in f.files}
-    except FileNotFoundError:
-        raise ConcordError(f"{path}: missing") from None
-    except (ValueError, OSError) as exc:
-        raise ConcordError(f"{path}: not a readable weights file ({exc})") from None
+    return runfolder.read_npz(path)
 
 
 def build_learner(config: dict, info: dict) -> Learner:
@@ -119,19 +109,16 @@ def build_learner(config: dict, info: dict) -> Learner:
 def load_checkpoint(run_dir: Path, task: int, learner: Learner) -> dict:
     """Fill ``learner`` from the checkpoint after 1-based ``task``; returns its meta record."""
     ck = checkpoint_dir(run_dir, task)
-    meta = read_json(ck / "meta.json")
+    meta = runfolder.read_meta(ck / "meta.json")
     learner.load_arrays(_npz(ck / "weights.npz"), str(ck / "weights.npz"))
     if isinstance(learner, Concord):
         learner.load_recogniser_buffer(_npz(ck / "recogniser.npz"))
     return meta
 
 
-def finished_tasks(run_dir: Path) -> int:
+def finished_tasks(run_dir: Path, n_tasks: int | None = None) -> int:
     """How many tasks have a complete checkpoint, in order from the first."""
-    state = run_dir / "state.json"
-    if not state.exists():
-        return 0
-    return int(read_json(state).get("finished_tasks", 0))
+    return runfolder.read_state(run_dir, n_tasks)["finished_tasks"]
 
 
 def _resolved_config(spec: StreamSpec, algo: str, seed: int, cfg: LearnerConfig, label: str) -> dict:
@@ -172,15 +159,15 @@ def prepare_run(spec: StreamSpec, algo: str, seed: int, overrides: dict[str, Any
     label = label or algo
     config = run_config(spec, algo, seed, overrides, label)
     run_dir = Path(out) if out is not None else Path("results") / run_name(spec.name, label, seed)
-    if (run_dir / "config.json").exists():
-        old = read_json(run_dir / "config.json")
+    if (runfolder.check_run_dir(run_dir) / "config.json").exists():
+        old = runfolder.read_config(run_dir) if resume else runfolder.read_json_file(run_dir / "config.json")
         if resume:
             diff = config_differences(old, config)
             if diff:
                 raise ConcordError(f"{run_dir}: --resume with a different configuration ({', '.join(diff)} differ); "
                                    "use the same stream and settings, or --force to start over")
         elif force:
-            if old.get("format") != RUN_FORMAT:
+            if not isinstance(old, dict) or old.get("format") != RUN_FORMAT:
                 raise ConcordError(f"{run_dir}: not a concordctl run folder; refusing to delete it")
             shutil.rmtree(run_dir)
         else:
@@ -200,6 +187,8 @@ def _truncate_curves(path: Path, keep_tasks: int) -> None:
             rec = json.loads(line)
         except json.JSONDecodeError:
             continue  # a line cut by the interruption
+        if not isinstance(rec, dict) or not isinstance(rec.get("stage", rec.get("task", 0)), int):
+            raise ConcordError(f"{path}: line {line[:60]!r} is not a curve record (an object with an integer 'stage')")
         if rec.get("stage", rec.get("task", 0)) <= keep_tasks:
             keep.append(line)
     write_text(path, "".join(l + "\n" for l in keep))
@@ -231,14 +220,14 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
     N = len(spec.tasks)
     probe = make_env(spec, team, 1, seed)
     learner = LEARNERS[config["algo"]](cfg, env_info(probe), N, seed)
-    done = finished_tasks(run_dir)
+    done = finished_tasks(run_dir, N)
+    total_steps = 0  # env steps trained so far: the count the last checkpoint recorded
     if done:
-        load_checkpoint(run_dir, done, learner)
+        total_steps = load_checkpoint(run_dir, done, learner).get("total_steps", done * spec.steps_per_teammate)
     curves = run_dir / "curves.jsonl"
     _truncate_curves(curves, done)
     B, T = cfg.batch_episodes * cfg.rollout_batches, spec.env.horizon
     buffer = EpisodeBuffer(cfg.buffer_episodes, T, probe.record_shape, probe.code_dtype, probe.n_ai, probe.n_teammates)
-    total_steps = done * spec.steps_per_teammate
     labels = [t.label for t in spec.tasks]
     last = N if stop_after is None else min(N, stop_after)
     for task in range(done, last):
