@@ -39,6 +39,9 @@ def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by 
 
     if not (run / "config.json").exists():
         raise ConcordError(f"{run}: not a run folder (no config.json); train one with `concordctl train`")
+    from concordctl.fileio import ensure_writable_dir
+
+    ensure_writable_dir(run / "eval", "--run")  # the matrix goes to RUN/eval/: checked before the work
     with Progress(TextColumn("evaluating checkpoints"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=Console(stderr=True), transient=True, disable=as_json) as bar:
         task = bar.add_task("eval", total=None)

@@ -31,6 +31,9 @@ def report(runs: list[str] = typer.Option(..., "--runs", help="Glob of run folde
     from concordctl.report import build_report
     from concordctl.report.tables import table4_rows
 
+    from concordctl.fileio import ensure_writable_dir
+
+    ensure_writable_dir(out, "--out")  # before reading and drawing anything
     rep = build_report(runs, out=out, reference=reference)
     err = Console(stderr=True)
     for r in rep.incomplete:

@@ -34,7 +34,9 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
     state.json (see docs/run-format.md)."""
     from concordctl.learners.budget import steps_option
     from concordctl.learners.config import parse_set
-    from concordctl.learners.run import prepare_run, train as run_train
+    from concordctl.fileio import ensure_writable_dir
+    from concordctl.learners.run import run_name
+    from concordctl.learners.runfolder import lock_run
     from concordctl.streams import load_stream
 
     spec = load_stream(stream, zoo_override=zoo)
@@ -49,7 +51,16 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
         label = f"{algo}-nohc"
     if threads is not None:
         overrides["threads"] = threads
-    run_dir, config = prepare_run(spec, algo, seed, overrides, out, resume, force, label)
+    run_dir = out if out is not None else Path("results") / run_name(spec.name, label, seed)
+    ensure_writable_dir(run_dir, "--out")
+    with lock_run(run_dir):  # held to the end: a second train into this folder is refused at once
+        _train_locked(spec, algo, seed, overrides, run_dir, resume, force, label, quiet)
+
+
+def _train_locked(spec, algo, seed, overrides, run_dir, resume, force, label, quiet) -> None:
+    from concordctl.learners.run import prepare_run, train as run_train
+
+    run_dir, config = prepare_run(spec, algo, seed, overrides, run_dir, resume, force, label)
     console.print(f"[bold]{label}[/] on stream [bold]{spec.name}[/] ({len(spec.tasks)} teammates, "
                   f"{spec.steps_per_teammate:,} steps each), seed {seed} -> {run_dir}")
     rows: list[dict] = []

@@ -79,7 +79,8 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     With both --mep and --hsp and two jobs, the HSP stage trains in a second process while the MEP
     stage trains in this one (the same records as one after the other; this process writes both)."""
     from concordctl.envs.overcooked import get_layout
-    from concordctl.zoo.store import Zoo, ZooWriter
+    from concordctl.fileio import ensure_writable_file
+    from concordctl.zoo.store import lock_zoo
 
     import torch
 
@@ -92,6 +93,19 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                            "(rule-based teammates with fixed roles)")
     if hsp_candidates is not None and hsp_candidates < hsp:
         raise ConcordError(f"--hsp-candidates {hsp_candidates} is fewer than --hsp {hsp}")
+    ensure_writable_file(path, "--out")
+    build_lock = lock_zoo(path)  # held from here to the end: a second build of this zoo is refused at once
+    try:
+        _build_stages(path, lay, mep, alpha, hsp, hsp_candidates, bc_human, scripted, budget, seed, force, threads,
+                      jobs, build_lock)
+    finally:
+        build_lock.release()
+
+
+def _build_stages(path, lay, mep, alpha, hsp, hsp_candidates, bc_human, scripted, budget, seed, force, threads, jobs,
+                  build_lock) -> None:
+    from concordctl.zoo.store import Zoo, ZooWriter
+
     have = {}
     if path.exists():
         with Zoo(path) as z:
@@ -115,7 +129,7 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     def save(recs):
         """Each stage lands in the zoo as soon as it is done (atomically), so an interrupted build keeps
         the stages it finished and a rerun trains only the rest."""
-        with ZooWriter(path) as w:
+        with ZooWriter(path, held=build_lock) as w:
             for rec in recs:
                 w.put(rec)
         records.extend(recs)
@@ -272,8 +286,9 @@ def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m
     teammates (ids <map>/dop-<seed>/poor|medium|expert) with their measured win rates."""
     from concordctl.envs.combat.maps import get_map
     from concordctl.learners.budget import steps_option
+    from concordctl.fileio import ensure_writable_file
     from concordctl.zoo import combat_teams
-    from concordctl.zoo.store import Zoo, ZooWriter
+    from concordctl.zoo.store import lock_zoo
 
     m = get_map(map_name)
     n_steps = combat_teams.DEFAULT_STEPS[m.name] if steps == "default" else steps_option(steps, "--steps")
@@ -282,6 +297,16 @@ def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m
         raise ConcordError(f"--steps {n_steps:,} leaves fewer than three trained snapshots at --eval-every {every:,}; "
                            "lower --eval-every or raise --steps")
     path = out or ZOO_DIR / "combat.h5"
+    ensure_writable_file(path, "--out")
+    with lock_zoo(path) as build_lock:  # held from the start: a second build of this zoo is refused at once
+        _build_combat_team(path, m, n_steps, seed, every, eval_episodes, final_episodes, force, threads, build_lock)
+
+
+def _build_combat_team(path, m, n_steps, seed, every, eval_episodes, final_episodes, force, threads,
+                       build_lock) -> None:
+    from concordctl.zoo import combat_teams
+    from concordctl.zoo.store import Zoo, ZooWriter
+
     ids = [f"{m.name}/dop-{seed}/{lvl}" for lvl in combat_teams.LEVELS]
     if path.exists() and not force:
         with Zoo(path) as z:
@@ -298,7 +323,7 @@ def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m
 
         records, summary = combat_teams.team_records(m.name, n_steps, seed, every, eval_episodes, final_episodes,
                                                      {"threads": threads}, progress=step)
-    with ZooWriter(path) as w:
+    with ZooWriter(path, held=build_lock) as w:
         for rec in records:
             w.put(rec)
     console.print(f"DOP team on {m.name}: {summary['env_steps']:,} env steps in {summary['seconds']:.0f} s "
@@ -547,6 +572,13 @@ def _save_figure(path: Path, draw, size: tuple[float, float]) -> None:
         plt.close(fig)
 
 
+def _writable(folder: Path) -> Path:
+    """``--out-dir`` checked before the work: a folder that exists or can be created, writable."""
+    from concordctl.fileio import ensure_writable_dir
+
+    return ensure_writable_dir(folder, "--out-dir")
+
+
 def _write_atomic(path: Path, write) -> None:
     """Write through a temporary file in the same folder, then rename (nothing half-written)."""
     from concordctl.fileio import write_atomic
@@ -568,7 +600,10 @@ def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
 
     from concordctl.zoo.play import play
 
+    if out_dir is not None:
+        _writable(out_dir)
     chosen, layout, team = _load_members(zoo, ids, "crossplay")
+    out = _writable(out_dir or Path("results") / "zoo" / layout)  # checked before the work
     n = len(chosen)
     first, second = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     members0 = np.repeat(first.reshape(-1), episodes)
@@ -576,7 +611,6 @@ def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
     result = play(layout, team, members0, team, members1, seed=seed)
     returns = result.sparse_return.reshape(n, n, episodes)
     mean, std = returns.mean(-1), returns.std(-1)
-    out = out_dir or Path("results") / "zoo" / layout
     csv_path, png_path = out / "crossplay.csv", out / "crossplay.png"
 
     def write_csv(tmp: Path) -> None:
@@ -629,7 +663,10 @@ def diversity(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
     from concordctl.envs.overcooked.engine import ACTION_NAMES
     from concordctl.zoo.play import play
 
+    if out_dir is not None:
+        _writable(out_dir)
     chosen, layout, team = _load_members(zoo, ids, "diversity")
+    out = _writable(out_dir or Path("results") / "zoo" / layout)  # checked before the work
     members = np.repeat(np.arange(len(chosen)), episodes)
     result = play(layout, team, members, team, members, seed=seed)
     counts = result.action_counts.reshape(-1, len(ACTION_NAMES)).astype(float)  # [episodes * 2 chefs, 6]
@@ -638,7 +675,6 @@ def diversity(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
     n = dist.shape[0]
     xy = TSNE(n_components=2, perplexity=float(min(30.0, max(2.0, (n - 1) / 3))), init="pca",
               random_state=seed).fit_transform(dist)
-    out = out_dir or Path("results") / "zoo" / layout
     csv_path, png_path = out / "diversity.csv", out / "diversity.png"
 
     def write_csv(tmp: Path) -> None:
