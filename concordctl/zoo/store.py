@@ -452,6 +452,12 @@ def _reason(exc: BaseException) -> str:
     return getattr(exc, "strerror", None) or str(exc) or exc.__class__.__name__
 
 
+def _short(exc: BaseException) -> str:
+    """An HDF5 write error in one line: its ``error message = '...'`` part where it has one."""
+    m = re.search(r"error message = '([^']*)'", str(exc))
+    return m.group(1) if m else " ".join(_reason(exc).split())[:200]
+
+
 class ZooWriter:
     """Changes to a zoo, applied all at once: ``with ZooWriter(path) as w: w.put(record)``.
 
@@ -482,9 +488,9 @@ class ZooWriter:
                 with Zoo(self.path) as old:  # refuses a file it cannot read; copying repacks the file
                     for name in old._f:
                         old._f.copy(old._f[name], self._f, name=name)
-        except OSError as exc:
+        except (OSError, RuntimeError) as exc:  # h5py reports a failed write (a full disk) as either
             self._cleanup()
-            raise ZooError(f"{self.path}: cannot write the zoo ({_reason(exc)}); it is unchanged") from None
+            raise ZooError(f"{self.path}: cannot write the zoo ({_short(exc)}); it is unchanged") from None
         except BaseException:
             self._cleanup()
             raise
@@ -497,7 +503,7 @@ class ZooWriter:
             elif issubclass(exc_type, OSError):  # a write in the block failed (a full disk, a size limit)
                 raise exc
         except (OSError, RuntimeError) as err:  # h5py reports a full disk as OSError or RuntimeError
-            raise ZooError(f"{self.path}: cannot write the zoo ({_reason(err)}); it is unchanged") from None
+            raise ZooError(f"{self.path}: cannot write the zoo ({_short(err)}); it is unchanged") from None
         finally:
             self._cleanup()
 
