@@ -476,12 +476,14 @@ def list_zoo(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (d
     for col in ("id", "kind", "layout", "checkpoint", "self-play return"):
         table.add_column(col, justify="right" if col == "self-play return" else "left", no_wrap=col == "id")
     for r in rows:
-        ret = "" if r["self_play_return"] is None else f"{r['self_play_return']:.1f} ± {r['self_play_return_std']:.1f}"
-        if r["kind"] == "trajectories":
-            ret = f"{r['transitions']:,} steps"
-        elif r.get("win_rate") is not None:
+        ret = "" if not isinstance(r["self_play_return"], (int, float)) else f"{r['self_play_return']:.1f}"
+        if isinstance(r.get("self_play_return_std"), (int, float)) and ret:
+            ret += f" ± {r['self_play_return_std']:.1f}"
+        if r["kind"] == "trajectories":  # provenance is free-form: 'transitions' may be missing
+            ret = f"{r['transitions']:,} steps" if isinstance(r.get("transitions"), int) else ""
+        elif isinstance(r.get("win_rate"), (int, float)):
             ret += f" (win rate {r['win_rate']:.2f})"
-        table.add_row(escape(r["id"]), r["kind"] or "", r["layout"] or "", r["checkpoint"] or "", ret)
+        table.add_row(escape(r["id"]), *(escape(str(r[k] or "")) for k in ("kind", "layout", "checkpoint")), ret)
     console.print(table)
 
 
