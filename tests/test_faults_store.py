@@ -623,3 +623,21 @@ def test_a_zoo_reached_through_a_symlink_lists_even_with_free_form_provenance(ba
     proc = cli("zoo", "list", "--zoo", "z.h5", cwd=tmp_path)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     assert "human/t" in proc.stdout and MLP_ID in proc.stdout
+
+
+def test_eval_refuses_a_run_whose_eval_place_is_a_file_before_evaluating(trained, tmp_path):
+    d = _run_copy(trained, tmp_path)
+    (d / "run" / "eval").write_text("a regular file\n")
+    before = snapshot(d)
+    refused(cli("eval", "matrix", "--run", "run", cwd=d), "run/eval")
+    assert snapshot(d) == before
+
+
+def test_resume_refuses_a_curve_line_that_is_not_a_record(trained, tmp_path):
+    d = _run_copy(trained, tmp_path)
+    with (d / "run" / "curves.jsonl").open("a") as f:
+        f.write('[1, 2]\n{"stage": 2, "cut by a ki')
+    before = snapshot(d)
+    refused(cli("train", "--stream", "tiny.yaml", "--algo", "concord", "--out", "run", "--resume", "--quiet", cwd=d),
+            "curves.jsonl")
+    assert snapshot(d) == before
