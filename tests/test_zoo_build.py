@@ -285,9 +285,11 @@ def test_a_killed_build_keeps_the_stages_it_finished(tmp_path):
         proc.wait()
     with Zoo(out) as z:
         assert z.ids() == [f"cramped_room/script-{r}" for r in ("all", "dish", "onion")]
-    assert set(p.name for p in tmp_path.iterdir()) <= {"z.h5", ".z.h5.mep2.resume.npz"}
+    # the build holds the zoo's lock from its start: the killed one leaves it, with its dead pid
+    assert set(p.name for p in tmp_path.iterdir()) <= {"z.h5", "z.h5.lock", ".z.h5.mep2.resume.npz"}
     r = cli("zoo", "build", "--layout", "cramped_room", "--scripted", "--out", str(out))
-    assert r.returncode == 0 and "already built" in r.stdout
+    assert r.returncode == 0 and "already built" in r.stdout  # the stale lock was taken over
+    assert not (tmp_path / "z.h5.lock").exists()
 
 
 @pytest.mark.parametrize("hsp", [False, True])
