@@ -36,26 +36,27 @@ def _reason(exc: OSError) -> str:
     return exc.strerror or str(exc) or exc.__class__.__name__
 
 
-def ensure_writable_dir(path: str | Path, what: str) -> Path:
+def ensure_writable_dir(path: str | Path, what: str, _target: Path | None = None) -> Path:
     """Check, before any work, that the folder ``path`` exists or can be created and that files
     can be written in it; ``what`` names it in the error (e.g. ``"--out"``).  Creates nothing: the
     nearest existing ancestor is probed with an unnamed temporary file."""
     path = Path(path)
+    shown = _target if _target is not None else path
     probe = path
     while not probe.exists() and not probe.is_symlink():
         if probe.parent == probe:
             break
         probe = probe.parent
     if probe.is_symlink() and not probe.exists():
-        raise ConcordError(f"{what} {path}: {probe} is a dangling symbolic link")
+        raise ConcordError(f"{what} {shown}: {probe} is a dangling symbolic link")
     if not probe.is_dir():
-        where = "is a file" if probe == path else f"cannot be created: {probe} is a file, not a folder"
-        raise ConcordError(f"{what} {path}: {where}; choose a folder")
+        where = "is a file" if probe == shown else f"cannot be created: {probe} is a file, not a folder"
+        raise ConcordError(f"{what} {shown}: {where}; choose a folder")
     try:
         with tempfile.TemporaryFile(dir=probe):
             pass
     except OSError as exc:
-        raise ConcordError(f"{what} {path}: cannot write in {probe} ({_reason(exc)})") from None
+        raise ConcordError(f"{what} {shown}: cannot write in {probe} ({_reason(exc)})") from None
     return path
 
 
@@ -65,7 +66,7 @@ def ensure_writable_file(path: str | Path, what: str) -> Path:
     path = Path(path)
     if path.is_dir():
         raise ConcordError(f"{what} {path}: is a folder; name a file")
-    ensure_writable_dir(path.parent, what)
+    ensure_writable_dir(path.parent, what, _target=path)
     return path
 
 

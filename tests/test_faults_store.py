@@ -600,12 +600,14 @@ def test_ensure_writable_dir_refuses_a_path_under_a_file_and_an_unwritable_folde
     assert ensure_writable_dir(tmp_path / "new" / "deeper", "--out") and not (tmp_path / "new").exists()
 
 
-@pytest.mark.parametrize("command", ["zoo build", "zoo build /proc", "train", "train /proc", "crossplay", "report"])
+@pytest.mark.parametrize("command", ["zoo build", "zoo build /proc", "zoo import-human", "train", "train /proc",
+                                     "crossplay", "report"])
 def test_an_output_place_that_cannot_be_written_is_refused_before_the_work(work, command):
     (work / "file").write_text("a regular file\n")
     bad = "/proc/concordctl-test/out" if command.endswith("/proc") else "file/out"
     args = {
         "zoo build": ("zoo", "build", "--layout", LAYOUT, "--scripted", "--out", f"{bad}/z.h5"),
+        "zoo import-human": ("zoo", "import-human", "--layout", LAYOUT, "--zoo", f"{bad}/z.h5"),
         "train": ("train", "--stream", "tiny.yaml", "--out", bad, "--quiet"),
         "crossplay": ("zoo", "crossplay", "--zoo", "zoo.h5", "--ids", f"{LAYOUT}/mover/final", "--episodes", "1",
                       "--out-dir", bad),

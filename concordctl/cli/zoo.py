@@ -365,6 +365,7 @@ def import_policies(files: list[Path] = typer.Argument(..., metavar="FILE...", h
     check_format(fmt)
     lay = get_layout(layout)
     path = zoo or default_zoo(lay.name)
+    _writable_zoo(path)
     for f in files:
         if not f.is_file():
             raise ConcordError(f"{f}: checkpoint file not found")
@@ -415,6 +416,7 @@ def import_human(layout: str = typer.Option(..., help="One of the five layouts o
     if split not in ("train", "test", "both"):
         raise ConcordError(f"--split {split!r}: allowed values are train, test, both")
     path = zoo or default_zoo(lay.name)
+    _writable_zoo(path)
     sets = []
     for sp in (["train", "test"] if split == "both" else [split]):
         games = hd.load_games(sp, layouts=[lay.name], cook_time_cap=cook_time_cap)
@@ -572,6 +574,17 @@ def _save_figure(path: Path, draw, size: tuple[float, float]) -> None:
         _write_atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
     finally:
         plt.close(fig)
+
+
+def _writable_zoo(path: Path) -> Path:
+    """A zoo file to be written, checked before the work (its folder writable, itself no folder)."""
+    from concordctl.fileio import ensure_writable_file
+    from concordctl.zoo.store import Zoo
+
+    ensure_writable_file(path, "--zoo")
+    if path.exists() or path.is_symlink():
+        Zoo(path).close()  # a file there that is not a readable zoo is refused now, not after the work
+    return path
 
 
 def _writable(folder: Path) -> Path:

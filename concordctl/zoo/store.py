@@ -188,7 +188,6 @@ class Zoo:
             raise
 
     def _check_header(self) -> None:
-        attrs = self._f.attrs
         fmt = self._attr(self._f, "format", "/")
         if fmt != FORMAT:
             raise ZooError(f"{self.path}: not a concordctl zoo (attribute 'format' is {fmt!r})")
@@ -202,7 +201,6 @@ class Zoo:
                            f"reads ({SCHEMA_VERSION}); upgrade concordctl")
         if version < 1:
             raise ZooError(f"{self.path}: zoo schema version {version} is not valid")
-        del attrs
 
     def _attr(self, obj, name: str, where: str, required: bool = True, default: Any = None) -> Any:
         """An attribute, or one error naming the file and the HDF5 path when it cannot be read;
