@@ -38,12 +38,14 @@ def report(folders: Optional[list[str]] = typer.Argument(None, metavar="RUN",
     import glob as globmod
 
     from concordctl.errors import ConcordError
+    from concordctl.fileio import ensure_writable_dir
 
     # folders named one by one are patterns that match only themselves
     patterns = list(runs) + [globmod.escape(f) for f in folders or []]
     if not patterns:
         raise ConcordError("no runs given: name run folders (concordctl report results/quickstart__*) or a quoted "
                            "glob (--runs 'results/quickstart__*')")
+    ensure_writable_dir(out, "--out")  # before reading and drawing anything
     rep = build_report(patterns, out=out, reference=reference)
     err = Console(stderr=True)
     for r in rep.incomplete:

@@ -85,7 +85,8 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     With both --mep and --hsp and two jobs, the HSP stage trains in a second process while the MEP
     stage trains in this one (the same records as one after the other; this process writes both)."""
     from concordctl.envs.overcooked import get_layout
-    from concordctl.zoo.store import Zoo, ZooWriter
+    from concordctl.fileio import ensure_writable_file
+    from concordctl.zoo.store import lock_zoo
 
     import torch
 
@@ -98,6 +99,19 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                            "(rule-based teammates with fixed roles)")
     if hsp_candidates is not None and hsp_candidates < hsp:
         raise ConcordError(f"--hsp-candidates {hsp_candidates} is fewer than --hsp {hsp}")
+    ensure_writable_file(path, "--out")
+    build_lock = lock_zoo(path)  # held from here to the end: a second build of this zoo is refused at once
+    try:
+        _build_stages(path, lay, mep, alpha, hsp, hsp_candidates, bc_human, scripted, budget, seed, force, threads,
+                      jobs, build_lock)
+    finally:
+        build_lock.release()
+
+
+def _build_stages(path, lay, mep, alpha, hsp, hsp_candidates, bc_human, scripted, budget, seed, force, threads, jobs,
+                  build_lock) -> None:
+    from concordctl.zoo.store import Zoo, ZooWriter
+
     have = {}
     if path.exists():
         with Zoo(path) as z:
@@ -121,7 +135,7 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     def save(recs):
         """Each stage lands in the zoo as soon as it is done (atomically), so an interrupted build keeps
         the stages it finished and a rerun trains only the rest."""
-        with ZooWriter(path) as w:
+        with ZooWriter(path, held=build_lock) as w:
             for rec in recs:
                 w.put(rec)
         records.extend(recs)
@@ -318,8 +332,9 @@ def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m
     teammates (ids <map>/dop-<seed>/poor|medium|expert) with their measured win rates."""
     from concordctl.envs.combat.maps import get_map
     from concordctl.learners.budget import steps_option
+    from concordctl.fileio import ensure_writable_file
     from concordctl.zoo import combat_teams
-    from concordctl.zoo.store import Zoo, ZooWriter
+    from concordctl.zoo.store import lock_zoo
 
     m = get_map(map_name)
     n_steps = combat_teams.DEFAULT_STEPS[m.name] if steps == "default" else steps_option(steps, "--steps")
@@ -328,6 +343,16 @@ def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m
         raise ConcordError(f"--steps {n_steps:,} leaves fewer than three trained snapshots at --eval-every {every:,}; "
                            "lower --eval-every or raise --steps")
     path = out or ZOO_DIR / "combat.h5"
+    ensure_writable_file(path, "--out")
+    with lock_zoo(path) as build_lock:  # held from the start: a second build of this zoo is refused at once
+        _build_combat_team(path, m, n_steps, seed, every, eval_episodes, final_episodes, force, threads, build_lock)
+
+
+def _build_combat_team(path, m, n_steps, seed, every, eval_episodes, final_episodes, force, threads,
+                       build_lock) -> None:
+    from concordctl.zoo import combat_teams
+    from concordctl.zoo.store import Zoo, ZooWriter
+
     ids = [f"{m.name}/dop-{seed}/{lvl}" for lvl in combat_teams.LEVELS]
     if path.exists() and not force:
         with Zoo(path) as z:
@@ -344,7 +369,7 @@ def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m
 
         records, summary = combat_teams.team_records(m.name, n_steps, seed, every, eval_episodes, final_episodes,
                                                      {"threads": threads}, progress=step)
-    with ZooWriter(path) as w:
+    with ZooWriter(path, held=build_lock) as w:
         for rec in records:
             w.put(rec)
     console.print(f"DOP team on {m.name}: {summary['env_steps']:,} env steps in {summary['seconds']:.0f} s "
@@ -389,6 +414,7 @@ def import_policies(files: list[Path] = typer.Argument(..., metavar="FILE...", h
     check_format(fmt)
     lay = get_layout(layout)
     path = zoo or default_zoo(lay.name)
+    _writable_zoo(path)
     for f in files:
         if not f.is_file():
             raise ConcordError(f"{f}: checkpoint file not found")
@@ -445,6 +471,7 @@ def import_human(layout: str = typer.Option(..., help="One of the five layouts o
     if split not in ("train", "test", "both"):
         raise ConcordError(f"--split {split!r}: allowed values are train, test, both")
     path = zoo or default_zoo(lay.name)
+    _writable_zoo(path)
     sets = []
     for sp in (["train", "test"] if split == "both" else [split]):
         games = hd.load_games(sp, layouts=[lay.name], cook_time_cap=cook_time_cap)
@@ -516,13 +543,15 @@ def list_zoo(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (d
     for col in ("id", "kind", "layout", "checkpoint", "budget", "self-play return"):
         table.add_column(col, justify="right" if col == "self-play return" else "left", no_wrap=col == "id")
     for r in rows:
-        ret = "" if r["self_play_return"] is None else f"{r['self_play_return']:.1f} ± {r['self_play_return_std']:.1f}"
-        if r["kind"] == "trajectories":
-            ret = f"{r['transitions']:,} steps"
-        elif r.get("win_rate") is not None:
+        ret = "" if not isinstance(r["self_play_return"], (int, float)) else f"{r['self_play_return']:.1f}"
+        if isinstance(r.get("self_play_return_std"), (int, float)) and ret:
+            ret += f" ± {r['self_play_return_std']:.1f}"
+        if r["kind"] == "trajectories":  # provenance is free-form: 'transitions' may be missing
+            ret = f"{r['transitions']:,} steps" if isinstance(r.get("transitions"), int) else ""
+        elif isinstance(r.get("win_rate"), (int, float)):
             ret += f" (win rate {r['win_rate']:.2f})"
-        table.add_row(escape(r["id"]), r["kind"] or "", r["layout"] or "", r["checkpoint"] or "",
-                      escape(r.get("budget") or "-"), ret)
+        table.add_row(escape(r["id"]), *(escape(str(r[k] or "")) for k in ("kind", "layout", "checkpoint")),
+                      escape(str(r.get("budget") or "-")), ret)
     console.print(table)
 
 
@@ -616,6 +645,24 @@ def _save_figure(path: Path, draw, size: tuple[float, float]) -> None:
         plt.close(fig)
 
 
+def _writable_zoo(path: Path) -> Path:
+    """A zoo file to be written, checked before the work (its folder writable, itself no folder)."""
+    from concordctl.fileio import ensure_writable_file
+    from concordctl.zoo.store import Zoo
+
+    ensure_writable_file(path, "--zoo")
+    if path.exists() or path.is_symlink():
+        Zoo(path).close()  # a file there that is not a readable zoo is refused now, not after the work
+    return path
+
+
+def _writable(folder: Path) -> Path:
+    """``--out-dir`` checked before the work: a folder that exists or can be created, writable."""
+    from concordctl.fileio import ensure_writable_dir
+
+    return ensure_writable_dir(folder, "--out-dir")
+
+
 def _write_atomic(path: Path, write) -> None:
     """Write through a temporary file in the same folder, then rename (nothing half-written)."""
     from concordctl.fileio import write_atomic
@@ -639,7 +686,10 @@ def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
 
     from concordctl.zoo.play import play
 
+    if out_dir is not None:
+        _writable(out_dir)
     chosen, layout, team = _load_members(zoo, ids, "crossplay")
+    out = _writable(out_dir or Path("results") / "zoo" / layout)  # checked before the work
     n = len(chosen)
     if n * n * episodes > limits.ENVS["max"]:
         raise ConcordError(f"crossplay: {n} members x {n} x --episodes {episodes} is {n * n * episodes:,} games in "
@@ -650,7 +700,6 @@ def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
     result = play(layout, team, members0, team, members1, seed=seed)
     returns = result.sparse_return.reshape(n, n, episodes)
     mean, std = returns.mean(-1), returns.std(-1)
-    out = out_dir or Path("results") / "zoo" / layout
     csv_path, png_path = out / "crossplay.csv", out / "crossplay.png"
 
     def write_csv(tmp: Path) -> None:
@@ -705,7 +754,10 @@ def diversity(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
     from concordctl.envs.overcooked.engine import ACTION_NAMES
     from concordctl.zoo.play import play
 
+    if out_dir is not None:
+        _writable(out_dir)
     chosen, layout, team = _load_members(zoo, ids, "diversity")
+    out = _writable(out_dir or Path("results") / "zoo" / layout)  # checked before the work
     members = np.repeat(np.arange(len(chosen)), episodes)
     result = play(layout, team, members, team, members, seed=seed)
     counts = result.action_counts.reshape(-1, len(ACTION_NAMES)).astype(float)  # [episodes * 2 chefs, 6]
@@ -714,7 +766,6 @@ def diversity(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
     n = dist.shape[0]
     xy = TSNE(n_components=2, perplexity=float(min(30.0, max(2.0, (n - 1) / 3))), init="pca",
               random_state=seed).fit_transform(dist)
-    out = out_dir or Path("results") / "zoo" / layout
     csv_path, png_path = out / "diversity.csv", out / "diversity.png"
 
     def write_csv(tmp: Path) -> None:
