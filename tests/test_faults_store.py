@@ -36,9 +36,9 @@ MLP_ID = f"{LAYOUT}/sp-0/final"
 TINY_LEARNER = {"batch_episodes": 4, "minibatches": 2, "recogniser_train_episodes": 3, "recogniser_val_episodes": 1,
                 "recogniser_epochs": 3, "clear_replay_episodes": 4, "ewc_batches": 2, "critic_hidden": 32,
                 "buffer_episodes": 16, "threads": 1, "rollout_batches": 1}
-# 100 env steps per teammate with batches of 4 episodes x horizon 20 = 80 steps: each teammate
-# trains 2 batches, 160 env steps, so the recorded totals are not tasks x budget (cause K)
-STEPS = 100
+# 90 env steps per teammate at horizon 20 is 4.5 episodes: each teammate trains 5 whole episodes
+# (a batch of 4, then one), 100 env steps, so the recorded totals are not tasks x budget (cause K)
+STEPS = 90
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -381,11 +381,14 @@ def test_a_run_folder_that_is_a_file_is_refused(trained, tmp_path):
 # ----------------------------------------------------- K: a resumed run records what an uninterrupted one does
 
 # the fields that legitimately differ between two runs of the same configuration: wall-clock
-TIME_FIELDS = {"meta.json": {"task_seconds"}, "curves.jsonl": {"steps_per_s"}}
+TIME_FIELDS = {"meta.json": {"task_seconds"}, "curves.jsonl": {"steps_per_s"}, "state.json": {"seconds", "steps_per_s"}}
+# the run's log records what happened to it (a resumed run's also says it resumed and when): both
+# must have one, but they are not compared
+LOG_FILES = {"train.log"}
 
 
 def _compare_run_folders(a: Path, b: Path) -> None:
-    """Every file of two run folders is the same, but for :data:`TIME_FIELDS`; .npz archives (whose
+    """Every file of two run folders is the same, but for :data:`TIME_FIELDS` and :data:`LOG_FILES`; .npz archives (whose
     zip headers hold the time of writing) are compared array by array."""
     files_a = sorted(str(p.relative_to(a)) for p in a.rglob("*") if p.is_file())
     files_b = sorted(str(p.relative_to(b)) for p in b.rglob("*") if p.is_file())
@@ -397,6 +400,8 @@ def _compare_run_folders(a: Path, b: Path) -> None:
             with np.load(pa, allow_pickle=False) as x, np.load(pb, allow_pickle=False) as y:
                 assert sorted(x.files) == sorted(y.files), rel
                 assert all(np.array_equal(x[k], y[k]) for k in x.files), rel
+        elif name in LOG_FILES:
+            assert pa.stat().st_size > 0 and pb.stat().st_size > 0, rel
         elif name in TIME_FIELDS:
             drop = TIME_FIELDS[name]
             parse = (lambda p: [json.loads(l) for l in p.read_text().splitlines()]) if name.endswith(".jsonl") \
@@ -411,7 +416,7 @@ def test_a_resumed_run_writes_the_same_files_and_the_real_step_totals(trained, t
     full = trained / "run"
     state = json.loads((full / "state.json").read_text())
     curves = [json.loads(l) for l in (full / "curves.jsonl").read_text().splitlines()]
-    assert state["total_steps"] == curves[-1]["total_steps"] == 2 * 160  # two batches of 80 per teammate
+    assert state["total_steps"] == curves[-1]["total_steps"] == 2 * 100  # 5 episodes of 20 steps per teammate
     d = tmp_path
     for name in ("zoo.h5", "tiny.yaml"):
         shutil.copy(trained / name, d / name)

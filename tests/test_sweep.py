@@ -32,7 +32,7 @@ from concordctl.zoo.store import PolicyRecord, ZooWriter
 LEARNER = {"batch_episodes": 4, "minibatches": 2, "critic_hidden": 32, "buffer_episodes": 16, "rollout_batches": 1,
            "ewc_batches": 2}
 # fields that say when or how fast, not what was learned
-TIME_FIELDS = {"steps_per_s", "task_seconds"}
+TIME_FIELDS = {"steps_per_s", "task_seconds", "seconds"}  # state.json: seconds by part
 
 
 @pytest.fixture(scope="module")
