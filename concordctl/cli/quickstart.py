@@ -15,6 +15,8 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
+from concordctl.errors import ConcordError
+
 console = Console(stderr=True)
 
 QUICK_LAYOUT = "cramped_room"
@@ -24,14 +26,18 @@ QUICK_STREAM = "quickstart"
 def _invoke(args: list[str]) -> None:
     from concordctl.cli.main import app
 
-    app(args, standalone_mode=False)
+    code = app(args, standalone_mode=False)
+    if isinstance(code, int) and code != 0:  # a step that failed stops the pipeline with its exit code
+        raise typer.Exit(code)
 
 
 def _last_curve(run: Path) -> dict:
     """The last complete line of a run's curves.jsonl ({} while there is none)."""
+    from concordctl.fileio import read_text
+
     try:
-        lines = (run / "curves.jsonl").read_text().splitlines()
-    except OSError:
+        lines = read_text(run / "curves.jsonl", "curves file").splitlines()
+    except ConcordError:
         return {}
     for line in reversed(lines):
         try:
@@ -82,7 +88,7 @@ def _train_parallel(jobs: list[tuple[Path, list[str]]], workers: int, total_step
                     for other, (p, lg, _) in running.items():
                         p.terminate()
                         lg.close()
-                    tail = log_path.read_text().strip().splitlines()[-1:] or [""]
+                    tail = log_path.read_text(errors="replace").strip().splitlines()[-1:] or [""]
                     raise ConcordError(f"training {run} failed (exit code {proc.returncode}): {tail[0]} "
                                        f"(whole output in {log_path}); rerun `concordctl quickstart` to resume")
                 progress.update(bars[run], completed=total_steps, description=f"{run.name}: trained")
@@ -140,7 +146,7 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
     for run in runs:
         m = run / "eval" / "matrix.json"
         if run not in trained and m.exists() and m.stat().st_mtime >= (run / "state.json").stat().st_mtime \
-                and json.loads(m.read_text())["complete"]:
+                and read_json(m).get("complete"):
             console.print(f"{run}: already evaluated, reused")
             continue
         _invoke(["eval", "matrix", "--run", str(run)])

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from concordctl.errors import ConcordError
+from concordctl import fileio
 from concordctl.fileio import write_json, write_text
 from concordctl.learners.algos import LEARNERS, Concord
 from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
@@ -40,12 +41,9 @@ def run_name(stream: str, algo: str, seed: int) -> str:
 
 
 def read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConcordError(f"{path}: missing") from None
-    except json.JSONDecodeError as exc:
-        raise ConcordError(f"{path}: not valid JSON ({exc})") from None
+    """A run folder's JSON file (config.json, state.json, meta.json), read by the one reader
+    (:func:`concordctl.fileio.read_json`): its errors name the file."""
+    return fileio.read_json(path, f"run record ({path.name})")
 
 
 def load_team(spec: StreamSpec, zoo_path: Path | None = None):
@@ -175,6 +173,7 @@ def prepare_run(spec: StreamSpec, algo: str, seed: int, overrides: dict[str, Any
     if (run_dir / "config.json").exists():
         old = read_json(run_dir / "config.json")
         if resume:
+            finished_tasks(run_dir)  # a state.json that cannot be read fails here, before anything is written
             diff = config_differences(old, config)
             if diff:
                 raise ConcordError(f"{run_dir}: --resume with a different configuration ({', '.join(diff)} differ); "
@@ -195,7 +194,7 @@ def _truncate_curves(path: Path, keep_tasks: int) -> None:
     if not path.exists():
         return
     keep = []
-    for line in path.read_text().splitlines():
+    for line in fileio.read_text(path, "curves file").splitlines():
         try:
             rec = json.loads(line)
         except json.JSONDecodeError:

@@ -103,8 +103,9 @@ def build_report(patterns: Sequence[str], out: Path = Path("results/report"), re
     else:
         if reference not in summary.algos:
             rep.notes.append(f"The reference algorithm {reference!r} has no complete run: no significance marks.")
+        inputs = _read_inputs(rep)  # every file read (and checked) before anything is written
         _write_tables(rep)
-        _write_figures(rep)
+        _write_figures(rep, inputs)
     write_text(rep.report_md, _markdown(rep))
     rep.files["report"] = [rep.report_md]
     return rep
@@ -129,7 +130,20 @@ def _write_tables(rep: Report) -> None:
     ]
 
 
-def _write_figures(rep: Report) -> None:
+def _read_inputs(rep: Report) -> dict[Path, object]:
+    """The curves and embeddings of the complete runs, by path (a missing file is left out)."""
+    out: dict[Path, object] = {}
+    for group in rep.groups.values():
+        for r in group:
+            curves, emb = r.path / "curves.jsonl", r.path / "eval" / "embeddings.json"
+            if curves.exists():
+                out[curves] = read_curves(curves)
+            if emb.exists():
+                out[emb] = read_embeddings(emb)
+    return out
+
+
+def _write_figures(rep: Report, inputs: dict[Path, object]) -> None:
     from concordctl.report import figures
 
     fig_dir = rep.out / "figures"
@@ -155,7 +169,7 @@ def _write_figures(rep: Report) -> None:
             have = []
             for r in rep.groups[(stream, a)]:
                 path = r.path / "curves.jsonl"
-                rows = read_curves(path) if path.exists() else []
+                rows = inputs.get(path, [])
                 (have.append((r.seed, rows)) if rows else no_curves.append(r.name))
             if have:
                 curve_panels.append((algo_name(a), have))
@@ -170,7 +184,7 @@ def _write_figures(rep: Report) -> None:
             if not with_emb:
                 continue
             r = with_emb[0]  # one seed: embedding spaces of different seeds are not comparable
-            emb = read_embeddings(r.path / "eval" / "embeddings.json")
+            emb = inputs[r.path / "eval" / "embeddings.json"]
             path = figures.tsne_embeddings(f"{stream}: {algo_name(a)}, seed {r.seed}", emb["teammates"],
                                            emb["learned"], emb["predicted"], emb["predicted_teammate"],
                                            fig_dir / f"tsne_{slug}_{_slug(a)}.png")

@@ -49,12 +49,9 @@ class Run:
 
 def read_json(path: Path) -> Any:
     """A JSON file's content; ConcordError naming the file (and line) when it is not valid JSON."""
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ConcordError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
-    except OSError as exc:
-        raise ConcordError(f"{path}: cannot be read ({exc.strerror})") from None
+    from concordctl.fileio import read_json as read
+
+    return read(path)
 
 
 def _number(v: Any) -> bool:
@@ -238,7 +235,9 @@ def read_curves(path: Path) -> list[dict]:
     """``curves.jsonl`` rows with ``task``, ``teammate``, ``total_steps`` and ``train_return`` (rows whose
     return is null are skipped); ConcordError naming the file, line and field otherwise."""
     rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    from concordctl.fileio import read_text
+
+    for lineno, line in enumerate(read_text(path, "curves file").splitlines(), 1):
         if not line.strip():
             continue
         try:

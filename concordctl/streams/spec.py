@@ -22,8 +22,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 import concordctl
 from concordctl.errors import ConcordError
 
@@ -508,48 +506,17 @@ def _parse(data: Any, source: str, path: Path | None, default_name: str | None,
                       steps_per_teammate=steps, eval=ev_spec, learner=learner, description=description.strip())
 
 
-class _Loader(yaml.SafeLoader):
-    """A safe loader that refuses duplicate keys (plain PyYAML keeps the last one silently)."""
-
-
-def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = False):
-    loader.flatten_mapping(node)
-    seen: dict[Any, Any] = {}
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        try:
-            dup = key in seen
-        except TypeError:
-            dup = False
-        if dup:
-            raise yaml.constructor.ConstructorError(
-                "while reading a mapping", node.start_mark, f"found duplicate key {key!r}", key_node.start_mark)
-        seen[key] = True
-    return loader.construct_mapping(node, deep=deep)
-
-
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-
-
 def read_yaml(path: Path) -> Any:
+    """A spec file parsed by the toolkit's one YAML loader (:func:`concordctl.fileio.read_yaml`: UTF-8,
+    at most 1 MiB, no duplicate keys, no alias bombs); every problem a StreamError naming the file."""
+    from concordctl.fileio import read_yaml as read
+
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StreamError(f"{path}: cannot read the stream spec ({exc.__class__.__name__}: {exc})") from None
-    try:
-        return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: no arbitrary objects
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc)
-        context = getattr(exc, "context", None)
-        line = ""
-        if mark is not None:
-            lines = text.splitlines()
-            if 0 <= mark.line < len(lines):
-                line = f": {lines[mark.line].strip()!r}"
-        raise StreamError(f"{path}: malformed YAML{where}{line}: {problem}"
-                          + (f" ({context})" if context else "")) from None
+        return read(path, "stream spec")
+    except StreamError:
+        raise
+    except ConcordError as exc:
+        raise StreamError(str(exc)) from None
 
 
 # ----------------------------------------------------------------------------------------------

@@ -17,8 +17,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from concordctl.errors import ConcordError
 
 LAYOUT_DIR = Path(__file__).parent / "layouts"
@@ -189,8 +187,8 @@ def layout_from_dict(data: Any, path: str, default_name: str) -> Layout:
     """Build and validate a Layout from the fields of a layout file."""
     if not isinstance(data, dict):
         raise _fail(path, "expected a mapping with at least the fields 'grid' and 'orders'")
-    unknown = sorted(set(data) - _FIELDS - {"start_all_orders", "start_bonus_orders", "rew_shaping_params",
-                                             "old_dynamics"})
+    extra = {"start_all_orders", "start_bonus_orders", "rew_shaping_params", "old_dynamics"}
+    unknown = sorted(str(k) for k in set(data) - _FIELDS - extra)
     if unknown:
         raise _fail(path, f"unknown field {unknown[0]!r}; allowed fields: {', '.join(sorted(_FIELDS))}")
     grid = data.get("grid")
@@ -239,26 +237,36 @@ def layout_from_dict(data: Any, path: str, default_name: str) -> Layout:
 
 
 def load_layout_file(path: str | Path) -> Layout:
-    """Read a user layout file (our YAML or overcooked-ai's ``.layout`` dict literal) and validate it."""
+    """Read a user layout file (our YAML or overcooked-ai's ``.layout`` dict literal) and validate it.
+
+    The file is read as UTF-8 text of at most 1 MiB, YAML with the toolkit's one loader
+    (:func:`concordctl.fileio.read_yaml`); every problem is one LayoutError naming the file."""
+    from concordctl.fileio import MAX_SPEC_BYTES, parse_yaml, read_text
+
     p = Path(path)
-    if not p.is_file():
-        raise LayoutError(f"{p}: layout file not found")
-    text = p.read_text()
     try:
+        text = read_text(p, "layout file", MAX_SPEC_BYTES)
         if p.suffix == ".layout":
-            data = ast.literal_eval(text)
+            try:
+                data = ast.literal_eval(text)
+            except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError) as exc:
+                raise LayoutError(f"{p}: cannot parse the file ({exc.__class__.__name__}: {exc})") from None
         else:
-            data = yaml.safe_load(text)
-    except (ValueError, SyntaxError, yaml.YAMLError) as exc:
-        raise LayoutError(f"{p}: cannot parse the file ({exc.__class__.__name__}: {exc})") from None
+            data = parse_yaml(text, str(p), "layout file")
+    except LayoutError:
+        raise
+    except ConcordError as exc:
+        raise LayoutError(str(exc)) from None
     return layout_from_dict(data, str(p), p.stem)
 
 
 @functools.lru_cache(maxsize=None)
 def _registry() -> dict[str, Layout]:
+    from concordctl.fileio import read_yaml
+
     out = {}
     for f in sorted(LAYOUT_DIR.glob("*.yaml")):
-        lay = layout_from_dict(yaml.safe_load(f.read_text()), str(f), f.stem)
+        lay = layout_from_dict(read_yaml(f, "layout file"), str(f), f.stem)
         out[lay.name] = lay
     return out
 

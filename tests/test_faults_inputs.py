@@ -1,0 +1,185 @@
+"""Bad input and exits (issue #19, "Inputs and exits" in docs/reliability.md): each case is run as
+the user would run it, ``python -m concordctl.cli.main ...`` in a subprocess, and must give exit
+code 2 (130 for an interrupt), exactly one ``error:`` line on stderr, no traceback, and leave every
+file that was there before byte-identical."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from concordctl.errors import ConcordError
+from test_report import concord_P, write_run
+
+LAYOUT_YAML = """name: tiny_room
+grid:
+  - XXPXX
+  - O1  O
+  - X  2X
+  - XDXSX
+orders: [[onion, onion, onion]]
+"""
+LAYOUT_DICT = ("{'grid': '''XXPXX\n                O1  O\n                X  2X\n                XDXSX''', "
+               "'start_all_orders': [{'ingredients': ['onion', 'onion', 'onion']}]}")
+
+
+def cli(*args: str, cwd: Path | None = None, timeout: float = 120) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "COLUMNS": "200"}
+    return subprocess.run([sys.executable, "-m", "concordctl.cli.main", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=cwd, env=env)
+
+
+def snapshot(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def one_error(p: subprocess.CompletedProcess, *needles: str, code: int = 2) -> str:
+    """The one ``error:`` line of a failed command, after checking the exit code and the rest."""
+    assert p.returncode == code, (p.returncode, p.stdout, p.stderr)
+    assert "Traceback" not in p.stderr + p.stdout, p.stderr
+    errors = [line for line in p.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1, p.stderr
+    for needle in needles:
+        assert needle in errors[0], (needle, errors[0])
+    return errors[0]
+
+
+@pytest.fixture
+def tiny_zoo(tmp_path_factory) -> Path:
+    """A zoo of two scripted teammates and a tiny stream spec over it (as tests/test_learners.py)."""
+    from test_learners import TINY_LEARNER, _policy
+
+    from concordctl.zoo.store import ZooWriter
+
+    d = tmp_path_factory.mktemp("zoo")
+    with ZooWriter(d / "cramped_room.h5") as w:
+        w.put(_policy("cramped_room", "mover", [2.0, 2.0, 2.0, 2.0, -2.0, 0.0]))
+        w.put(_policy("cramped_room", "sitter", [-2.0, -2.0, -2.0, -2.0, 3.0, 1.0]))
+    spec = {"name": "tiny", "env": {"family": "overcooked", "layout": "cramped_room", "horizon": 20},
+            "zoo": str(d / "cramped_room.h5"),
+            "teammates": ["cramped_room/mover/final", "cramped_room/sitter/final"],
+            "steps_per_teammate": 160, "eval": {"test_episodes": 2, "recognition_episodes": 2},
+            "learner": dict(TINY_LEARNER)}
+    (d / "tiny.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
+    return d
+
+
+def spec_text(tiny_zoo: Path, **changes) -> str:
+    spec = yaml.safe_load((tiny_zoo / "tiny.yaml").read_text())
+    spec.update(changes)
+    return yaml.safe_dump(spec, sort_keys=False)
+
+
+# ----------------------------------------------------------------------------------------------
+# A / J: non-UTF-8 files, through the one reader (concordctl.fileio.read_text)
+# ----------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name, body", [("bad.yaml", LAYOUT_YAML.encode()), ("bad.layout", LAYOUT_DICT.encode())])
+def test_non_utf8_layout_file_names_the_file_and_the_byte_offset(tmp_path, name, body):
+    f = tmp_path / name
+    data = body.replace(b"XDXSX", b"XDX\xffX")
+    f.write_bytes(data)
+    before = snapshot(tmp_path)
+    offset = data.index(b"\xff")
+    line = one_error(cli("env", "show", str(f)), str(f), f"offset {offset}", "0xff", "UTF-8")
+    assert "UnicodeDecodeError" not in line
+    assert snapshot(tmp_path) == before
+
+
+def test_non_utf8_stream_spec_names_the_file_and_the_byte_offset(tiny_zoo, tmp_path):
+    f = tmp_path / "spec.yaml"
+    data = spec_text(tiny_zoo).encode().replace(b"name: tiny", b"name: tiny\ndescription: caf\xe9")
+    f.write_bytes(data)
+    offset = data.index(b"\xe9")
+    one_error(cli("train", "--stream", str(f), "--out", str(tmp_path / "run"), "--quiet"), str(f), f"offset {offset}")
+    assert not (tmp_path / "run").exists()
+
+
+def test_report_on_non_utf8_curves_names_the_file(tmp_path):
+    run = write_run(tmp_path, "concord", 0, concord_P(0))
+    curves = run / "curves.jsonl"
+    data = curves.read_bytes()
+    curves.write_bytes(data[:40] + b"\xc3\x28" + data[40:])
+    before = snapshot(tmp_path)
+    one_error(cli("report", "--runs", str(tmp_path / "toy__*"), "--out", str(tmp_path / "rep")),
+              str(curves), "offset 40")
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("name", ["config.json", "state.json"])
+def test_non_utf8_run_records_name_the_file(tiny_zoo, tmp_path, name):
+    run = tmp_path / "run"
+    p = cli("train", "--stream", str(tiny_zoo / "tiny.yaml"), "--algo", "vanilla", "--out", str(run), "--quiet")
+    assert p.returncode == 0, p.stderr
+    f = run / name
+    f.write_bytes(f.read_bytes().replace(b"{", b"{\xff", 1))
+    before = snapshot(tmp_path)
+    one_error(cli("train", "--stream", str(tiny_zoo / "tiny.yaml"), "--algo", "vanilla", "--out", str(run),
+                  "--quiet", "--resume"), str(f), "offset 1")
+    if name == "config.json":  # eval matrix reads the config, not the progress record
+        one_error(cli("eval", "matrix", "--run", str(run)), str(f), "offset 1")
+    assert snapshot(tmp_path) == before
+
+
+def test_every_text_reader_goes_through_the_one_helper():
+    """No module reads text or YAML by itself (fileio.read_text / read_yaml name the file and offset)."""
+    import re
+
+    root = Path(__file__).resolve().parents[1] / "concordctl"
+    offenders = []
+    for f in root.rglob("*.py"):
+        if f.name == "fileio.py":
+            continue
+        for n, line in enumerate(f.read_text().splitlines(), 1):
+            if re.search(r"(?<!fileio)\.read_text\((?!errors=)|yaml\.(safe_)?load\(|json\.load\(", line):
+                offenders.append(f"{f.relative_to(root)}:{n}: {line.strip()}")
+    allowed = {"zoo/store.py"}  # its lock file holds a pid (the zoo store's own reader, issue #19 C-F)
+    assert [o for o in offenders if o.split(":")[0] not in allowed] == []
+
+
+# ----------------------------------------------------------------------------------------------
+# I: a YAML alias bomb, refused while loading by the one YAML loader
+# ----------------------------------------------------------------------------------------------
+
+def _bomb(indent: str = "  ") -> str:
+    lines = [f"{indent}a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]"]
+    for i in range(1, 9):
+        prev, cur = chr(ord("a") + i - 1), chr(ord("a") + i)
+        lines.append(f"{indent}{cur}: &{cur} [" + ", ".join([f"*{prev}"] * 9) + "]")
+    return "\n".join(lines) + "\n"
+
+
+def test_alias_bomb_in_a_specs_learner_block_is_refused_while_loading(tiny_zoo, tmp_path):
+    f = tmp_path / "bomb.yaml"
+    text = spec_text(tiny_zoo, learner=None).replace("learner: null\n", "learner:\n" + _bomb())
+    assert len(text.splitlines()) < 40
+    f.write_text(text)
+    p = cli("train", "--stream", str(f), "--out", str(tmp_path / "run"), "--quiet", timeout=60)
+    one_error(p, str(f), "alias")
+    assert not (tmp_path / "run").exists()
+
+
+def test_alias_bomb_in_a_layout_file_is_refused(tmp_path):
+    f = tmp_path / "bomb.yaml"
+    f.write_text(LAYOUT_YAML + "source:\n" + _bomb())
+    one_error(cli("env", "show", str(f)), str(f), "alias")
+
+
+def test_yaml_loader_refuses_bombs_and_recursion_but_keeps_small_aliases(tmp_path):
+    from concordctl.fileio import read_yaml
+
+    f = tmp_path / "x.yaml"
+    f.write_text("x: &x {k: 1}\ny: {<<: *x, j: 2}\nz: [*x, *x]\n")
+    assert read_yaml(f) == {"x": {"k": 1}, "y": {"k": 1, "j": 2}, "z": [{"k": 1}, {"k": 1}]}
+    for text in (_bomb(""), "a: &a [*a]\n", "a: &a {k: *a}\n"):
+        f.write_text(text)
+        with pytest.raises(ConcordError, match=str(f)):
+            read_yaml(f)
