@@ -183,3 +183,122 @@ def test_yaml_loader_refuses_bombs_and_recursion_but_keeps_small_aliases(tmp_pat
         f.write_text(text)
         with pytest.raises(ConcordError, match=str(f)):
             read_yaml(f)
+
+
+# ----------------------------------------------------------------------------------------------
+# L: exit codes reach the shell; Ctrl-C exits 130 with one line on what was kept
+# ----------------------------------------------------------------------------------------------
+
+def _start(*args: str, cwd: Path | None = None) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    return subprocess.Popen([sys.executable, "-m", "concordctl.cli.main", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=cwd, env=env)
+
+
+def _wait_for(check, proc: subprocess.Popen, limit: float = 120) -> None:
+    deadline = time.monotonic() + limit
+    while not check():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the command never got there"
+        time.sleep(0.05)
+
+
+def _interrupt(proc: subprocess.Popen) -> tuple[str, str]:
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (proc.returncode, err)
+    assert "Traceback" not in err, err
+    lines = [line for line in err.splitlines() if line.startswith("interrupted:")]
+    assert len(lines) == 1, err
+    return out, lines[0]
+
+
+def test_ctrl_c_during_env_bench_exits_130_with_one_line():
+    proc = _start("env", "bench", "--layout", "cramped_room", "--num-envs", "64", "--steps", "1000000",
+                  "--repeats", "50")
+    time.sleep(3)  # the engine is stepping by then (there is nothing to poll: bench writes no file)
+    _, line = _interrupt(proc)
+    assert "env bench" in line and "nothing was lost" in line
+
+
+def test_ctrl_c_during_train_keeps_the_finished_teammate_and_says_how_to_resume(tiny_zoo, tmp_path):
+    run = tmp_path / "run"
+    args = ["train", "--stream", str(tiny_zoo / "tiny.yaml"), "--algo", "vanilla", "--out", str(run), "--quiet",
+            "--steps-per-teammate", "1600"]
+    proc = _start(*args)
+
+    def first_teammate_done() -> bool:
+        try:
+            return json.loads((run / "state.json").read_text())["finished_tasks"] == 1
+        except (OSError, ValueError):
+            return False
+
+    _wait_for(first_teammate_done, proc)
+    _, line = _interrupt(proc)
+    assert "kept the checkpoints of the 1 finished teammate(s) of 2" in line, line
+    assert (run / "checkpoints" / "task-01" / "weights.npz").exists()
+    resume = line.split("`")[1].split()
+    assert resume[:2] == ["concordctl", "train"] and resume[-1] == "--resume"
+    p = cli(*resume[1:], "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert json.loads((run / "state.json").read_text())["finished_tasks"] == 2
+
+
+def test_ctrl_c_before_the_first_teammate_finished_says_so(tiny_zoo, tmp_path):
+    run = tmp_path / "run"
+    proc = _start("train", "--stream", str(tiny_zoo / "tiny.yaml"), "--algo", "vanilla", "--out", str(run),
+                  "--steps-per-teammate", "1M")
+
+    def progressing() -> bool:
+        f = run / "curves.jsonl"
+        return f.exists() and f.read_text().count("\n") >= 1
+
+    _wait_for(progressing, proc)
+    _, line = _interrupt(proc)
+    assert "no teammate of 2 had finished" in line and "--resume" in line, line
+
+
+def test_a_commands_exit_code_reaches_the_shell(tmp_path):
+    """A command raising typer.Exit(3) exits 3 (typer without standalone mode returns the code)."""
+    code = ("import sys, typer\n"
+            "from concordctl.cli import main as m\n"
+            "def fails():\n    raise typer.Exit(3)\n"
+            "m.app.command('fails')(fails)\n"
+            "sys.argv = ['concordctl', 'fails']\n"
+            "m.main()\n")
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    assert p.returncode == 3, p.stderr
+
+
+@pytest.mark.slow
+def test_replay_human_mismatch_exits_1():
+    p = cli("env", "replay-human", "--layout", "cramped_room", "--split", "test", "--cook-time-cap", "1", "--json",
+            timeout=600)
+    assert p.returncode == 1, p.stderr
+    assert json.loads(p.stdout)["test"]["cramped_room"]["first_mismatch"]
+
+
+# ----------------------------------------------------------------------------------------------
+# usage errors: one error: line with the help hint folded in, exit 2
+# ----------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("args, needles", [
+    (["env", "bench", "--num-envs", "0"], ["--num-envs 0:", "greater than or equal to 1",
+                                           "(see concordctl env bench --help)"]),
+    (["env", "bench", "--num-envs=abc"], ["--num-envs abc:", "integer"]),
+    (["env", "bench", "--no-such-option"], ["No such option: --no-such-option", "(see concordctl env bench --help)"]),
+    (["train"], ["Missing option '--stream'", "(see concordctl train --help)"]),
+    (["env", "show"], ["Missing argument", "(see concordctl env show --help)"]),
+    (["env", "show", "a", "b"], ["unexpected extra argument"]),
+    (["eval", "matrix", "--run", "x", "--epsilon", "2"], ["--epsilon 2:", "less than or equal to 1"]),
+    (["no-such-command"], ["No such command"]),
+])
+def test_usage_errors_are_one_error_line(tmp_path, args, needles):
+    (tmp_path / "keep.txt").write_text("kept")
+    before = snapshot(tmp_path)
+    p = cli(*args, cwd=tmp_path)
+    one_error(p, *needles)
+    assert [line for line in p.stderr.splitlines() if line.strip()] == [p.stderr.strip()]
+    assert "Usage:" not in p.stderr and "Try '" not in p.stderr
+    assert snapshot(tmp_path) == before

@@ -53,11 +53,38 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
     console.print(f"[bold]{label}[/] on stream [bold]{spec.name}[/] ({len(spec.tasks)} teammates, "
                   f"{spec.steps_per_teammate:,} steps each), seed {seed} -> {run_dir}")
     rows: list[dict] = []
-    if quiet:
-        state = run_train(run_dir, config, progress=lambda r: rows.append(r) if "event" not in r else None)
-    else:
-        state = _with_progress(run_dir, config, rows, run_train)
+    try:
+        if quiet:
+            state = run_train(run_dir, config, progress=lambda r: rows.append(r) if "event" not in r else None)
+        else:
+            state = _with_progress(run_dir, config, rows, run_train)
+    except KeyboardInterrupt:
+        raise _interrupted(run_dir, len(spec.tasks), stream, algo, seed, steps_per_teammate, zoo, set_,
+                           no_human_critic, threads) from None
     _summary(rows, state, run_dir)
+
+
+def _interrupted(run_dir: Path, n_tasks: int, stream: str, algo: str, seed: int, steps: Optional[str],
+                 zoo: Optional[Path], set_: list[str], no_human_critic: bool, threads: Optional[int]):
+    """What a Ctrl-C during training keeps (the checkpoints of the finished teammates) and the
+    command that continues from the last of them."""
+    import shlex
+
+    from concordctl.errors import ConcordError, Interrupted
+    from concordctl.learners.run import finished_tasks
+
+    try:
+        done = finished_tasks(run_dir)
+    except ConcordError:
+        done = 0
+    args = ["concordctl", "train", "--stream", stream, "--algo", algo, "--seed", str(seed), "--out", str(run_dir)]
+    args += (["--steps-per-teammate", steps] if steps is not None else []) + (["--zoo", str(zoo)] if zoo else [])
+    args += [x for item in set_ for x in ("--set", item)] + (["--no-human-critic"] if no_human_critic else [])
+    args += ["--threads", str(threads)] if threads is not None else []
+    kept = (f"kept the checkpoints of the {done} finished teammate(s) of {n_tasks} in {run_dir}" if done
+            else f"no teammate of {n_tasks} had finished; {run_dir} holds the configuration only")
+    return Interrupted(f"{kept}; the teammate in training is redone from its start by "
+                       f"`{shlex.join(args + ['--resume'])}`")
 
 
 def _with_progress(run_dir, config, rows, run_train):
