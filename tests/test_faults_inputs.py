@@ -302,3 +302,54 @@ def test_usage_errors_are_one_error_line(tmp_path, args, needles):
     assert [line for line in p.stderr.splitlines() if line.strip()] == [p.stderr.strip()]
     assert "Usage:" not in p.stderr and "Try '" not in p.stderr
     assert snapshot(tmp_path) == before
+
+
+# ----------------------------------------------------------------------------------------------
+# G: learner settings out of range, refused when the config is resolved (nothing written)
+# ----------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("setting, shown, allowed", [
+    ("lr_actor=-1", "-1.0", "a number in (0, 1]"), ("lr_actor=nan", "nan", "a number in (0, 1]"),
+    ("lr_actor=inf", "inf", "a number in (0, 1]"),
+    ("buffer_episodes=1000000000000", "1000000000000", "an integer from 1 to 100,000"),
+])
+def test_out_of_range_set_is_refused_before_anything_is_written(tiny_zoo, tmp_path, setting, shown, allowed):
+    run = tmp_path / "run"
+    p = cli("train", "--stream", str(tiny_zoo / "tiny.yaml"), "--algo", "vanilla", "--out", str(run), "--quiet",
+            "--set", setting)
+    key = setting.split("=")[0]
+    one_error(p, "--set", f"learner setting '{key}'", f"got {shown}", allowed)
+    assert not run.exists()
+
+
+@pytest.mark.parametrize("value, shown", [(-1, "-1"), ("nan", "nan")])
+def test_out_of_range_learner_setting_in_a_spec_names_the_file_and_field(tiny_zoo, tmp_path, value, shown):
+    spec = yaml.safe_load((tiny_zoo / "tiny.yaml").read_text())
+    spec["learner"]["lr_actor"] = value
+    f = tmp_path / "spec.yaml"
+    f.write_text(yaml.safe_dump(spec))
+    run = tmp_path / "run"
+    one_error(cli("train", "--stream", str(f), "--out", str(run), "--quiet"),
+              str(f), "field 'learner'", "'lr_actor'", shown, "(0, 1]")
+    assert not run.exists()
+
+
+def test_out_of_range_set_on_resume_leaves_the_run_as_it_was(tiny_zoo, tmp_path):
+    run = tmp_path / "run"
+    base = ["train", "--stream", str(tiny_zoo / "tiny.yaml"), "--algo", "vanilla", "--out", str(run), "--quiet"]
+    assert cli(*base).returncode == 0
+    before = snapshot(tmp_path)
+    one_error(cli(*base, "--resume", "--set", "lr_critic=-0.5"), "'lr_critic'", "-0.5")
+    assert snapshot(tmp_path) == before
+
+
+def test_every_numeric_learner_setting_has_a_range():
+    from dataclasses import fields
+
+    from concordctl.learners.config import RANGES, LearnerConfig
+
+    cfg = LearnerConfig()
+    numeric = {f.name for f in fields(cfg) if type(getattr(cfg, f.name)) in (int, float)}
+    assert numeric == set(RANGES)
+    cfg.validate("defaults")  # the defaults lie in their ranges
+

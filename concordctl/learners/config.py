@@ -6,7 +6,9 @@ command line; an unknown key or a value of the wrong type is an error naming whe
 
 from __future__ import annotations
 
+import math
 import os
+import re
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
@@ -143,19 +145,59 @@ class LearnerConfig:
             raise ConcordError(f"{where}: learner setting 'reg_step' must be joint or separate, got {self.reg_step!r}")
         if self.bf16 not in ("auto", "true", "false"):
             raise ConcordError(f"{where}: learner setting 'bf16' must be auto, true or false, got {self.bf16!r}")
-        positive = ("batch_episodes", "rollout_batches", "minibatches", "actor_minibatches", "actor_chunk", "updates_per_batch", "buffer_episodes", "tb_steps", "target_update_episodes",
-                    "actor_hidden", "critic_hidden", "emb_dim", "hyper_hidden", "reg_sample", "recogniser_hidden",
-                    "recogniser_train_episodes", "recogniser_epochs", "clear_replay_episodes")
-        for key in positive:
-            if getattr(self, key) <= 0:
-                raise ConcordError(f"{where}: learner setting {key!r} must be positive, got {getattr(self, key)}")
-        for key in ("gamma", "td_lambda", "tb_lambda", "recogniser_lambda", "ewc_gamma", "clear_replay_fraction",
-                    "epsilon_start", "epsilon_end", "recogniser_dropout"):
-            if not 0.0 <= getattr(self, key) <= 1.0:
-                raise ConcordError(f"{where}: learner setting {key!r} must lie in [0, 1], got {getattr(self, key)}")
-        if self.lr_embedding < 0:
+        if isinstance(self.lr_embedding, (int, float)) and self.lr_embedding < 0:
             raise ConcordError(f"{where}: learner setting 'lr_embedding' must be 0 (the hyper-network's rate) or "
                                f"positive, got {self.lr_embedding}")
+        for key in RANGES:
+            check_range(key, getattr(self, key), where)
+
+
+# The allowed range of every numeric setting: (low, high, low included, high included). The bounds
+# are what the learners can use (a rate of 0 learns nothing, a probability lies in [0, 1]) and, for
+# sizes, what fits in memory (a buffer of 10^9 episodes would not); NaN and infinities never pass.
+_P = (0.0, 1.0, False, True)  # a learning rate: (0, 1]
+_UNIT = (0.0, 1.0, True, True)  # a probability or a discount: [0, 1]
+_NONNEG = (0.0, 1e9, True, True)  # a weight: [0, 1e9]
+
+
+def _size(high: int) -> tuple[int, int, bool, bool]:
+    return (1, high, True, True)
+
+
+RANGES: dict[str, tuple[float, float, bool, bool]] = {
+    "gamma": _UNIT, "lr_actor": _P, "lr_critic": _P, "rms_alpha": (0.0, 1.0, True, False), "rms_eps": (0.0, 1.0, False, True),
+    "grad_clip": (0.0, 1e9, False, True), "batch_episodes": _size(4096), "rollout_batches": _size(64),
+    "minibatches": _size(4096), "actor_minibatches": _size(4096), "actor_chunk": _size(100_000),
+    "updates_per_batch": _size(100), "entropy_coef": _NONNEG, "buffer_episodes": _size(100_000),
+    "epsilon_start": _UNIT, "epsilon_end": _UNIT, "epsilon_steps": (0, 10**12, True, True), "td_lambda": _UNIT,
+    "tb_lambda": _UNIT, "tb_steps": _size(1000), "target_update_episodes": _size(10**9), "actor_hidden": _size(4096),
+    "critic_hidden": _size(4096), "reward_scale": (0.0, 1e6, False, True), "shaped_weight": _NONNEG,
+    "emb_dim": _size(1024), "hyper_hidden": _size(4096), "lr_hyper": _P, "lr_embedding": (0.0, 1.0, True, True),
+    "beta_reg": _NONNEG, "embedding_init_noise": _NONNEG, "reg_sample": _size(10_000), "recogniser_hidden": _size(4096),
+    "recogniser_dropout": (0.0, 1.0, True, False), "recogniser_lambda": _UNIT, "recogniser_lr": _P,
+    "recogniser_train_episodes": _size(100_000), "recogniser_val_episodes": (0, 100_000, True, True),
+    "recogniser_epochs": _size(100_000), "ewc_lambda": _NONNEG, "ewc_gamma": _UNIT, "ewc_batches": _size(10_000),
+    "clear_replay_episodes": _size(100_000), "clear_replay_fraction": _UNIT, "clear_clone_weight": _NONNEG,
+    "threads": (0, 1024, True, True),
+}
+
+
+def describe_range(key: str) -> str:
+    """``a number in (0, 1]``, ``an integer from 1 to 4096``."""
+    lo, hi, lo_in, hi_in = RANGES[key]
+    if isinstance(getattr(LearnerConfig, key), int) and not isinstance(getattr(LearnerConfig, key), bool):
+        return f"an integer from {lo:,} to {hi:,}"
+    return f"a number in {'[' if lo_in else '('}{lo:g}, {hi:g}{']' if hi_in else ')'}"
+
+
+def check_range(key: str, value: Any, where: str) -> None:
+    """ConcordError naming ``where``, the setting, its value and its allowed range when ``value`` is
+    outside it (or not finite)."""
+    lo, hi, lo_in, hi_in = RANGES[key]
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
+        and (lo <= value if lo_in else lo < value) and (value <= hi if hi_in else value < hi)
+    if not ok:
+        raise ConcordError(f"{where}: learner setting {key!r} must be {describe_range(key)}, got {value!r}")
 
 
 # Settings only some learners read; every other setting is read by all of them.
@@ -192,12 +234,15 @@ def _coerce(value: Any, kind: type, where: str) -> Any:
         if isinstance(value, int):
             return value
         if isinstance(value, float) and value.is_integer():
-            return int(value)
+            return int(value) if abs(value) <= 10**15 else value  # a huge one is left for the range check to name
         if isinstance(value, str):
             from concordctl.learners.budget import parse_steps
 
+            text = value.strip().replace("_", "")
+            if re.fullmatch(r"[+-]?\d{1,30}", text):  # a plain integer, of any sign (the range check follows)
+                return int(text)
             try:
-                return parse_steps(value)
+                return parse_steps(value, maximum=10**15)  # 200k, 1.5M: parsed as an integer, never a float
             except ValueError:
                 pass
         raise ConcordError(f"{where} must be an integer, got {value!r}")
