@@ -353,3 +353,39 @@ def test_every_numeric_learner_setting_has_a_range():
     assert numeric == set(RANGES)
     cfg.validate("defaults")  # the defaults lie in their ranges
 
+
+# ----------------------------------------------------------------------------------------------
+# step counts: integers, never through a float, at most 10^9
+# ----------------------------------------------------------------------------------------------
+
+def test_step_counts_are_parsed_as_integers():
+    from concordctl.learners.budget import MAX_STEPS, parse_steps
+
+    assert parse_steps("4.1M") == 4_100_000  # 4.1 * 1e6 is 4099999.9999999995 in floats
+    assert parse_steps("0.123456789G") == 123_456_789
+    assert parse_steps("200_000") == parse_steps("200k") == 200_000
+    assert parse_steps(MAX_STEPS) == MAX_STEPS
+    for bad in ("1e30", 1e30, "99999999999999999999", MAX_STEPS + 1, "2G", "1.5", "-5M", "0", float("nan")):
+        with pytest.raises(ValueError):
+            parse_steps(bad)
+
+
+@pytest.mark.parametrize("steps, needles", [
+    ("1e30", ["--steps-per-teammate", "'1e30'", "not a step count"]),
+    ("99999999999999999999", ["--steps-per-teammate", "more than the most allowed, 1,000,000,000"]),
+    ("5G", ["--steps-per-teammate", "5,000,000,000"]),
+])
+def test_bad_steps_per_teammate_option_is_one_error(tiny_zoo, tmp_path, steps, needles):
+    run = tmp_path / "run"
+    one_error(cli("train", "--stream", str(tiny_zoo / "tiny.yaml"), "--out", str(run), "--quiet",
+                  "--steps-per-teammate", steps), *needles)
+    assert not run.exists()
+
+
+@pytest.mark.parametrize("value", ["1e30", 1e30])
+def test_bad_steps_per_teammate_in_a_spec_names_the_file_and_field(tiny_zoo, tmp_path, value):
+    f = tmp_path / "spec.yaml"
+    f.write_text(spec_text(tiny_zoo, steps_per_teammate=value))
+    one_error(cli("train", "--stream", str(f), "--out", str(tmp_path / "run"), "--quiet"),
+              str(f), "field 'steps_per_teammate'")
+    assert not (tmp_path / "run").exists()

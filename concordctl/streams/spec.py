@@ -41,8 +41,6 @@ _ENV_KEYS = ("family", "layout", "horizon")
 _EVAL_KEYS = ("test_episodes", "recognition_episodes", "epsilon")
 _TASK_KEYS = ("id", "ids", "label", "select")
 _SELECT_KEYS = ("kind", "checkpoint", "match", "count")
-_SUFFIX = {"": 1, "k": 10**3, "m": 10**6, "g": 10**9, "b": 10**9}
-_BUDGET = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)\s*([kKmMgGbB]?)\s*$")
 
 
 class StreamError(ConcordError):
@@ -234,29 +232,18 @@ def _positive_int(ctx: _Ctx, v: Any, where: str) -> int:
 
 def parse_budget(v: Any, where: str = "steps_per_teammate", source: str = "stream spec") -> int:
     """Env steps from an integer, a whole float (``5.0e6``) or a string such as ``"5M"``,
-    ``"200k"``, ``"1.5M"``, ``"200_000"``."""
+    ``"200k"``, ``"1.5M"``, ``"200_000"``, parsed as an integer by
+    :func:`concordctl.learners.budget.parse_steps` (at most 10^9)."""
+    from concordctl.learners.budget import parse_steps
+
     ctx = _Ctx(source)
     hint = "expected a positive number of env steps: an integer (200000) or a string like \"200k\", \"5M\""
-    if isinstance(v, bool):
+    if isinstance(v, bool) or not isinstance(v, (int, float, str)):
         raise ctx.error(where, f"{hint}, got {_type_name(v)} ({v!r})")
-    if isinstance(v, float):
-        if not math.isfinite(v) or v != int(v):
-            raise ctx.error(where, f"{hint}, got {v!r} (not a whole number)")
-        v = int(v)
-    if isinstance(v, str):
-        s = v.replace("_", "").replace(",", "")
-        m = _BUDGET.fullmatch(s)
-        if not m:
-            raise ctx.error(where, f"{hint}, got {v!r}")
-        number = float(m.group(1)) * _SUFFIX[m.group(2).lower()]
-        if number != int(number):
-            raise ctx.error(where, f"{v!r} is not a whole number of steps")
-        v = int(number)
-    if not isinstance(v, int):
-        raise ctx.error(where, f"{hint}, got {_type_name(v)} ({v!r})")
-    if v <= 0:
-        raise ctx.error(where, f"must be positive, got {v}")
-    return v
+    try:
+        return parse_steps(v)
+    except ValueError as exc:
+        raise ctx.error(where, str(exc)) from None
 
 
 def _env(ctx: _Ctx, raw: Any) -> EnvSpec:
