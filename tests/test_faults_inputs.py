@@ -389,3 +389,35 @@ def test_bad_steps_per_teammate_in_a_spec_names_the_file_and_field(tiny_zoo, tmp
     one_error(cli("train", "--stream", str(f), "--out", str(tmp_path / "run"), "--quiet"),
               str(f), "field 'steps_per_teammate'")
     assert not (tmp_path / "run").exists()
+
+
+# ----------------------------------------------------------------------------------------------
+# bounded text fields and file sizes
+# ----------------------------------------------------------------------------------------------
+
+def test_a_long_description_is_refused_naming_the_field(tiny_zoo, tmp_path):
+    f = tmp_path / "spec.yaml"
+    f.write_text(spec_text(tiny_zoo, description="x" * 20_000))
+    one_error(cli("train", "--stream", str(f), "--out", str(tmp_path / "run"), "--quiet"),
+              str(f), "field 'description'", "20,000 characters", "at most 10,000")
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_long_label_deep_in_the_spec_is_refused_naming_its_path(tmp_path):
+    from concordctl.streams import StreamError, load_stream
+
+    f = tmp_path / "spec.yaml"
+    f.write_text(yaml.safe_dump({"env": {"layout": "cramped_room"}, "steps_per_teammate": 100,
+                                 "teammates": ["a/b/final", {"id": "a/c/final", "label": "y" * 10_001}]}))
+    with pytest.raises(StreamError, match=r"field 'teammates\[1\]\.label': a text of 10,001 characters"):
+        load_stream(f, resolve=False)
+
+
+@pytest.mark.parametrize("what", ["spec", "layout"])
+def test_a_huge_spec_or_layout_file_is_refused_before_parsing(tiny_zoo, tmp_path, what):
+    f = tmp_path / "big.yaml"
+    base = spec_text(tiny_zoo) if what == "spec" else LAYOUT_YAML
+    f.write_text(base + "# " + "z" * (2 << 20) + "\n")  # 2 MiB of comment: valid YAML, but not a spec
+    args = ["train", "--stream", str(f), "--out", str(tmp_path / "run"), "--quiet"] if what == "spec" \
+        else ["env", "show", str(f)]
+    one_error(cli(*args), str(f), "too large", "1,048,576 bytes")

@@ -397,6 +397,22 @@ def _learner(ctx: _Ctx, raw: Any) -> dict[str, Any]:
     return plain(raw, "learner")
 
 
+MAX_TEXT = 10_000  # characters in any text field of a spec (a description, a label, a path)
+
+
+def _bound_text(ctx: _Ctx, v: Any, where: str) -> None:
+    """Refuse a text field longer than MAX_TEXT characters (it would be copied into every config.json)."""
+    if isinstance(v, str) and len(v) > MAX_TEXT:
+        raise ctx.error(where, f"a text of {len(v):,} characters; at most {MAX_TEXT:,} are allowed")
+    if isinstance(v, dict):
+        for k, x in v.items():
+            _bound_text(ctx, k, where)
+            _bound_text(ctx, x, f"{where}.{k}" if where else str(k))
+    elif isinstance(v, list):
+        for i, x in enumerate(v):
+            _bound_text(ctx, x, f"{where}[{i}]")
+
+
 def _finish_labels(ctx: _Ctx, tasks: list[TaskSpec | Selector], wheres: list[str],
                    family: str = "overcooked") -> tuple[TaskSpec | Selector, ...]:
     """Fill default labels (short ones, the full id where short ones would collide) and check that
@@ -439,6 +455,7 @@ def _parse(data: Any, source: str, path: Path | None, default_name: str | None,
     ctx = _Ctx(source)
     if data is None:
         raise ctx.error("", "the spec is empty; see docs/streams.md for the schema")
+    _bound_text(ctx, data, "")
     keys = _TOP_KEYS if tasks_field == "teammates" else tuple(tasks_field if k == "teammates" else k for k in _TOP_KEYS)
     top = _mapping(ctx, data, "", keys, "a mapping with the stream's fields (see docs/streams.md)")
     name = top.get("name", default_name)
