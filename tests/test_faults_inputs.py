@@ -421,3 +421,40 @@ def test_a_huge_spec_or_layout_file_is_refused_before_parsing(tiny_zoo, tmp_path
     args = ["train", "--stream", str(f), "--out", str(tmp_path / "run"), "--quiet"] if what == "spec" \
         else ["env", "show", str(f)]
     one_error(cli(*args), str(f), "too large", "1,048,576 bytes")
+
+
+# ----------------------------------------------------------------------------------------------
+# O: zoo build --layout path/to/file.layout, and a stream over that file's layout
+# ----------------------------------------------------------------------------------------------
+
+def test_zoo_build_on_a_layout_file_and_a_stream_over_it(tmp_path):
+    lay = tmp_path / "layouts" / "ok.layout"
+    lay.parent.mkdir()
+    lay.write_text(LAYOUT_DICT)
+    p = cli("zoo", "build", "--layout", str(lay), "--scripted", cwd=tmp_path, timeout=300)
+    assert p.returncode == 0, p.stderr
+    zoo = tmp_path / "zoo" / "ok.h5"  # the default zoo of the file's layout (named by the file)
+    listing = json.loads(cli("zoo", "list", "--zoo", str(zoo), "--json", cwd=tmp_path).stdout)
+    assert {r["id"] for r in listing} == {"ok/script-onion", "ok/script-dish", "ok/script-all"}
+    assert {r["layout"] for r in listing} == {"ok"}
+    spec = {"name": "ok_stream", "env": {"layout": "layouts/ok.layout", "horizon": 20},  # no zoo: zoo/ok.h5
+            "teammates": ["ok/script-onion", "ok/script-dish"], "steps_per_teammate": 80,
+            "eval": {"test_episodes": 2, "recognition_episodes": 1},
+            "learner": {"batch_episodes": 4, "minibatches": 2, "critic_hidden": 32, "buffer_episodes": 16,
+                        "threads": 1, "rollout_batches": 1}}
+    (tmp_path / "ok.yaml").write_text(yaml.safe_dump(spec))
+    p = cli("train", "--stream", "ok.yaml", "--algo", "vanilla", "--out", "run", "--quiet", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["stream"]["env"] == {"family": "overcooked", "layout": "ok", "horizon": 20,
+                                       "layout_file": "layouts/ok.layout"}
+    p = cli("eval", "matrix", "--run", "run", "--json", cwd=tmp_path)  # a new process reads the file again
+    assert p.returncode == 0, p.stderr
+
+
+def test_a_layout_file_cannot_take_a_built_in_layouts_name(tmp_path):
+    f = tmp_path / "mine.yaml"
+    f.write_text(LAYOUT_YAML.replace("name: tiny_room", "name: cramped_room"))
+    one_error(cli("zoo", "build", "--layout", str(f), "--scripted", cwd=tmp_path), str(f), "field 'name'",
+              "built-in layout")
+    assert not (tmp_path / "zoo").exists()

@@ -363,7 +363,7 @@ SCHEMA_ERRORS = [
     ("env.horizon", 1.5, "env.horizon", ["a number"]),
     ("env.family", "starcraft", "env.family", ["'starcraft'", "overcooked, combat"]),
     ("env.layout", "nowhere", "env.layout", ["unknown layout 'nowhere'", "coordination_ring", "random1"]),
-    ("env.layout", "kitchens/mine.yaml", "env.layout", ["built-in layout name"]),
+    ("env.layout", "kitchens/mine.yaml", "env.layout", ["kitchens/mine.yaml: layout file not found"]),
     ("env.layout", _DEL, "env.layout", ["missing"]),
     ("env", _DEL, "env", ["missing"]),
     ("env", "coordination_ring", "env", ["a string"]),

@@ -79,12 +79,13 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     With both --mep and --hsp and two jobs, the HSP stage trains in a second process while the MEP
     stage trains in this one (the same records as one after the other; this process writes both)."""
     from concordctl.envs.overcooked import get_layout
+    from concordctl.envs.overcooked.layouts import by_name, layout_names
     from concordctl.zoo.store import Zoo, ZooWriter
 
     import torch
 
     torch.set_num_threads(threads)
-    lay = get_layout(layout)
+    lay = by_name(get_layout(layout), layout)  # a layout file's layout: its zoo entries name it by its name
     path = out or default_zoo(lay.name)
     if not (bc_human or mep or hsp or scripted):
         raise ConcordError("nothing to build: choose --mep N (an MEP population), --hsp M (HSP biased policies), "
@@ -147,6 +148,8 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                                            for tag in ("init", "mid", "final")]))
     n_cand = hsp_candidates or 2 * hsp
     n_jobs = jobs or min(2, os.cpu_count() or 1)
+    if lay.name not in layout_names():
+        n_jobs = 1  # a layout file's layout is known by name in this process only: HSP trains here too
     hsp_worker = None
 
     with _progress() as progress:

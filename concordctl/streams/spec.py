@@ -37,7 +37,7 @@ LOCAL_DIR = Path("stream_specs")  # relative to the current working directory
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 _ID = re.compile(r"^[A-Za-z0-9_.+-]+(/[A-Za-z0-9_.+-]+)*$")  # as concordctl.zoo.store.check_id
 _TOP_KEYS = ("name", "description", "env", "zoo", "teammates", "steps_per_teammate", "eval", "learner")
-_ENV_KEYS = ("family", "layout", "horizon")
+_ENV_KEYS = ("family", "layout", "horizon", "layout_file")
 _EVAL_KEYS = ("test_episodes", "recognition_episodes", "epsilon")
 _TASK_KEYS = ("id", "ids", "label", "select")
 _SELECT_KEYS = ("kind", "checkpoint", "match", "count")
@@ -54,8 +54,9 @@ class StreamError(ConcordError):
 @dataclass(frozen=True)
 class EnvSpec:
     family: str  # "overcooked" | "combat"
-    layout: str  # canonical Overcooked layout name, or the combat map name
+    layout: str  # canonical Overcooked layout name (a layout file's: its name), or the combat map name
     horizon: int
+    layout_file: str | None = None  # the layout file the layout was read from (None: a built-in layout)
 
 
 @dataclass(frozen=True)
@@ -260,8 +261,19 @@ def _env(ctx: _Ctx, raw: Any) -> EnvSpec:
     layout = env["layout"]
     if not isinstance(layout, str) or not layout:
         raise ctx.error("env.layout", f"expected a layout name, got {_type_name(layout)} ({layout!r})")
+    layout_file = env.get("layout_file")
+    if layout_file is not None and (family != "overcooked" or not isinstance(layout_file, str) or not layout_file):
+        raise ctx.error("env.layout_file", "expected the path of an Overcooked layout file"
+                        if family == "overcooked" else "only Overcooked layouts come from files")
     if family == "overcooked":
-        layout = _overcooked_layout(ctx, layout)
+        if layout_file is None and _is_layout_file(layout):
+            layout, layout_file = _overcooked_layout(ctx, layout, "env.layout"), layout
+        elif layout_file is not None:
+            name = _overcooked_layout(ctx, layout_file, "env.layout_file")
+            if name != layout:
+                raise ctx.error("env.layout_file", f"{layout_file} holds the layout {name!r}, not {layout!r}")
+        else:
+            layout = _overcooked_layout(ctx, layout, "env.layout")
     else:
         if layout not in COMBAT_MAPS:
             raise ctx.error("env.layout", f"unknown combat map {env['layout']!r}; allowed: {', '.join(COMBAT_MAPS)}")
@@ -272,19 +284,22 @@ def _env(ctx: _Ctx, raw: Any) -> EnvSpec:
     else:
         raise ctx.error("env.horizon", f"missing; the {family} family has no default episode limit "
                         "(give a positive integer, e.g. 60 for 3m)")
-    return EnvSpec(family=family, layout=layout, horizon=horizon)
+    return EnvSpec(family=family, layout=layout, horizon=horizon, layout_file=layout_file)
 
 
-def _overcooked_layout(ctx: _Ctx, name: str) -> str:
-    from concordctl.envs.overcooked.layouts import LayoutError, get_layout
+def _is_layout_file(name: str) -> bool:
+    return Path(name).suffix in (".yaml", ".yml", ".layout") or "/" in name or "\\" in name
 
-    if Path(name).suffix in (".yaml", ".yml", ".layout") or "/" in name or "\\" in name:
-        raise ctx.error("env.layout", f"{name!r}: stream specs take a built-in layout name or alias "
-                        "(see `concordctl env list`), not a layout file")
+
+def _overcooked_layout(ctx: _Ctx, name: str, where: str) -> str:
+    """The canonical name of a built-in layout or alias, or of the layout in a layout file (relative
+    paths are relative to the working directory, as the zoo's)."""
+    from concordctl.envs.overcooked.layouts import LayoutError, by_name, get_layout, load_layout_file
+
     try:
-        return get_layout(name).name
-    except LayoutError as exc:  # the layouts module's text, less its hint about layout files
-        raise ctx.error("env.layout", str(exc).replace(" (or give a path to a layout file)", "")) from None
+        return (by_name(load_layout_file(name), name) if _is_layout_file(name) else get_layout(name)).name
+    except LayoutError as exc:
+        raise ctx.error(where, str(exc)) from None
 
 
 def _zoo_id(ctx: _Ctx, v: Any, where: str) -> str:
@@ -544,7 +559,7 @@ def _build_hint(spec: StreamSpec) -> str:
     if mep == 1 and not sp_ok:
         mep = 2  # `--mep 1` stores a self-play member (kind sp), not kind mep
     opts = (f" --mep {mep}" if mep else "") + (f" --hsp {hsp}" if hsp else "")
-    return f"build it with `concordctl zoo build --layout {spec.env.layout}{opts or ' ...'}`"
+    return f"build it with `concordctl zoo build --layout {spec.env.layout_file or spec.env.layout}{opts or ' ...'}`"
 
 
 def _layout_of(prov: dict[str, Any], family: str) -> str:
@@ -666,7 +681,9 @@ def to_dict(spec: StreamSpec) -> dict[str, Any]:
         "name": spec.name,
         "path": str(spec.path) if spec.path is not None else None,
         "description": spec.description,
-        "env": {"family": spec.env.family, "layout": spec.env.layout, "horizon": spec.env.horizon},
+        "env": {"family": spec.env.family, "layout": spec.env.layout, "horizon": spec.env.horizon,
+                # written only for a layout file, so the records of built-in layouts stay the same
+                **({"layout_file": spec.env.layout_file} if spec.env.layout_file else {})},
         "zoo": str(spec.zoo),
         "tasks": tasks,
         "steps_per_teammate": spec.steps_per_teammate,

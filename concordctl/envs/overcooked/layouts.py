@@ -257,7 +257,40 @@ def load_layout_file(path: str | Path) -> Layout:
         raise
     except ConcordError as exc:
         raise LayoutError(str(exc)) from None
-    return layout_from_dict(data, str(p), p.stem)
+    return _register(layout_from_dict(data, str(p), p.stem), p)
+
+
+# Layout files read in this process, by their layout's name: a zoo entry or a stream names a file's
+# layout by its name (``ok/script-onion``), and the engines look the name up here.
+_FROM_FILES: dict[str, Layout] = {}
+
+
+def _same(a: Layout, b: Layout) -> bool:
+    from dataclasses import replace
+
+    return replace(a, source="", aliases=(), paper_name=None) == replace(b, source="", aliases=(), paper_name=None)
+
+
+def _register(lay: Layout, path: Path) -> Layout:
+    """Make a layout file's layout known by its name (the last file read of that name wins), unless a
+    built-in layout has the name: the file's layout then stays known by its path only."""
+    reg, alias = _registry(), aliases()
+    builtin = reg.get(lay.name) or reg.get(alias.get(lay.name, ""))
+    if builtin is not None:
+        return builtin if _same(lay, builtin) else lay
+    _FROM_FILES[lay.name] = lay
+    return lay
+
+
+def by_name(lay: Layout, path: str | Path) -> Layout:
+    """``lay`` (read from ``path``) if its name finds it, as zoo ids and streams name it; a LayoutError
+    naming the file and its ``name`` field if the name belongs to another layout (a built-in one)."""
+    known = get_layout(lay.name) if lay.name in _registry() or lay.name in aliases() or lay.name in _FROM_FILES \
+        else None
+    if known is None or not _same(lay, known):
+        raise LayoutError(f"{path}: field 'name': {lay.name!r} is the name of a built-in layout with another grid "
+                          "or recipes; give the file's layout a name of its own (its 'name' field, or the file name)")
+    return known
 
 
 @functools.lru_cache(maxsize=None)
@@ -284,7 +317,8 @@ LAYOUTS = _registry  # a callable registry: LAYOUTS() -> {name: Layout}
 
 
 def get_layout(layout: str | Path | Layout) -> Layout:
-    """A built-in layout by name or alias, or a layout file by path."""
+    """A built-in layout by name or alias, a layout file by path, or the layout of a file read before
+    in this process by its name."""
     if isinstance(layout, Layout):
         return layout
     reg = _registry()
@@ -294,6 +328,8 @@ def get_layout(layout: str | Path | Layout) -> Layout:
     alias = aliases()
     if key in alias:
         return reg[alias[key]]
+    if key in _FROM_FILES:
+        return _FROM_FILES[key]
     if Path(key).suffix in (".yaml", ".yml", ".layout") or Path(key).is_file() or "/" in key:
         return load_layout_file(key)
     names = ", ".join(sorted(reg) + sorted(alias))
