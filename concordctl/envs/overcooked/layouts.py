@@ -246,10 +246,15 @@ def load_layout_file(path: str | Path) -> Layout:
     p = Path(path)
     try:
         text = read_text(p, "layout file", MAX_SPEC_BYTES)
+        if not text.strip():
+            raise LayoutError(f"{p}: the layout file is empty; a layout needs at least the fields 'grid' and 'orders'")
         if p.suffix == ".layout":
             try:
                 data = ast.literal_eval(text)
-            except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError) as exc:
+            except ValueError:  # a name, a call, an operator: only literals are read, nothing is run
+                raise LayoutError(f"{p}: not a Python dict literal (overcooked-ai's .layout format: only "
+                                  "strings, numbers, lists and dicts; nothing in the file is run)") from None
+            except (SyntaxError, TypeError, MemoryError, RecursionError) as exc:
                 raise LayoutError(f"{p}: cannot parse the file ({exc.__class__.__name__}: {exc})") from None
         else:
             data = parse_yaml(text, str(p), "layout file")
