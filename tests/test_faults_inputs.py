@@ -52,7 +52,7 @@ def one_error(p: subprocess.CompletedProcess, *needles: str, code: int = 2) -> s
     return errors[0]
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def tiny_zoo(tmp_path_factory) -> Path:
     """A zoo of two scripted teammates and a tiny stream spec over it (as tests/test_learners.py)."""
     from test_learners import TINY_LEARNER, _policy
@@ -70,6 +70,21 @@ def tiny_zoo(tmp_path_factory) -> Path:
             "learner": dict(TINY_LEARNER)}
     (d / "tiny.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
     return d
+
+
+@pytest.fixture(scope="module")
+def trained_run(tiny_zoo, tmp_path_factory) -> Path:
+    """A finished Vanilla run of the tiny stream (copied by the tests that damage it)."""
+    run = tmp_path_factory.mktemp("trained") / "run"
+    p = cli("train", "--stream", str(tiny_zoo / "tiny.yaml"), "--algo", "vanilla", "--out", str(run), "--quiet")
+    assert p.returncode == 0, p.stderr
+    return run
+
+
+def copy_run(trained_run: Path, tmp_path: Path) -> Path:
+    import shutil
+
+    return Path(shutil.copytree(trained_run, tmp_path / "run"))
 
 
 def spec_text(tiny_zoo: Path, **changes) -> str:
@@ -115,10 +130,8 @@ def test_report_on_non_utf8_curves_names_the_file(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["config.json", "state.json"])
-def test_non_utf8_run_records_name_the_file(tiny_zoo, tmp_path, name):
-    run = tmp_path / "run"
-    p = cli("train", "--stream", str(tiny_zoo / "tiny.yaml"), "--algo", "vanilla", "--out", str(run), "--quiet")
-    assert p.returncode == 0, p.stderr
+def test_non_utf8_run_records_name_the_file(tiny_zoo, trained_run, tmp_path, name):
+    run = copy_run(trained_run, tmp_path)
     f = run / name
     f.write_bytes(f.read_bytes().replace(b"{", b"{\xff", 1))
     before = snapshot(tmp_path)
@@ -334,10 +347,9 @@ def test_out_of_range_learner_setting_in_a_spec_names_the_file_and_field(tiny_zo
     assert not run.exists()
 
 
-def test_out_of_range_set_on_resume_leaves_the_run_as_it_was(tiny_zoo, tmp_path):
-    run = tmp_path / "run"
+def test_out_of_range_set_on_resume_leaves_the_run_as_it_was(tiny_zoo, trained_run, tmp_path):
+    run = copy_run(trained_run, tmp_path)
     base = ["train", "--stream", str(tiny_zoo / "tiny.yaml"), "--algo", "vanilla", "--out", str(run), "--quiet"]
-    assert cli(*base).returncode == 0
     before = snapshot(tmp_path)
     one_error(cli(*base, "--resume", "--set", "lr_critic=-0.5"), "'lr_critic'", "-0.5")
     assert snapshot(tmp_path) == before
