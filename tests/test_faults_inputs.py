@@ -229,7 +229,7 @@ def _interrupt(proc: subprocess.Popen) -> tuple[str, str]:
 def test_ctrl_c_during_env_bench_exits_130_with_one_line():
     proc = _start("env", "bench", "--layout", "cramped_room", "--num-envs", "64", "--steps", "1000000",
                   "--repeats", "50")
-    time.sleep(3)  # the engine is stepping by then (there is nothing to poll: bench writes no file)
+    time.sleep(8)  # the engine is stepping by then, even on a loaded machine (bench writes nothing to poll)
     _, line = _interrupt(proc)
     assert "env bench" in line and "nothing was lost" in line
 
