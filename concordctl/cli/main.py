@@ -111,6 +111,8 @@ def _given(option: str, args: list[str]) -> str | None:
 def _interrupted_hint(args: list[str]) -> str:
     """What an interrupted command leaves behind (train says it itself, with its --resume command)."""
     words = [a for a in args if not a.startswith("-")][:2]
+    if words[:1] not in (["env"], ["zoo"], ["eval"]):
+        words = words[:1]  # a command of its own: the next word is an option's value
     if words[:1] == ["env"] or words[:2] == ["zoo", "bench"] or words[:2] in (["zoo", "list"], ["zoo", "show"]):
         return f"concordctl {' '.join(words)} stopped; it writes no file, so nothing was lost"
     if words[:2] == ["zoo", "build"]:
