@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from concordctl.errors import ConcordError
+from concordctl import fileio
 from concordctl.fileio import write_json, write_text
 from concordctl.learners.algos import LEARNERS, Concord
 from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
@@ -42,6 +43,7 @@ def run_name(stream: str, algo: str, seed: int) -> str:
 
 
 def read_json(path: Path) -> Any:
+    """A run folder's JSON file (config.json, state.json, meta.json): its errors name the file."""
     return runfolder.read_json_file(path)
 
 
@@ -163,6 +165,7 @@ def prepare_run(spec: StreamSpec, algo: str, seed: int, overrides: dict[str, Any
     if (runfolder.check_run_dir(run_dir) / "config.json").exists():
         old = runfolder.read_config(run_dir) if resume else runfolder.read_json_file(run_dir / "config.json")
         if resume:
+            finished_tasks(run_dir)  # a state.json that cannot be read fails here, before anything is written
             diff = config_differences(old, config)
             if diff:
                 raise ConcordError(f"{run_dir}: --resume with a different configuration ({', '.join(diff)} differ); "
@@ -183,7 +186,7 @@ def _truncate_curves(path: Path, keep_tasks: int) -> None:
     if not path.exists():
         return
     keep = []
-    for line in path.read_text().splitlines():
+    for line in fileio.read_text(path, "curves file").splitlines():
         try:
             rec = json.loads(line)
         except json.JSONDecodeError:

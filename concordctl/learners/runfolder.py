@@ -9,7 +9,6 @@ crafted archive neither runs code nor allocates more than :data:`MAX_NPZ_BYTES`.
 
 from __future__ import annotations
 
-import json
 import os
 import zipfile
 import zlib
@@ -51,22 +50,11 @@ def check_run_dir(run_dir: Path) -> Path:
 
 
 def read_json_file(path: Path) -> Any:
-    """The JSON value in ``path``; a missing, unreadable or invalid file is one error naming it."""
-    path = Path(path)
-    if path.is_dir():
-        raise ConcordError(f"{path}: is a folder, not a JSON file")
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ConcordError(f"{path}: missing") from None
-    except OSError as exc:
-        raise ConcordError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    try:
-        return json.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ConcordError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    except (json.JSONDecodeError, RecursionError) as exc:
-        raise ConcordError(f"{path}: not valid JSON ({exc})") from None
+    """The JSON value in ``path``, read by the one reader (:func:`concordctl.fileio.read_json`): a
+    missing, unreadable, non-UTF-8 or invalid file is one error naming it."""
+    from concordctl.fileio import read_json
+
+    return read_json(path, f"run record ({Path(path).name})")
 
 
 def _object(path: Path, value: Any) -> dict:

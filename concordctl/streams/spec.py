@@ -22,8 +22,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 import concordctl
 from concordctl.errors import ConcordError
 
@@ -40,12 +38,10 @@ _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 _ID = re.compile(r"^[A-Za-z0-9_.+-]+(/[A-Za-z0-9_.+-]+)*$")  # as concordctl.zoo.store.check_id
 _TOP_KEYS = ("name", "description", "env", "zoo", "teammates", "steps_per_teammate", "eval", "learner", "zoo_budget")
 ZOO_BUDGETS = ("quick", "default", "paper")  # `zoo build --budget` names a spec's zoo_budget may take
-_ENV_KEYS = ("family", "layout", "horizon")
+_ENV_KEYS = ("family", "layout", "horizon", "layout_file")
 _EVAL_KEYS = ("test_episodes", "recognition_episodes", "epsilon")
 _TASK_KEYS = ("id", "ids", "label", "select")
 _SELECT_KEYS = ("kind", "checkpoint", "match", "count")
-_SUFFIX = {"": 1, "k": 10**3, "m": 10**6, "g": 10**9, "b": 10**9}
-_BUDGET = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)\s*([kKmMgGbB]?)\s*$")
 
 
 class StreamError(ConcordError):
@@ -59,8 +55,9 @@ class StreamError(ConcordError):
 @dataclass(frozen=True)
 class EnvSpec:
     family: str  # "overcooked" | "combat"
-    layout: str  # canonical Overcooked layout name, or the combat map name
+    layout: str  # canonical Overcooked layout name (a layout file's: its name), or the combat map name
     horizon: int
+    layout_file: str | None = None  # the layout file the layout was read from (None: a built-in layout)
 
 
 @dataclass(frozen=True)
@@ -252,29 +249,18 @@ def _positive_int(ctx: _Ctx, v: Any, where: str) -> int:
 
 def parse_budget(v: Any, where: str = "steps_per_teammate", source: str = "stream spec") -> int:
     """Env steps from an integer, a whole float (``5.0e6``) or a string such as ``"5M"``,
-    ``"200k"``, ``"1.5M"``, ``"200_000"``."""
+    ``"200k"``, ``"1.5M"``, ``"200_000"``, parsed as an integer by
+    :func:`concordctl.learners.budget.parse_steps` (at most 10^9)."""
+    from concordctl.learners.budget import parse_steps
+
     ctx = _Ctx(source)
     hint = "expected a positive number of env steps: an integer (200000) or a string like \"200k\", \"5M\""
-    if isinstance(v, bool):
+    if isinstance(v, bool) or not isinstance(v, (int, float, str)):
         raise ctx.error(where, f"{hint}, got {_type_name(v)} ({v!r})")
-    if isinstance(v, float):
-        if not math.isfinite(v) or v != int(v):
-            raise ctx.error(where, f"{hint}, got {v!r} (not a whole number)")
-        v = int(v)
-    if isinstance(v, str):
-        s = v.replace("_", "").replace(",", "")
-        m = _BUDGET.fullmatch(s)
-        if not m:
-            raise ctx.error(where, f"{hint}, got {v!r}")
-        number = float(m.group(1)) * _SUFFIX[m.group(2).lower()]
-        if number != int(number):
-            raise ctx.error(where, f"{v!r} is not a whole number of steps")
-        v = int(number)
-    if not isinstance(v, int):
-        raise ctx.error(where, f"{hint}, got {_type_name(v)} ({v!r})")
-    if v <= 0:
-        raise ctx.error(where, f"must be positive, got {v}")
-    return v
+    try:
+        return parse_steps(v)
+    except ValueError as exc:
+        raise ctx.error(where, str(exc)) from None
 
 
 def _env(ctx: _Ctx, raw: Any) -> EnvSpec:
@@ -291,8 +277,19 @@ def _env(ctx: _Ctx, raw: Any) -> EnvSpec:
     layout = env["layout"]
     if not isinstance(layout, str) or not layout:
         raise ctx.error("env.layout", f"expected a layout name, got {_type_name(layout)} ({layout!r})")
+    layout_file = env.get("layout_file")
+    if layout_file is not None and (family != "overcooked" or not isinstance(layout_file, str) or not layout_file):
+        raise ctx.error("env.layout_file", "expected the path of an Overcooked layout file"
+                        if family == "overcooked" else "only Overcooked layouts come from files")
     if family == "overcooked":
-        layout = _overcooked_layout(ctx, layout)
+        if layout_file is None and _is_layout_file(layout):
+            layout, layout_file = _overcooked_layout(ctx, layout, "env.layout"), layout
+        elif layout_file is not None:
+            name = _overcooked_layout(ctx, layout_file, "env.layout_file")
+            if name != layout:
+                raise ctx.error("env.layout_file", f"{layout_file} holds the layout {name!r}, not {layout!r}")
+        else:
+            layout = _overcooked_layout(ctx, layout, "env.layout")
     else:
         if layout not in COMBAT_MAPS:
             raise ctx.error("env.layout", f"unknown combat map {env['layout']!r}; allowed: {', '.join(COMBAT_MAPS)}")
@@ -303,19 +300,22 @@ def _env(ctx: _Ctx, raw: Any) -> EnvSpec:
     else:
         raise ctx.error("env.horizon", f"missing; the {family} family has no default episode limit "
                         "(give a positive integer, e.g. 60 for 3m)")
-    return EnvSpec(family=family, layout=layout, horizon=horizon)
+    return EnvSpec(family=family, layout=layout, horizon=horizon, layout_file=layout_file)
 
 
-def _overcooked_layout(ctx: _Ctx, name: str) -> str:
-    from concordctl.envs.overcooked.layouts import LayoutError, get_layout
+def _is_layout_file(name: str) -> bool:
+    return Path(name).suffix in (".yaml", ".yml", ".layout") or "/" in name or "\\" in name
 
-    if Path(name).suffix in (".yaml", ".yml", ".layout") or "/" in name or "\\" in name:
-        raise ctx.error("env.layout", f"{name!r}: stream specs take a built-in layout name or alias "
-                        "(see `concordctl env list`), not a layout file")
+
+def _overcooked_layout(ctx: _Ctx, name: str, where: str) -> str:
+    """The canonical name of a built-in layout or alias, or of the layout in a layout file (relative
+    paths are relative to the working directory, as the zoo's)."""
+    from concordctl.envs.overcooked.layouts import LayoutError, by_name, get_layout, load_layout_file
+
     try:
-        return get_layout(name).name
-    except LayoutError as exc:  # the layouts module's text, less its hint about layout files
-        raise ctx.error("env.layout", str(exc).replace(" (or give a path to a layout file)", "")) from None
+        return (by_name(load_layout_file(name), name) if _is_layout_file(name) else get_layout(name)).name
+    except LayoutError as exc:
+        raise ctx.error(where, str(exc)) from None
 
 
 def _zoo_id(ctx: _Ctx, v: Any, where: str) -> str:
@@ -428,6 +428,22 @@ def _learner(ctx: _Ctx, raw: Any) -> dict[str, Any]:
     return plain(raw, "learner")
 
 
+MAX_TEXT = 10_000  # characters in any text field of a spec (a description, a label, a path)
+
+
+def _bound_text(ctx: _Ctx, v: Any, where: str) -> None:
+    """Refuse a text field longer than MAX_TEXT characters (it would be copied into every config.json)."""
+    if isinstance(v, str) and len(v) > MAX_TEXT:
+        raise ctx.error(where, f"a text of {len(v):,} characters; at most {MAX_TEXT:,} are allowed")
+    if isinstance(v, dict):
+        for k, x in v.items():
+            _bound_text(ctx, k, where)
+            _bound_text(ctx, x, f"{where}.{k}" if where else str(k))
+    elif isinstance(v, list):
+        for i, x in enumerate(v):
+            _bound_text(ctx, x, f"{where}[{i}]")
+
+
 def _finish_labels(ctx: _Ctx, tasks: list[TaskSpec | Selector], wheres: list[str],
                    family: str = "overcooked") -> tuple[TaskSpec | Selector, ...]:
     """Fill default labels (short ones, the full id where short ones would collide) and check that
@@ -470,6 +486,7 @@ def _parse(data: Any, source: str, path: Path | None, default_name: str | None,
     ctx = _Ctx(source)
     if data is None:
         raise ctx.error("", "the spec is empty; see docs/streams.md for the schema")
+    _bound_text(ctx, data, "")
     keys = _TOP_KEYS if tasks_field == "teammates" else tuple(tasks_field if k == "teammates" else k for k in _TOP_KEYS)
     top = _mapping(ctx, data, "", keys, "a mapping with the stream's fields (see docs/streams.md)")
     name = top.get("name", default_name)
@@ -530,48 +547,17 @@ def _parse(data: Any, source: str, path: Path | None, default_name: str | None,
                       zoo_budget=zoo_budget)
 
 
-class _Loader(yaml.SafeLoader):
-    """A safe loader that refuses duplicate keys (plain PyYAML keeps the last one silently)."""
-
-
-def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = False):
-    loader.flatten_mapping(node)
-    seen: dict[Any, Any] = {}
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        try:
-            dup = key in seen
-        except TypeError:
-            dup = False
-        if dup:
-            raise yaml.constructor.ConstructorError(
-                "while reading a mapping", node.start_mark, f"found duplicate key {key!r}", key_node.start_mark)
-        seen[key] = True
-    return loader.construct_mapping(node, deep=deep)
-
-
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-
-
 def read_yaml(path: Path) -> Any:
+    """A spec file parsed by the toolkit's one YAML loader (:func:`concordctl.fileio.read_yaml`: UTF-8,
+    at most 1 MiB, no duplicate keys, no alias bombs); every problem a StreamError naming the file."""
+    from concordctl.fileio import read_yaml as read
+
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StreamError(f"{path}: cannot read the stream spec ({exc.__class__.__name__}: {exc})") from None
-    try:
-        return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: no arbitrary objects
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc)
-        context = getattr(exc, "context", None)
-        line = ""
-        if mark is not None:
-            lines = text.splitlines()
-            if 0 <= mark.line < len(lines):
-                line = f": {lines[mark.line].strip()!r}"
-        raise StreamError(f"{path}: malformed YAML{where}{line}: {problem}"
-                          + (f" ({context})" if context else "")) from None
+        return read(path, "stream spec")
+    except StreamError:
+        raise
+    except ConcordError as exc:
+        raise StreamError(str(exc)) from None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -616,7 +602,7 @@ def _build_hint(spec: StreamSpec) -> str:
     if opts:
         opts += f" --budget {budget}"
     opts += (" --scripted" if scripted else "") + (" --bc-human" if bc else "")
-    cmd = f"build it with `concordctl zoo build --layout {spec.env.layout}{opts or ' ...'}`"
+    cmd = f"build it with `concordctl zoo build --layout {spec.env.layout_file or spec.env.layout}{opts or ' ...'}`"
     if mep or hsp:
         seconds = budget_costs.build_seconds(mep, hsp, budget)
         cmd += f" ({budget_costs.duration(seconds)} on {budget_costs.MEASURED_ON})"
@@ -745,7 +731,9 @@ def to_dict(spec: StreamSpec) -> dict[str, Any]:
         "name": spec.name,
         "path": str(spec.path) if spec.path is not None else None,
         "description": spec.description,
-        "env": {"family": spec.env.family, "layout": spec.env.layout, "horizon": spec.env.horizon},
+        "env": {"family": spec.env.family, "layout": spec.env.layout, "horizon": spec.env.horizon,
+                # written only for a layout file, so the records of built-in layouts stay the same
+                **({"layout_file": spec.env.layout_file} if spec.env.layout_file else {})},
         "zoo": str(spec.zoo),
         "tasks": tasks,
         "steps_per_teammate": spec.steps_per_teammate,

@@ -17,8 +17,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from concordctl.errors import ConcordError
 
 LAYOUT_DIR = Path(__file__).parent / "layouts"
@@ -189,8 +187,8 @@ def layout_from_dict(data: Any, path: str, default_name: str) -> Layout:
     """Build and validate a Layout from the fields of a layout file."""
     if not isinstance(data, dict):
         raise _fail(path, "expected a mapping with at least the fields 'grid' and 'orders'")
-    unknown = sorted(set(data) - _FIELDS - {"start_all_orders", "start_bonus_orders", "rew_shaping_params",
-                                             "old_dynamics"})
+    extra = {"start_all_orders", "start_bonus_orders", "rew_shaping_params", "old_dynamics"}
+    unknown = sorted(str(k) for k in set(data) - _FIELDS - extra)
     if unknown:
         raise _fail(path, f"unknown field {unknown[0]!r}; allowed fields: {', '.join(sorted(_FIELDS))}")
     grid = data.get("grid")
@@ -239,26 +237,74 @@ def layout_from_dict(data: Any, path: str, default_name: str) -> Layout:
 
 
 def load_layout_file(path: str | Path) -> Layout:
-    """Read a user layout file (our YAML or overcooked-ai's ``.layout`` dict literal) and validate it."""
+    """Read a user layout file (our YAML or overcooked-ai's ``.layout`` dict literal) and validate it.
+
+    The file is read as UTF-8 text of at most 1 MiB, YAML with the toolkit's one loader
+    (:func:`concordctl.fileio.read_yaml`); every problem is one LayoutError naming the file."""
+    from concordctl.fileio import MAX_SPEC_BYTES, parse_yaml, read_text
+
     p = Path(path)
-    if not p.is_file():
-        raise LayoutError(f"{p}: layout file not found")
-    text = p.read_text()
     try:
+        text = read_text(p, "layout file", MAX_SPEC_BYTES)
+        if not text.strip():
+            raise LayoutError(f"{p}: the layout file is empty; a layout needs at least the fields 'grid' and 'orders'")
         if p.suffix == ".layout":
-            data = ast.literal_eval(text)
+            try:
+                data = ast.literal_eval(text)
+            except ValueError:  # a name, a call, an operator: only literals are read, nothing is run
+                raise LayoutError(f"{p}: not a Python dict literal (overcooked-ai's .layout format: only "
+                                  "strings, numbers, lists and dicts; nothing in the file is run)") from None
+            except (SyntaxError, TypeError, MemoryError, RecursionError) as exc:
+                raise LayoutError(f"{p}: cannot parse the file ({exc.__class__.__name__}: {exc})") from None
         else:
-            data = yaml.safe_load(text)
-    except (ValueError, SyntaxError, yaml.YAMLError) as exc:
-        raise LayoutError(f"{p}: cannot parse the file ({exc.__class__.__name__}: {exc})") from None
-    return layout_from_dict(data, str(p), p.stem)
+            data = parse_yaml(text, str(p), "layout file")
+    except LayoutError:
+        raise
+    except ConcordError as exc:
+        raise LayoutError(str(exc)) from None
+    return _register(layout_from_dict(data, str(p), p.stem), p)
+
+
+# Layout files read in this process, by their layout's name: a zoo entry or a stream names a file's
+# layout by its name (``ok/script-onion``), and the engines look the name up here.
+_FROM_FILES: dict[str, Layout] = {}
+
+
+def _same(a: Layout, b: Layout) -> bool:
+    from dataclasses import replace
+
+    return replace(a, source="", aliases=(), paper_name=None) == replace(b, source="", aliases=(), paper_name=None)
+
+
+def _register(lay: Layout, path: Path) -> Layout:
+    """Make a layout file's layout known by its name (the last file read of that name wins), unless a
+    built-in layout has the name: the file's layout then stays known by its path only."""
+    reg, alias = _registry(), aliases()
+    builtin = reg.get(lay.name) or reg.get(alias.get(lay.name, ""))
+    if builtin is not None:
+        return builtin if _same(lay, builtin) else lay
+    _FROM_FILES[lay.name] = lay
+    return lay
+
+
+def by_name(lay: Layout, path: str | Path) -> Layout:
+    """``lay`` (read from ``path``) if its name finds it, as zoo ids and streams name it; a LayoutError
+    naming the file and its ``name`` field if the name belongs to another layout (a built-in one)."""
+    known = get_layout(lay.name) if lay.name in _registry() or lay.name in aliases() or lay.name in _FROM_FILES \
+        else None
+    if known is None or not _same(lay, known):
+        raise LayoutError(f"{path}: field 'name': {lay.name!r} is the name of a built-in layout with another grid "
+                          "or recipes; give the file's layout a name of its own (its 'name' field, or the file name)")
+    return known
 
 
 @functools.lru_cache(maxsize=None)
 def _registry() -> dict[str, Layout]:
+    from concordctl.fileio import read_yaml
+
     out = {}
     for f in sorted(LAYOUT_DIR.glob("*.yaml")):
-        lay = layout_from_dict(yaml.safe_load(f.read_text()), str(f), f.stem)
+        lay = layout_from_dict(read_yaml(f, "layout file"), str(f), f.stem)
         out[lay.name] = lay
     return out
 
@@ -276,7 +322,8 @@ LAYOUTS = _registry  # a callable registry: LAYOUTS() -> {name: Layout}
 
 
 def get_layout(layout: str | Path | Layout) -> Layout:
-    """A built-in layout by name or alias, or a layout file by path."""
+    """A built-in layout by name or alias, a layout file by path, or the layout of a file read before
+    in this process by its name."""
     if isinstance(layout, Layout):
         return layout
     reg = _registry()
@@ -286,6 +333,8 @@ def get_layout(layout: str | Path | Layout) -> Layout:
     alias = aliases()
     if key in alias:
         return reg[alias[key]]
+    if key in _FROM_FILES:
+        return _FROM_FILES[key]
     if Path(key).suffix in (".yaml", ".yml", ".layout") or Path(key).is_file() or "/" in key:
         return load_layout_file(key)
     names = ", ".join(sorted(reg) + sorted(alias))
