@@ -11,6 +11,7 @@ from rich.markup import escape
 from concordctl import __version__
 from concordctl.cli import env as env_cli
 from concordctl.cli import eval as eval_cli
+from concordctl.cli import play as play_cli
 from concordctl.cli import quickstart as quickstart_cli
 from concordctl.cli import report as report_cli
 from concordctl.cli import train as train_cli
@@ -27,6 +28,7 @@ app = typer.Typer(
 app.add_typer(env_cli.app, name="env")
 app.add_typer(zoo_cli.app, name="zoo")
 app.add_typer(eval_cli.app, name="eval")
+app.add_typer(play_cli.app, name="play")
 app.command("quickstart")(quickstart_cli.quickstart)
 app.command("train")(train_cli.train)
 app.command("report")(report_cli.report)
