@@ -2,7 +2,7 @@
 // The server steps the engine; nothing here decides what happens in the kitchen.
 "use strict";
 
-const TILE = 64;
+const TILE = 80;
 const KEYS = { ArrowUp: "north", ArrowDown: "south", ArrowRight: "east", ArrowLeft: "west", " ": "interact",
                Spacebar: "interact" };
 const CHEF_COLOURS = ["#2f63c9", "#23894a"];

@@ -1,0 +1,135 @@
+"""The AI seat of a browser game played by trained runs (no browser): Concord recognises a participant
+from their earlier games, Oracle and Vanilla act as in `eval matrix`; a game with a run is recorded
+and replays exactly. The games run the server's own :class:`Game` loop with stand-in sockets."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from typer.testing import CliRunner
+
+from concordctl.cli.main import app
+from concordctl.errors import ConcordError
+from concordctl.play.agents import RunAgent, load_run_partner
+from concordctl.play.game import Game, Seat
+from concordctl.play.record import read_sets, replay_set
+from concordctl.zoo.policies import CategoricalPolicy, to_arrays
+from concordctl.zoo.store import PolicyRecord, ZooWriter
+
+TINY_LEARNER = {"batch_episodes": 4, "minibatches": 2, "recogniser_train_episodes": 3, "recogniser_val_episodes": 1,
+                "recogniser_epochs": 3, "clear_replay_episodes": 4, "ewc_batches": 2, "critic_hidden": 32,
+                "buffer_episodes": 16, "threads": 1, "rollout_batches": 1}
+HORIZON = 20
+
+
+def _policy(name: str, logits) -> PolicyRecord:
+    net = CategoricalPolicy(logits=logits)
+    return PolicyRecord(id=f"cramped_room/{name}/final", architecture=net.architecture(), encoding="lossless",
+                        params=to_arrays(net), provenance={"kind": "scripted", "layout": "cramped_room",
+                                                           "checkpoint": "final"})
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("play-runs")
+    with ZooWriter(d / "zoo.h5") as w:
+        w.put(_policy("mover", [2.0, 2.0, 2.0, 2.0, -2.0, 0.0]))
+        w.put(_policy("sitter", [-2.0, -2.0, -2.0, -2.0, 3.0, 1.0]))
+    spec = {"name": "tiny", "env": {"family": "overcooked", "layout": "cramped_room", "horizon": HORIZON},
+            "zoo": str(d / "zoo.h5"), "teammates": ["cramped_room/mover/final", "cramped_room/sitter/final"],
+            "steps_per_teammate": 160, "eval": {"test_episodes": 2, "recognition_episodes": 2},
+            "learner": TINY_LEARNER}
+    (d / "tiny.yaml").write_text(yaml.safe_dump(spec))
+    out = {}
+    for algo in ("concord", "oracle", "vanilla"):
+        out[algo] = d / algo
+        r = CliRunner().invoke(app, ["train", "--stream", str(d / "tiny.yaml"), "--algo", algo, "--out",
+                                     str(out[algo]), "--quiet"])
+        assert r.exit_code == 0, r.output
+    return out
+
+
+class _Socket:
+    """Stands in for a browser's websocket: keeps what the game sends, and presses keys on the states."""
+
+    def __init__(self, game: Game, seat: int, keys):
+        self.game, self.seat, self.keys, self.sent = game, seat, keys, []
+
+    async def send_json(self, msg: dict) -> None:
+        self.sent.append(msg)
+        if msg["type"] in ("start", "state"):
+            self.game.key(self.seat, next(self.keys))
+
+
+def _play(partner, out: Path, participant: str, memory: dict, seed: int, index: int) -> Game:
+    async def go() -> Game:
+        seats = [Seat("ai"), Seat("human", participant)]
+        game = Game(f"g{index}", "cramped_room", HORIZON, 200.0, partner, seats, "t", index, out, seed)
+        rng = np.random.default_rng(seed)
+        seats[1].socket = _Socket(game, 1, iter(lambda: int(rng.integers(6)), None))
+        game.ready.set()
+        await game.run(lambda seat: partner.make(seat, seed, participant, memory))
+        return game
+
+    return asyncio.run(go())
+
+
+def test_concord_recognises_a_participant_from_their_earlier_games(runs, tmp_path):
+    partner = load_run_partner(runs["concord"], "cramped_room", HORIZON)
+    memory: dict = {}
+    z_used = []
+    for k in range(3):
+        game = _play(partner, tmp_path, "p-000000000001", memory, seed=k, index=k)
+        assert game.end_reason == "horizon" and game.record_path is not None
+        z_used.append(game.extra)
+    preds = memory[("p-000000000001", str(runs["concord"]))]["preds"]
+    assert len(preds) == 3 and z_used[2]["recognised_from_games"] == 2
+    # game 1 plays the prior (the mean learned embedding); later games the mean of the predictions so far
+    agent = partner.make(0, 0, "p-000000000001", memory)
+    want = torch.stack(preds).mean(0)
+    fresh = partner.make(0, 0, "p-00000000000f", memory)
+    assert not torch.allclose(agent.params["fc1.weight"], fresh.params["fc1.weight"])
+    assert torch.allclose(agent.params["fc1.weight"], agent.m.learner.params_for(want)["fc1.weight"])
+    (ts,) = [s for s in read_sets([tmp_path]) if s.id.endswith("/g2")]
+    assert ts.provenance["partner"] == partner.id and ts.provenance["partner_recognition"]["prediction"]
+    assert replay_set(ts)["first_mismatch"] is None
+
+
+def test_oracle_and_vanilla_checkpoints_play_and_replay(runs, tmp_path):
+    for algo in ("oracle", "vanilla"):
+        partner = load_run_partner(runs[algo], "cramped_room", HORIZON)
+        game = _play(partner, tmp_path / algo, "p-000000000002", {}, seed=3, index=0)
+        assert game.end_reason == "horizon"
+        (ts,) = read_sets([tmp_path / algo])
+        acts = ts.arrays["actions"]
+        assert acts.shape == (HORIZON, 2) and ts.provenance["seats"][0] == {"kind": "ai", "partner": partner.id}
+        assert replay_set(ts)["states_matched"] == HORIZON
+
+
+def test_a_run_on_another_layout_is_refused(runs):
+    with pytest.raises(ConcordError, match="the run plays 'cramped_room'"):
+        load_run_partner(runs["vanilla"], "coordination_ring", HORIZON)
+    r = CliRunner().invoke(app, ["play", "serve", "--run", str(runs["vanilla"]), "--layout", "coordination_ring"])
+    assert isinstance(r.exception, ConcordError) and "coordination_ring" in str(r.exception)
+
+
+def test_a_tampered_recording_does_not_replay(runs, tmp_path):
+    partner = load_run_partner(runs["vanilla"], "cramped_room", HORIZON)
+    _play(partner, tmp_path, "p-000000000003", {}, seed=5, index=0)
+    (ts,) = read_sets([tmp_path])
+    acts = ts.arrays["actions"].copy()
+    # change one human action to another move; the first change that alters the game must be found
+    for t in range(HORIZON):
+        for a in range(4):
+            if a != acts[t, 1]:
+                ts.arrays["actions"] = acts.copy()
+                ts.arrays["actions"][t, 1] = a
+                if replay_set(ts)["first_mismatch"] is not None:
+                    assert replay_set(ts)["first_mismatch"].startswith(f"step {t}:")
+                    return
+    raise AssertionError("no action change was detected by the replay")
