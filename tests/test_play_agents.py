@@ -133,3 +133,61 @@ def test_a_tampered_recording_does_not_replay(runs, tmp_path):
                     assert replay_set(ts)["first_mismatch"].startswith(f"step {t}:")
                     return
     raise AssertionError("no action change was detected by the replay")
+
+
+def _play_humans(out: Path, people: tuple[str, str], seed: int, index: int) -> Game:
+    from concordctl.play.server import HUMAN
+
+    async def go() -> Game:
+        seats = [Seat("human", people[0]), Seat("human", people[1])]
+        game = Game(f"h{index}", "cramped_room", HORIZON, 200.0, HUMAN, seats, "t", index, out, seed)
+        for i in (0, 1):
+            rng = np.random.default_rng(seed * 2 + i)
+            seats[i].socket = _Socket(game, i, iter(lambda rng=rng: int(rng.integers(6)), None))
+        game.ready.set()
+        await game.run(lambda seat: None)
+        return game
+
+    return asyncio.run(go())
+
+
+def test_zoo_build_bc_from_recorded_games_and_a_stream_takes_the_proxies(runs, tmp_path):
+    from concordctl.learners.run import load_team
+    from concordctl.play.clone import play_samples
+    from concordctl.streams import load_stream
+
+    games = tmp_path / "games"
+    vanilla = load_run_partner(runs["vanilla"], "cramped_room", HORIZON)
+    _play(vanilla, games, "p-00000000000a", {}, seed=1, index=0)
+    _play_humans(games, ("p-00000000000a", "p-00000000000b"), seed=2, index=1)
+    _play_humans(games, ("p-00000000000b", "p-00000000000c"), seed=3, index=2)
+    sets = read_sets([games])
+    data = play_samples(sets, "cramped_room")
+    # the AI seat of the first game is not cloned: 1 + 2 + 2 human seats of HORIZON steps
+    assert len(data["actions"]) == 5 * HORIZON
+    assert (data["participant"] == "p-00000000000a").sum() == 2 * HORIZON
+    zoo = tmp_path / "zoo.h5"
+    for group in ("participant", "pair"):
+        r = CliRunner().invoke(app, ["zoo", "build", "--layout", "cramped_room", "--bc-from", str(games),
+                                     "--bc-group", group, "--out", str(zoo)])
+        assert r.exit_code == 0, r.output
+    from concordctl.zoo.store import Zoo
+
+    with Zoo(zoo) as z:
+        ids = z.ids()
+        prov = z.summary("cramped_room/bc-p-00000000000a/final")["provenance"]
+    assert {"cramped_room/bc-p-00000000000a/final", "cramped_room/bc-p-00000000000b/final",
+            "cramped_room/bc-p-00000000000c/final", "cramped_room/bc-play-pooled/final",
+            "cramped_room/bc-p-00000000000a+p-00000000000b/final",
+            "cramped_room/bc-p-00000000000b+p-00000000000c/final"} <= set(ids)
+    assert prov["kind"] == "bc" and prov["data"]["samples"] == 2 * HORIZON and prov["data"]["seats"] == "human"
+    spec = {"name": "people", "env": {"family": "overcooked", "layout": "cramped_room", "horizon": HORIZON},
+            "zoo": str(zoo), "teammates": ["cramped_room/bc-p-00000000000a/final",
+                                           "cramped_room/bc-p-00000000000b+p-00000000000c/final"],
+            "steps_per_teammate": 80}
+    (tmp_path / "people.yaml").write_text(yaml.safe_dump(spec))
+    stream = load_stream(str(tmp_path / "people.yaml"))
+    assert len(load_team(stream)) == 2
+    r = CliRunner().invoke(app, ["zoo", "build", "--layout", "cramped_room", "--bc-from", str(games),
+                                 "--bc-group", "family", "--out", str(zoo)])
+    assert isinstance(r.exception, ConcordError) and "participant, pair" in str(r.exception)

@@ -60,6 +60,10 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                                                        help="HSP pairs to train (default 2 x --hsp)."),
           bc_human: bool = typer.Option(False, "--bc-human",
                                         help="Behaviour-cloned proxies of the 2019 human players (one per worker, one pooled)."),
+          bc_from: list[Path] = typer.Option([], "--bc-from", help="Recorded browser games (`play serve`: files or "
+                                             "folders, repeatable) to clone BC proxies of the people from."),
+          bc_group: str = typer.Option("participant", "--bc-group", help="--bc-from: a proxy per participant or per "
+                                       "pair (of people who played together), and a pooled one."),
           scripted: bool = typer.Option(False, "--scripted",
                                         help="Rule-based teammates with fixed roles: script-onion (only fetches onions), "
                                              "script-dish (only serves) and script-all (both)."),
@@ -86,10 +90,10 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     torch.set_num_threads(threads)
     lay = get_layout(layout)
     path = out or default_zoo(lay.name)
-    if not (bc_human or mep or hsp or scripted):
+    if not (bc_human or bc_from or mep or hsp or scripted):
         raise ConcordError("nothing to build: choose --mep N (an MEP population), --hsp M (HSP biased policies), "
                            "--bc-human (behaviour-cloned proxies of the 2019 human players) and/or --scripted "
-                           "(rule-based teammates with fixed roles)")
+                           "(rule-based teammates with fixed roles) and/or --bc-from GAMES (proxies of recorded players)")
     if hsp_candidates is not None and hsp_candidates < hsp:
         raise ConcordError(f"--hsp-candidates {hsp_candidates} is fewer than --hsp {hsp}")
     have = {}
@@ -101,11 +105,13 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
         return [i for i in ids if force or not (i in have and have[i].get("budget") == budget
                                                   and have[i].get("seed") == seed)]
 
-    if bc_human:
+    if bc_human or bc_from:
         from concordctl.zoo import bc
 
         if budget not in bc.BUDGETS:
-            raise ConcordError(f"--budget {budget!r} for --bc-human: allowed values are {', '.join(bc.BUDGETS)}")
+            raise ConcordError(f"--budget {budget!r} for --bc-human/--bc-from: allowed values are {', '.join(bc.BUDGETS)}")
+        if bc_group not in ("participant", "pair"):
+            raise ConcordError(f"--bc-group {bc_group!r}: allowed values are participant, pair")
     if mep or hsp:
         from concordctl.zoo import ppo
 
@@ -212,6 +218,13 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
 
                 save(bc.build_bc_proxies(lay.name, budget=budget, seed=seed, progress=bc_step))
                 progress.remove_task(task)
+        if bc_from:  # recordings grow, so these proxies are rebuilt every time
+            from concordctl.play.clone import build_play_proxies
+            from concordctl.play.record import read_sets
+
+            task = progress.add_task(f"BC proxies of the recorded players on {lay.name} ({budget})", total=None)
+            save(build_play_proxies(read_sets(bc_from), lay.name, group=bc_group, budget=budget, seed=seed))
+            progress.remove_task(task)
     if not records:
         console.print(f"{path}: everything asked is already built (budget {budget}, seed {seed}); --force rebuilds")
         return
