@@ -89,3 +89,38 @@ def serve(layout: str = typer.Option("cramped_room", "--layout", help="Layout of
                   f"{horizon} steps; partners: {escape(', '.join(server.partners))}); games go to "
                   f"{escape(str(out / study))}/", highlight=False, soft_wrap=True)
     run_server(server, host, port)
+
+
+@app.command("study")
+def study(spec_file: Path = typer.Argument(..., help="The study's YAML file (see docs/play.md)."),
+          host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on (default: this machine only)."),
+          port: int = typer.Option(8000, "--port", help="Port to listen on.")):
+    """Run a human study: each participant who opens http://HOST:PORT/ plays with every method's agent
+    in a Latin-square order, and after each new partner says which of the last two they preferred
+    (and rates it, with `rating: true`).  Games, answers and the participants' order go to
+    <out>/<name>/ as they happen; stop the server at any time and run the same command again to go on."""
+    from concordctl.envs.overcooked import get_layout
+    from concordctl.play.agents import Partner, load_run_partner, load_zoo_partner
+    from concordctl.play.server import PlayServer, serve as run_server
+    from concordctl.play.study import Study, load_study
+
+    spec = load_study(spec_file)
+    _check(spec.tick_rate, spec.horizon, port, spec.name)
+    lay = get_layout(spec.layout)
+    protocol = Study(spec)
+    methods = {}
+    for p in spec.partners:
+        if "run" in p:
+            partner = load_run_partner(p["run"], lay.name, spec.horizon, p.get("checkpoint"))
+        else:
+            partner = load_zoo_partner(p["zoo"], p["id"], lay.name)
+        partner.id = f"study:{p['method']}"
+        methods[p["method"]] = partner
+    server = PlayServer(lay.name, spec.horizon, spec.tick_rate, [Partner("study", "the study's next partner", "study")],
+                        spec.out, study=spec.name, seed=spec.seed, allow_human=False, protocol=protocol)
+    server.study_partners = methods
+    console.print(f"study {escape(spec.name)}: {len(methods)} methods ({escape(', '.join(methods))}), "
+                  f"{spec.games_per_partner} game(s) each, {len(protocol.participants)} participant(s) so far; "
+                  f"serving http://{escape(host)}:{port}/; everything goes to {escape(str(spec.folder))}/",
+                  highlight=False, soft_wrap=True)
+    run_server(server, host, port)

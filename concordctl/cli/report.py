@@ -4,20 +4,26 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Optional
 
 import typer
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from concordctl.errors import ConcordError
+
 app = typer.Typer(help="Tables, figures and report.md from evaluated run folders.")
 console = Console()
 
 
 @app.command("report")
-def report(runs: list[str] = typer.Option(..., "--runs", help="Glob of run folders, quoted (repeatable), e.g. "
-                                                               "'results/coord_ring__*'."),
-           out: Path = typer.Option(Path("results/report"), "--out", help="Folder for report.md, tables, figures."),
+def report(runs: list[str] = typer.Option([], "--runs", help="Glob of run folders, quoted (repeatable), e.g. "
+                                                              "'results/coord_ring__*'."),
+           study: Optional[Path] = typer.Option(None, "--study", help="A study folder (`play study`: <out>/<name>/) "
+                                                "instead of runs: Fig. 5(a)/(b) from its games and answers."),
+           out: Optional[Path] = typer.Option(None, "--out", help="Folder for report.md, tables, figures (default "
+                                              "results/report; with --study, <study>/report)."),
            reference: str = typer.Option("concord", "--reference",
                                          help="Algorithm the Wilcoxon rank-sum marks compare against."),
            json_out: bool = typer.Option(False, "--json", help="Print one JSON object instead of tables.")) -> None:
@@ -28,6 +34,11 @@ def report(runs: list[str] = typer.Option(..., "--runs", help="Glob of run folde
     learning curves, the t-SNE of Concord's embeddings and report.md.  Incomplete runs are listed and
     left out of the statistics.
     """
+    if study is not None:
+        return _study_report(study, out or study / "report", json_out)
+    if not runs:
+        raise ConcordError("report needs --runs GLOB (run folders) or --study DIR (a study folder)")
+    out = out or Path("results/report")
     from concordctl.report import build_report
     from concordctl.report.tables import table4_rows
 
@@ -51,3 +62,23 @@ def report(runs: list[str] = typer.Option(..., "--runs", help="Glob of run folde
             table.add_row(*(escape(c) for c in row))
         console.print(table)
     console.print(f"wrote {escape(str(rep.report_md))}", highlight=False, soft_wrap=True)
+
+
+def _study_report(folder: Path, out: Path, json_out: bool) -> None:
+    from concordctl.play.report import study_report
+
+    s = study_report(folder, out)
+    if json_out:
+        print(json.dumps(s))
+        return
+    table = Table(title=f"Study {escape(s['study'])}: {s['participants']} participants, {s['games']} games, "
+                        f"{s['answers']} preference answers")
+    for h in ("method", "return with people", "participants", "games", "rating"):
+        table.add_column(h, justify="left" if h == "method" else "right")
+    for m in s["methods"]:
+        r = s["returns"][m]
+        ret = "-" if r["mean"] is None else f"{r['mean']:.1f}" + ("" if r["sem"] is None else f" ± {r['sem']:.1f}")
+        table.add_row(escape(m), ret, str(r["participants"]), str(r["games"]),
+                      "-" if r["rating_mean"] is None else f"{r['rating_mean']:.2f}")
+    console.print(table)
+    console.print(f"wrote {escape(str(out / 'study.md'))}", highlight=False, soft_wrap=True)

@@ -43,13 +43,15 @@ class PlayServer:
     """The games of one server process."""
 
     def __init__(self, layout: str, horizon: int, tick_rate: float, partners: list[Partner], record_dir: Path,
-                 study: str = "default", seed: int = 0, allow_human: bool = True):
+                 study: str = "default", seed: int = 0, allow_human: bool = True, protocol=None):
         self.layout = get_layout(layout)
         self.horizon, self.tick_rate = int(horizon), float(tick_rate)
         self.partners = {p.id: p for p in partners}
         if allow_human:
             self.partners[HUMAN.id] = HUMAN
         self.record_dir, self.study, self.seed = Path(record_dir), study, int(seed)
+        self.protocol = protocol  # a concordctl.play.study.Study: games in its order, then its questions
+        self.study_partners: dict[str, Partner] = {}
         self.games: dict[str, Game] = {}
         self.finished: list[dict] = []
         self.memory: dict = {}  # per (participant, run): what Concord recognised in earlier games
@@ -78,7 +80,8 @@ class PlayServer:
         lay = self.layout
         return {"layout": lay.name, "grid": list(lay.terrain), "width": lay.width, "height": lay.height,
                 "horizon": self.horizon, "tick_rate": self.tick_rate,
-                "partners": [p.describe() for p in self.partners.values()]}
+                "partners": [p.describe() for p in self.partners.values()],
+                "study": None if self.protocol is None else self.protocol.describe()}
 
     def _new_game(self, partner: Partner, seats: list[Seat], participant: str) -> Game:
         self._n += 1
@@ -98,6 +101,11 @@ class PlayServer:
         return game
 
     def _ended(self, game: Game) -> None:
+        if self.protocol is not None and game.partner.id.startswith("study:") and game.actions:
+            human = next(s.participant for s in game.seats if s.kind == "human")
+            self.protocol.game_played(human, game.partner.id[len("study:"):], game.id, game.score,
+                                      game.end_reason == "horizon", None if game.record_path is None
+                                      else str(game.record_path))
         self.finished.append({"game": game.id, "partner": game.partner.id, "steps": len(game.actions),
                               "score": game.score, "reason": game.end_reason,
                               "recorded": None if game.record_path is None else str(game.record_path),
@@ -114,6 +122,11 @@ class PlayServer:
         if not (isinstance(participant, str) and _PARTICIPANT.fullmatch(participant)):
             participant = "p-" + secrets.token_hex(6)
         partner = self.partners[pid]
+        if partner.kind == "study":  # the participant's next game in the study's order
+            step = self.protocol.next_step(participant)
+            if step["step"] != "game":
+                raise ValueError(f"no game is due in the study (next: {step['step']})")
+            partner = self.study_partners[step["partner"]]
         if partner.kind == "human":
             for game in self.games.values():
                 seat = game.open_human_seat()
@@ -128,10 +141,23 @@ class PlayServer:
         game = self._new_game(partner, seats, participant)
         return self._seat_reply(game, 1, participant)
 
-    @staticmethod
-    def _seat_reply(game: Game, seat: int, participant: str) -> dict:
+    def _seat_reply(self, game: Game, seat: int, participant: str) -> dict:
+        partner = game.partner.describe()
+        if self.protocol is not None:  # participants never learn which method they play with
+            partner = {"id": "study", "label": self.protocol.next_step(participant).get("label", ""), "kind": "ai"}
         return {"game": game.id, "seat": seat, "token": game.seats[seat].token, "participant": participant,
-                "partner": game.partner.describe(), "game_index": game.game_index}
+                "partner": partner, "game_index": game.game_index}
+
+    def study_request(self, body: Any, answer: bool) -> dict:
+        if self.protocol is None:
+            raise ValueError("this server runs no study")
+        if not isinstance(body, dict):
+            raise ValueError("the body must be a JSON object")
+        participant = body.get("participant")
+        if not (isinstance(participant, str) and _PARTICIPANT.fullmatch(participant)):
+            participant = "p-" + secrets.token_hex(6)
+        step = self.protocol.answer(participant, body) if answer else self.protocol.next_step(participant)
+        return {"participant": participant, **step}
 
     # ------------------------------------------------------------------ sockets
     async def socket(self, ws) -> None:
@@ -151,8 +177,7 @@ class PlayServer:
             return
         s = game.seats[seat]
         s.socket = ws
-        await ws.send_json({"type": "hello", "seat": seat, "game_index": game.game_index,
-                            "partner": game.partner.describe(), **game.message("waiting")})
+        await ws.send_json({"type": "hello", "seat": seat, "game_index": game.game_index, **game.message("waiting")})
         if game.all_connected() and game.open_human_seat() is None:
             game.ready.set()
         try:
@@ -212,6 +237,16 @@ def create_app(server: PlayServer):
             return JSONResponse({"error": str(exc)}, status_code=400)
         return JSONResponse(reply)
 
+    async def study(request: Request):
+        raw = await request.body()
+        if len(raw) > 4096:
+            return JSONResponse({"error": "request too large"}, status_code=413)
+        try:
+            reply = server.study_request(json.loads(raw or b"{}"), request.url.path.endswith("/answer"))
+        except (ValueError, TypeError) as exc:
+            return JSONResponse({"error": str(exc)}, status_code=400)
+        return JSONResponse(reply)
+
     async def stats(request: Request):
         return JSONResponse({"running": len(server.games), "finished": server.finished})
 
@@ -219,7 +254,8 @@ def create_app(server: PlayServer):
         await server.socket(ws)
 
     routes = [Route("/", index), Route("/api/config", config), Route("/api/join", join, methods=["POST"]),
-              Route("/api/stats", stats), WebSocketRoute("/ws/{game}", socket),
+              Route("/api/stats", stats), Route("/api/study/next", study, methods=["POST"]),
+              Route("/api/study/answer", study, methods=["POST"]), WebSocketRoute("/ws/{game}", socket),
               Mount("/static", StaticFiles(directory=STATIC), name="static")]
     return Starlette(routes=routes)
 

@@ -35,8 +35,59 @@ async function start() {
   const kitchen = $("kitchen");
   kitchen.width = config.width * TILE;
   kitchen.height = config.height * TILE;
+  if (config.study) {  // a study: no free choice of partner; the server says what comes next
+    $("lobby").hidden = true;
+    $("study").hidden = false;
+    $("study-text").textContent = "Welcome to the study " + config.study.name + ". You will play " +
+      config.study.partners + " partners, " + config.study.games_per_partner +
+      " game(s) each, and say which you preferred.";
+    $("study-go").onclick = () => studyStep("/api/study/next", {});
+    return;
+  }
   const wanted = new URLSearchParams(location.search).get("partner");
   if (wanted) join(wanted);
+}
+
+async function studyStep(path, body) {
+  const reply = await fetch(path, { method: "POST", headers: { "Content-Type": "application/json" },
+    body: JSON.stringify(Object.assign({ participant: participant() }, body)) });
+  const step = await reply.json();
+  if (!reply.ok) { $("study-text").textContent = step.error || "error"; return; }
+  rememberParticipant(step.participant);
+  $("lobby").hidden = true; $("game").hidden = true; $("study").hidden = false; $("question").hidden = true;
+  document.body.dataset.study = step.step;
+  const go = $("study-go");
+  go.hidden = false;
+  if (step.step === "game") {
+    $("study-text").textContent = "Game " + step.game + " of " + step.of + ": you play with " + step.label + ".";
+    go.textContent = "Play";
+    go.onclick = () => join("study");
+  } else if (step.step === "question") {
+    $("study-text").textContent = "";
+    $("question").hidden = false;
+    $("q-previous").textContent = step.previous;
+    $("q-current").textContent = step.current;
+    $("q-rated").textContent = step.current;
+    $("rating-box").hidden = !step.rating;
+    const box = $("ratings");
+    box.textContent = "";
+    for (let r = 1; r <= 5; r++) {
+      const l = document.createElement("label");
+      l.innerHTML = '<input type="radio" name="rating" value="' + r + '"> ' + r + " ";
+      box.appendChild(l);
+    }
+    for (const el of document.querySelectorAll('input[name="preferred"]')) el.checked = false;
+    go.textContent = "Next";
+    go.onclick = () => {
+      const pref = document.querySelector('input[name="preferred"]:checked');
+      if (!pref) { $("study-text").textContent = "Please choose one of the two partners."; return; }
+      const rated = document.querySelector('input[name="rating"]:checked');
+      studyStep("/api/study/answer", { preferred: pref.value, rating: rated ? Number(rated.value) : null });
+    };
+  } else {
+    $("study-text").textContent = "Thank you: the study is complete (" + step.games + " games).";
+    go.hidden = true;
+  }
 }
 
 async function join(partnerId) {
@@ -90,6 +141,7 @@ function onMessage(msg) {
     $("final-score").textContent = msg.score;
     $("final-note").textContent = msg.complete ? "" : "(ended early)";
     $("final").hidden = false;
+    if (config.study) $("again").textContent = "Continue";
     document.dispatchEvent(new CustomEvent("game-ended", { detail: msg }));
   }
 }
@@ -217,5 +269,8 @@ function drawChef(ctx, p, i) {
   if (p.held_object) drawObject(ctx, p.held_object, cx + ox * r * 0.9, cy + oy * r * 0.9, 0.85);
 }
 
-$("again").onclick = () => { location.href = "/"; };
+$("again").onclick = () => {
+  if (config && config.study) { $("again").textContent = "Continue"; studyStep("/api/study/next", {}); }
+  else location.href = "/";
+};
 start();
