@@ -191,3 +191,23 @@ def test_zoo_build_bc_from_recorded_games_and_a_stream_takes_the_proxies(runs, t
     r = CliRunner().invoke(app, ["zoo", "build", "--layout", "cramped_room", "--bc-from", str(games),
                                  "--bc-group", "family", "--out", str(zoo)])
     assert isinstance(r.exception, ConcordError) and "participant, pair" in str(r.exception)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["play", "serve", "--tick-rate", "0"], "--tick-rate"),
+    (["play", "serve", "--partner", "cramped_room/script-all/final"], "--zoo"),
+    (["play", "serve", "--study", "a/b"], "--study"),
+    (["play", "study", "no-such-study.yaml"], "no-such-study.yaml"),
+    (["report"], "--study"),
+])
+def test_bad_play_input_is_one_error_line_and_exit_code_2(args, words, monkeypatch, capsys):
+    import sys
+
+    from concordctl.cli.main import main
+
+    monkeypatch.setattr(sys, "argv", ["concordctl", *args])
+    with pytest.raises(SystemExit) as exc:
+        main()
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and words in err[0]

@@ -139,7 +139,10 @@ class Game:
         for step in range(self.horizon):
             due += period
             await asyncio.sleep(max(0.0, due - loop.time()))
-            self.lates.append(max(0.0, loop.time() - due))
+            late = max(0.0, loop.time() - due)
+            self.lates.append(late)
+            if late > period:  # a tick missed: go on from now rather than rushing through the missed ones
+                due = loop.time()
             if self.status != "running":
                 break
             joint = [STAY, STAY]
