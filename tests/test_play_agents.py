@@ -211,3 +211,39 @@ def test_bad_play_input_is_one_error_line_and_exit_code_2(args, words, monkeypat
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and words in err[0]
+
+
+def test_a_game_nobody_connects_to_is_dropped_unrecorded(tmp_path):
+    from concordctl.play.server import HUMAN
+
+    async def go() -> Game:
+        game = Game("idle", "cramped_room", HORIZON, 50.0, HUMAN, [Seat("human", "p-000000000009"), Seat("human")],
+                    "t", 0, tmp_path, 0)
+        game.join_timeout_s = 0.05
+        await game.run(lambda seat: None)
+        return game
+
+    game = asyncio.run(go())
+    assert game.status == "ended" and game.end_reason == "nobody connected in time"
+    assert game.record_path is None and not list(tmp_path.rglob("*.h5"))
+
+
+def test_the_server_refuses_joins_beyond_its_game_limit(tmp_path, monkeypatch):
+    from concordctl.play import server as srv
+    from concordctl.play.agents import Partner
+
+    monkeypatch.setattr(srv, "MAX_GAMES", 3)
+
+    async def go():
+        s = srv.PlayServer("cramped_room", HORIZON, 6.0, [Partner("zoo:x", "x", "zoo", lambda *a: None)], tmp_path)
+        replies = [s.join({"partner": "zoo:x"}) for _ in range(3)]
+        with pytest.raises(OverflowError):
+            s.join({"partner": "zoo:x"})
+        with pytest.raises(ValueError, match="unknown partner"):
+            s.join({"partner": "zoo:y"})
+        for g in list(s.games.values()):
+            g.task.cancel()
+        return replies
+
+    replies = asyncio.run(go())
+    assert len({r["token"] for r in replies}) == 3 and all(r["seat"] == 1 for r in replies)

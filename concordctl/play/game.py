@@ -62,6 +62,8 @@ class Game:
         self.extra: dict = {}
         self.task: asyncio.Task | None = None
         self.on_end = None  # callback(game)
+        # how long the seats may take to connect (a person waiting in the lobby for another: longer)
+        self.join_timeout_s = 600.0 if sum(x.kind == "human" for x in seats) == 2 else 60.0
 
     # ------------------------------------------------------------------ seats
     def seat_of(self, token: str) -> int | None:
@@ -122,7 +124,10 @@ class Game:
             await self._finish()
 
     async def _run(self, make_agent) -> None:
-        await self.ready.wait()
+        try:
+            await asyncio.wait_for(self.ready.wait(), self.join_timeout_s)
+        except asyncio.TimeoutError:  # a seat nobody took: the game is dropped (nothing was played)
+            self.end_reason, self.status = "nobody connected in time", "ended"
         if self.status == "ended":
             await self._finish(record=False)
             return

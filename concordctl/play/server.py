@@ -35,6 +35,7 @@ STATIC = Path(__file__).parent / "static"
 MAX_MESSAGE = 256  # bytes of one client message the game reads; longer ones are dropped
 WS_MAX_SIZE = 64 * 1024  # the websocket layer refuses frames above this (closing that socket)
 TOKEN_TIMEOUT_S = 10.0
+MAX_GAMES = 64  # games waiting or running at once; more joins are refused (503) until some end
 _PARTICIPANT = re.compile(r"^p-[0-9a-f]{12}$")
 HUMAN = Partner("human", "another person (the lobby pairs you)", "human")
 
@@ -110,6 +111,7 @@ class PlayServer:
                               "score": game.score, "reason": game.end_reason,
                               "recorded": None if game.record_path is None else str(game.record_path),
                               "tick_late_max_s": max(game.lates) if game.lates else 0.0})
+        del self.finished[:-1000]  # the last thousand games are enough for /api/stats
         self.games.pop(game.id, None)
 
     def join(self, body: Any) -> dict:
@@ -122,6 +124,10 @@ class PlayServer:
         if not (isinstance(participant, str) and _PARTICIPANT.fullmatch(participant)):
             participant = "p-" + secrets.token_hex(6)
         partner = self.partners[pid]
+        if len(self.games) >= MAX_GAMES and not (partner.kind == "human" and any(
+                g.partner is HUMAN and g.status == "waiting" and g.open_human_seat() is not None
+                for g in self.games.values())):
+            raise OverflowError(f"the server runs {MAX_GAMES} games already; try again in a minute")
         if partner.kind == "study":  # the participant's next game in the study's order
             step = self.protocol.next_step(participant)
             if step["step"] != "game":
@@ -235,6 +241,8 @@ def create_app(server: PlayServer):
             reply = server.join(json.loads(raw or b"{}"))
         except (ValueError, TypeError) as exc:
             return JSONResponse({"error": str(exc)}, status_code=400)
+        except OverflowError as exc:
+            return JSONResponse({"error": str(exc)}, status_code=503)
         return JSONResponse(reply)
 
     async def study(request: Request):
