@@ -55,7 +55,7 @@ def server(tmp_path_factory):
                              str(TICK_RATE), "--out", str(out), "--study", "test"],
                             stdout=log, stderr=subprocess.STDOUT, env={**os.environ})
     url = f"http://127.0.0.1:{port}"
-    for _ in range(300):
+    for _ in range(1800):  # up to 3 min: a loaded machine starts python slowly
         try:
             urllib.request.urlopen(url + "/api/config", timeout=1)
             break

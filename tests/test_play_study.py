@@ -76,7 +76,7 @@ class _Server:
         self.proc = subprocess.Popen([sys.executable, "-m", "concordctl.cli.main", "play", "study",
                                       str(root / "study.yaml"), "--port", str(self.port)],
                                      stdout=self.log, stderr=subprocess.STDOUT)
-        for _ in range(300):
+        for _ in range(1800):  # up to 3 min: a loaded machine starts python slowly
             try:
                 urllib.request.urlopen(self.url + "/api/config", timeout=1)
                 return

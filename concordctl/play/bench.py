@@ -67,7 +67,7 @@ def main(argv=None) -> None:
                             stdout=open(root / "server.log", "w"), stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"
     try:
-        for _ in range(300):
+        for _ in range(1800):  # up to 3 min: a loaded machine starts python slowly
             try:
                 urllib.request.urlopen(url + "/api/config", timeout=1)
                 break

@@ -130,6 +130,8 @@ class PlayServer:
             raise OverflowError(f"the server runs {MAX_GAMES} games already; try again in a minute")
         if partner.kind == "study":  # the participant's next game in the study's order
             step = self.protocol.next_step(participant)
+            if any(participant in (x.participant for x in g.seats) for g in self.games.values()):
+                raise ValueError("this participant is in a game already (one game at a time in a study)")
             if step["step"] != "game":
                 raise ValueError(f"no game is due in the study (next: {step['step']})")
             partner = self.study_partners[step["partner"]]

@@ -135,6 +135,7 @@ function onMessage(msg) {
   } else if (msg.type === "start" || msg.type === "state") {
     document.body.dataset.phase = "running";
     $("status").textContent = "Arrow keys: move. Space: pick up / put down / serve.";
+    document.dispatchEvent(new CustomEvent("game-tick", { detail: msg }));  // for scripted key presses
   } else if (msg.type === "end") {
     document.body.dataset.phase = "ended";
     $("status").textContent = msg.complete ? "Time is up." : "The game ended early (" + msg.reason + ").";
