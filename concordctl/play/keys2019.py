@@ -11,6 +11,7 @@ Prints the final score the page showed and saves screenshots.
 from __future__ import annotations
 
 import argparse
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -27,12 +28,22 @@ def chromium(chromium_path: str = "/usr/bin/chromium", driver_path: str = "/usr/
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
+    profile = tempfile.mkdtemp(prefix="concordctl-chromium-")
     opts = webdriver.ChromeOptions()
     opts.binary_location = chromium_path
-    for flag in FLAGS + (f"--window-size={size[0]},{size[1]}",
-                         f"--user-data-dir={tempfile.mkdtemp(prefix='concordctl-chromium-')}"):
+    for flag in FLAGS + (f"--window-size={size[0]},{size[1]}", f"--user-data-dir={profile}"):
         opts.add_argument(flag)
-    return webdriver.Chrome(service=Service(driver_path), options=opts)
+    driver = webdriver.Chrome(service=Service(driver_path), options=opts)
+    quit_browser = driver.quit
+
+    def quit_and_clean() -> None:  # the fresh profile goes with the browser
+        try:
+            quit_browser()
+        finally:
+            shutil.rmtree(profile, ignore_errors=True)
+
+    driver.quit = quit_and_clean
+    return driver
 
 
 def _wait(cond, timeout: float):

@@ -181,7 +181,10 @@ class PlayServer:
         if seat is None or game.seats[seat].socket is not None:
             log.warning("refused a socket for game %s: %s", gid[:16],
                         "no such game" if game is None else "wrong seat token" if seat is None else "seat taken")
-            await ws.close(code=4403)
+            try:
+                await ws.close(code=4403)
+            except Exception:  # the client went away first
+                pass
             return
         s = game.seats[seat]
         s.socket = ws
