@@ -11,6 +11,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from concordctl.errors import ConcordError
+
 app = typer.Typer(help="Tables, figures and report.md from evaluated run folders.")
 console = Console()
 
@@ -21,7 +23,10 @@ def report(folders: Optional[list[str]] = typer.Argument(None, metavar="RUN",
                                                             "e.g. results/quickstart__*)."),
            runs: list[str] = typer.Option([], "--runs", help="Glob of run folders, quoted (repeatable), e.g. "
                                                               "'results/coord_ring__*'."),
-           out: Path = typer.Option(Path("results/report"), "--out", help="Folder for report.md, tables, figures."),
+           study: Optional[Path] = typer.Option(None, "--study", help="A study folder (`play study`: <out>/<name>/) "
+                                                "instead of runs: Fig. 5(a)/(b) from its games and answers."),
+           out: Optional[Path] = typer.Option(None, "--out", help="Folder for report.md, tables, figures (default "
+                                              "results/report; with --study, <study>/report)."),
            reference: str = typer.Option("concord", "--reference",
                                          help="Algorithm the Wilcoxon rank-sum marks compare against."),
            json_out: bool = typer.Option(False, "--json", help="Print one JSON object instead of tables.")) -> None:
@@ -32,6 +37,9 @@ def report(folders: Optional[list[str]] = typer.Argument(None, metavar="RUN",
     learning curves, the t-SNE of Concord's embeddings and report.md.  Incomplete runs are listed and
     left out of the statistics.
     """
+    if study is not None:
+        return _study_report(study, out or study / "report", json_out)
+    out = out or Path("results/report")
     from concordctl.report import build_report
     from concordctl.report.tables import seeds_phrase, table4_rows
 
@@ -43,8 +51,8 @@ def report(folders: Optional[list[str]] = typer.Argument(None, metavar="RUN",
     # folders named one by one are patterns that match only themselves
     patterns = list(runs) + [globmod.escape(f) for f in folders or []]
     if not patterns:
-        raise ConcordError("no runs given: name run folders (concordctl report results/quickstart__*) or a quoted "
-                           "glob (--runs 'results/quickstart__*')")
+        raise ConcordError("no runs given: name run folders (concordctl report results/quickstart__*), a quoted "
+                           "glob (--runs 'results/quickstart__*') or a study folder (--study DIR)")
     ensure_writable_dir(out, "--out")  # before reading and drawing anything
     rep = build_report(patterns, out=out, reference=reference)
     err = Console(stderr=True)
@@ -67,3 +75,23 @@ def report(folders: Optional[list[str]] = typer.Argument(None, metavar="RUN",
             table.add_row(*(escape(c) for c in row))
         console.print(table)
     console.print(f"wrote {escape(str(rep.report_md))}", highlight=False, soft_wrap=True)
+
+
+def _study_report(folder: Path, out: Path, json_out: bool) -> None:
+    from concordctl.play.report import study_report
+
+    s = study_report(folder, out)
+    if json_out:
+        print(json.dumps(s))
+        return
+    table = Table(title=f"Study {escape(s['study'])}: {s['participants']} participants, {s['games']} games, "
+                        f"{s['answers']} preference answers")
+    for h in ("method", "return with people", "participants", "games", "rating"):
+        table.add_column(h, justify="left" if h == "method" else "right")
+    for m in s["methods"]:
+        r = s["returns"][m]
+        ret = "-" if r["mean"] is None else f"{r['mean']:.1f}" + ("" if r["sem"] is None else f" ± {r['sem']:.1f}")
+        table.add_row(escape(m), ret, str(r["participants"]), str(r["games"]),
+                      "-" if r["rating_mean"] is None else f"{r['rating_mean']:.2f}")
+    console.print(table)
+    console.print(f"wrote {escape(str(out / 'study.md'))}", highlight=False, soft_wrap=True)
