@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from concordctl.envs.overcooked import OvercookedVecEnv
-from concordctl.zoo.play import Team
+from concordctl.zoo.play import Stillness, Team
 
 
 class OvercookedTeamEnv:
@@ -46,12 +46,16 @@ class OvercookedTeamEnv:
         self.members = np.zeros(num_envs, dtype=np.int64)
         self._present: np.ndarray | None = None
         self.gen = torch.Generator().manual_seed(seed)
+        # teammates with the "unblock if stuck" play rule need to know who has not moved
+        self.still = Stillness(num_envs) if team.needs_stillness else None
 
     def reset(self, members: Sequence[int] | np.ndarray) -> None:
         self.members = np.asarray(members, dtype=np.int64)
         assert self.members.shape == (self.num_envs,)
         self._present = np.unique(self.members)
         self.env.reset()
+        if self.still is not None:
+            self.still.reset()
 
     @property
     def t(self) -> int:
@@ -74,7 +78,7 @@ class OvercookedTeamEnv:
             idx = slice(None) if len(present) == 1 else np.flatnonzero(members == m)
             obs = self.env.decode(codes[idx], self.env.timestep[idx], self.team.encodings[m])
             logits = self.team.nets[m](torch.from_numpy(obs).float())
-            out[idx] = torch.multinomial(torch.softmax(logits, -1), 1, generator=self.gen).squeeze(-1).numpy()
+            out[idx] = self.team.choose(int(m), logits, self.gen, still=self.still, seat=self.tm_seat, idx=idx)
         return out
 
     def decode(self, records: np.ndarray, timestep: np.ndarray | int,
@@ -102,10 +106,14 @@ class OvercookedTeamEnv:
 
         Returns the teammates' actions ``[B, n_teammates]``, the sparse team reward ``[B]``, the AI
         agents' shaped reward ``[B]``, ``done [B]`` and the engine's info."""
+        if self.still is not None:
+            self.still.observe(self.env.pos, self.env.ori)
         tm = self._teammate_actions()
         joint = np.empty((self.num_envs, 2), dtype=np.int64)
         joint[:, self.ai_seat] = ai_actions[:, 0]
         joint[:, self.tm_seat] = tm
+        if self.still is not None:
+            self.still.took(joint)
         _, sparse, done, info = self.env.step(joint)
         shaped = info["shaped_reward_by_agent"][:, self.ai_seat]
         return tm[:, None], sparse, shaped, done, info

@@ -113,8 +113,10 @@ class PolicyRecord:
             raise ZooError(f"{where}: provenance needs the 'layout' it plays")
         if self.checkpoint is not None and self.checkpoint not in CHECKPOINTS:
             raise ZooError(f"{where}: checkpoint {self.checkpoint!r} is not one of {', '.join(CHECKPOINTS)}")
+        from concordctl.zoo.play import PlayRules
         from concordctl.zoo.policies import build, load_arrays
 
+        PlayRules.from_dict(self.provenance.get("play"), where)  # play-time rules, if any, are well formed
         load_arrays(build(self.architecture, where), self.params, where)
 
     def network(self):
