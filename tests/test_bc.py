@@ -43,7 +43,7 @@ def train_data(train_games):
 
 @pytest.fixture(scope="module")
 def quick_records():
-    return bc.build_bc_proxies(LAYOUT, "quick", seed=0)
+    return bc.build_bc_proxies(LAYOUT, "quick", seed=0, pair_episodes=8)
 
 
 # ------------------------------------------------------------------------------------------
@@ -231,9 +231,10 @@ def test_train_bc_rejects_bad_input(train_data):
 def test_build_bc_proxies_quick(quick_records, train_games, test_games):
     workers = sorted({g.worker for g in train_games})
     ids = [r.id for r in quick_records]
-    assert ids == [f"{LAYOUT}/bc-w{w}/final" for w in workers] + [f"{LAYOUT}/bc-pooled/final"]
+    assert ids == ([f"{LAYOUT}/bc-w{w}/final" for w in workers]
+                   + [f"{LAYOUT}/bc-pooled/final", f"{LAYOUT}/h-proxy/final"])
     n_test = 2 * sum(len(g) for g in test_games)
-    for rec in quick_records:
+    for rec in quick_records[:-1]:
         rec.validate()
         assert rec.encoding == "lossless"
         assert rec.architecture["class"] == "mlp" and rec.architecture["obs_shape"] == [5, 5, 26]
@@ -250,7 +251,10 @@ def test_build_bc_proxies_quick(quick_records, train_games, test_games):
             assert math.isfinite(h[k])
         assert rec.stats["sparse_return"]["episodes"] == 16
         assert set(rec.stats["action_distribution"]) == {"north", "south", "east", "west", "stay", "interact"}
-    pooled = quick_records[-1]
+    for rec in quick_records:  # Carroll's play-time rules, recorded
+        assert rec.provenance["play"] == {"no_waits": True, "unstuck_after": 3}
+        assert rec.stats["action_distribution"]["stay"] == 0.0
+    pooled = quick_records[-2]
     assert pooled.stats["heldout"]["cross_entropy"] < pooled.stats["heldout"]["majority_cross_entropy"] - 0.2
     assert pooled.provenance["data"]["workers"] == workers
     assert pooled.provenance["data"]["samples"] == 2 * sum(len(g) for g in train_games)
@@ -260,6 +264,74 @@ def test_build_bc_proxies_quick(quick_records, train_games, test_games):
     # the pooled network plays as stored
     net = pooled.network()
     assert net(torch.zeros(2, 5, 5, 26)).shape == (2, 6)
+
+
+def test_h_proxy_and_carroll_protocol(quick_records, train_games, test_games):
+    pooled, hp = quick_records[-2:]
+    p = hp.provenance
+    assert p["data"]["split"] == "test" and p["data"]["source"] == "overcooked-ai 1.1.0 clean_test_trials"
+    assert p["data"]["workers"] == sorted({g.worker for g in test_games})
+    assert p["data"]["samples"] == 2 * sum(len(g) for g in test_games)
+    h = hp.stats["heldout"]
+    assert h["split"] == "train" and h["samples"] == 2 * sum(len(g) for g in train_games)
+    proto = hp.stats["carroll_protocol"]
+    assert proto["bc_train_heldout"] == pooled.stats["heldout"]
+    ph = proto["bc_train_heldout"]
+    n_moves = sum(int((g.actions != 4).sum()) for g in test_games)
+    assert ph["samples_no_stay"] == n_moves
+    assert ph["accuracy_no_stay"] > ph["majority_accuracy_no_stay"] + 0.2
+    pairs = proto["pairs"]
+    assert pairs["bc_train"] == pooled.id and pairs["h_proxy"] == hp.id
+    for k in ("bc_train_first", "h_proxy_first", "h_proxy_self_play"):
+        assert pairs[k]["episodes"] == 8 and pairs[k]["mean"] >= 0
+    assert pairs["mean_of_orders"] == pytest.approx((pairs["bc_train_first"]["mean"] + pairs["h_proxy_first"]["mean"]) / 2)
+    hh = proto["human_human"]["test"]
+    assert hh["games"] == len(test_games)
+    total = sum(float(g.rewards.sum()) * 4 * 400 / len(g) for g in test_games) / len(test_games)
+    assert hh["per_horizon"] == pytest.approx(total)
+    assert proto["carroll"] == bc.CARROLL[LAYOUT]
+    assert set(proto["targets"]) == {"accuracy", "cross_entropy", "pair_return"}
+    assert proto["targets"] == bc.targets_met(LAYOUT, ph, pairs)
+
+
+def test_zoo_show_prints_the_protocol_beside_carrolls_numbers(quick_records, tmp_path):
+    from typer.testing import CliRunner
+
+    from concordctl.cli.main import app
+    from concordctl.zoo.store import ZooWriter
+
+    path = tmp_path / "z.h5"
+    with ZooWriter(path) as w:
+        w.put(quick_records[-1])
+    r = CliRunner().invoke(app, ["zoo", "show", f"{LAYOUT}/h-proxy/final", "--zoo", str(path)], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    assert "Carroll et al. 2019's protocol" in r.output
+    assert "0.477" in r.output and "1.393" in r.output and "64.5" in r.output  # theirs: accuracy, CE, pair mean
+    pooled_acc = quick_records[-2].stats["heldout"]["accuracy"]
+    assert f"{pooled_acc:.3f}" in r.output
+
+
+def _tiny_record(train_data, name: str, rows: slice, rules) -> "bc.PolicyRecord":
+    net, _ = bc.train_bc(train_data.obs[rows], train_data.actions[rows], epochs=1, hidden=(16,), seed=0)
+    prov = {"kind": "bc", "layout": LAYOUT, "checkpoint": "final"}
+    if rules is not None:
+        prov["play"] = rules.to_dict()
+    return bc.PolicyRecord(id=f"{LAYOUT}/{name}/final", architecture=net.architecture(), encoding="lossless",
+                           params=to_arrays(net), provenance=prov)
+
+
+def test_pair_returns_at_a_tiny_budget(train_data):
+    from concordctl.zoo.play import CARROLL_RULES
+
+    a = _tiny_record(train_data, "a", slice(0, 1000), CARROLL_RULES)
+    b = _tiny_record(train_data, "b", slice(1000, 2000), CARROLL_RULES)
+    res = bc.pair_returns(LAYOUT, a, b, episodes=3, seed=1, horizon=40)
+    assert res == bc.pair_returns(LAYOUT, a, b, episodes=3, seed=1, horizon=40)  # deterministic
+    assert res["horizon"] == 40 and res["bc_train"] == a.id and res["h_proxy"] == b.id
+    for k in ("bc_train_first", "h_proxy_first", "h_proxy_self_play"):
+        assert res[k]["episodes"] == 3 and math.isfinite(res[k]["mean"])
+    with pytest.raises(ConcordError, match="episode"):
+        bc.pair_returns(LAYOUT, a, b, episodes=0)
 
 
 def test_build_bc_proxies_rejects_bad_layout_and_budget():
@@ -280,6 +352,6 @@ def test_budgets():
 @pytest.mark.slow
 @pytest.mark.parametrize("layout", ["coordination_ring", "cramped_room"])
 def test_default_pooled_pair_delivers(layout):
-    (rec,) = bc.build_bc_proxies(layout, "default", seed=0, workers=False)
+    (rec,) = bc.build_bc_proxies(layout, "default", seed=0, workers=False, h_proxy=False)
     assert rec.stats["sparse_return"]["mean"] > 0
     assert rec.stats["heldout"]["cross_entropy"] < rec.stats["heldout"]["majority_cross_entropy"] - 0.2

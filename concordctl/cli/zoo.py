@@ -59,7 +59,14 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
           hsp_candidates: Optional[int] = typer.Option(None, "--hsp-candidates", min=1,
                                                        help="HSP pairs to train (default 2 x --hsp)."),
           bc_human: bool = typer.Option(False, "--bc-human",
-                                        help="Behaviour-cloned proxies of the 2019 human players (one per worker, one pooled)."),
+                                        help="Behaviour-cloned proxies of the 2019 human players (one per worker, one "
+                                             "pooled = the train-split BC, and the held-out-split h-proxy), with "
+                                             "Carroll et al.'s protocol measured (see `zoo show <layout>/h-proxy/final`)."),
+          bc_rules: bool = typer.Option(True, "--bc-rules/--no-bc-rules",
+                                        help="Play the BC proxies with Carroll et al.'s play-time rules (no waits, "
+                                             "unblock after 3 steps stuck), recorded in each policy."),
+          bc_pair_episodes: int = typer.Option(100, "--bc-pair-episodes", min=1,
+                                               help="Games per seat order of the train-split BC with the h-proxy."),
           scripted: bool = typer.Option(False, "--scripted",
                                         help="Rule-based teammates with fixed roles: script-onion (only fetches onions), "
                                              "script-dish (only serves) and script-all (both)."),
@@ -203,14 +210,20 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                 hsp_worker.stop()
         if bc_human:
             # the proxies are written together, so the pooled one stands for the set
-            if missing([f"{lay.name}/bc-pooled/final"]):
+            if missing([f"{lay.name}/bc-pooled/final", f"{lay.name}/h-proxy/final"]):
                 task = progress.add_task(f"BC proxies of {lay.name} ({budget}): reading the human data", total=None)
 
                 def bc_step(name, epoch, train_loss, val_loss):
                     progress.update(task, description=f"BC proxies of {lay.name} ({budget}): {name}, epoch "
                                                       f"{epoch}, validation loss {val_loss:.3f}")
 
-                save(bc.build_bc_proxies(lay.name, budget=budget, seed=seed, progress=bc_step))
+                from concordctl.zoo.play import CARROLL_RULES
+
+                save(bc.build_bc_proxies(lay.name, budget=budget, seed=seed, progress=bc_step,
+                                         rules=CARROLL_RULES if bc_rules else None, pair_episodes=bc_pair_episodes))
+                proto = records[-1].stats.get("carroll_protocol")
+                if proto:
+                    console.print(carroll_table(lay.name, proto))
                 progress.remove_task(task)
     if not records:
         console.print(f"{path}: everything asked is already built (budget {budget}, seed {seed}); --force rebuilds")
@@ -224,6 +237,42 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
         table.add_row(escape(rec.id), f"{sp['mean']:.1f} ± {sp['std']:.1f}",
                       f"{h['accuracy']:.3f} ({h['majority_accuracy']:.3f})" if h else "")
     console.print(table)
+
+
+def carroll_table(layout: str, proto: dict) -> Table:
+    """Our train-split BC and h-proxy beside Carroll et al. 2019's numbers (an h-proxy's ``carroll_protocol``)."""
+    h, pairs, ref, ok = proto["bc_train_heldout"], proto["pairs"], proto["carroll"], proto["targets"]
+    hh = proto["human_human"]
+    table = Table(title=f"Carroll et al. 2019's protocol on {layout} (sparse return per {pairs['horizon']}-step game)")
+    for col in ("", "ours", "Carroll et al.", "target"):
+        table.add_column(col, justify="left" if not col else "right")
+
+    def mark(key):
+        return "[green]met[/]" if ok.get(key) else "[red]not met[/]"
+
+    def ret(r):
+        return f"{r['mean']:.1f} ± {r['stderr']:.1f} ({r['episodes']})"
+
+    table.add_row("held-out accuracy, STAY included", f"{h['accuracy']:.3f}", f"{ref['accuracy']:.3f}", mark("accuracy"))
+    table.add_row("held-out cross-entropy, STAY included", f"{h['cross_entropy']:.3f}", f"{ref['cross_entropy']:.3f}",
+                  mark("cross_entropy"))
+    table.add_row("majority baseline: accuracy / cross-entropy",
+                  f"{h['majority_accuracy']:.3f} / {h['majority_cross_entropy']:.3f}", "", "")
+    if "accuracy_no_stay" in h:
+        table.add_row("among moves: accuracy / cross-entropy",
+                      f"{h['accuracy_no_stay']:.3f} / {h['cross_entropy_no_stay']:.3f}", "", "")
+        table.add_row("among moves, majority: accuracy / cross-entropy",
+                      f"{h['majority_accuracy_no_stay']:.3f} / {h['majority_cross_entropy_no_stay']:.3f}", "", "")
+    table.add_row("BC_train + H_proxy (BC_train in seat 1)", ret(pairs["bc_train_first"]),
+                  f"{ref['bc_train_h_proxy'][0]:.1f}", "")
+    table.add_row("H_proxy + BC_train (H_proxy in seat 1)", ret(pairs["h_proxy_first"]),
+                  f"{ref['bc_train_h_proxy'][1]:.1f}", "")
+    table.add_row("mean of the two seat orders", f"{pairs['mean_of_orders']:.1f}",
+                  f"{sum(ref['bc_train_h_proxy']) / 2:.1f}", mark("pair_return"))
+    table.add_row("H_proxy with itself", ret(pairs["h_proxy_self_play"]), f"{ref['h_proxy_self_play']:.1f}", "")
+    table.add_row("human-human in the data (test / train)",
+                  f"{hh['test']['per_horizon']:.1f} / {hh['train']['per_horizon']:.1f}", f"{ref['human_human']:.1f}", "")
+    return table
 
 
 @app.command("bench")
@@ -500,6 +549,9 @@ def show(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or traje
         print(json.dumps(doc, indent=2))
     else:
         console.print_json(json.dumps(doc))
+        proto = (doc.get("stats") or {}).get("carroll_protocol")
+        if proto:
+            console.print(carroll_table(doc["provenance"].get("layout", ""), proto))
 
 
 @app.command("rm")

@@ -39,6 +39,8 @@ from torch import nn
 from concordctl.envs.overcooked import OvercookedVecEnv
 from concordctl.envs.overcooked import human_data as hd
 from concordctl.errors import ConcordError
+from concordctl.envs.overcooked.engine import STAY
+from concordctl.zoo.play import CARROLL_RULES, PlayRules
 from concordctl.zoo.policies import N_ACTIONS, MLPPolicy, to_arrays
 from concordctl.zoo.store import PolicyRecord
 
@@ -284,21 +286,34 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, *, epochs: int, hidden: Seque
 
 @torch.no_grad()
 def evaluate(net: nn.Module, obs: np.ndarray, actions: np.ndarray, batch: int = 8192) -> dict:
-    """Greedy (argmax) accuracy and mean cross-entropy (nats) of ``net`` on the samples."""
+    """Greedy (argmax) accuracy and mean cross-entropy (nats) of ``net`` on the samples, STAY
+    included; and the same among the moves (``*_no_stay``: the samples whose action is not STAY,
+    predicted from the distribution with STAY removed and the rest renormalised, i.e. as a proxy
+    with the ``no_waits`` rule plays)."""
     actions = np.asarray(actions, dtype=np.int64).reshape(-1)
     n = int(actions.shape[0])
     if n == 0:
-        return {"accuracy": math.nan, "cross_entropy": math.nan, "n": 0}
+        return {"accuracy": math.nan, "cross_entropy": math.nan, "n": 0, "accuracy_no_stay": math.nan,
+                "cross_entropy_no_stay": math.nan, "n_no_stay": 0}
     was_training = net.training
     net.eval()
-    correct, ce = 0, 0.0
+    correct, ce, correct_ns, ce_ns, n_ns = 0, 0.0, 0, 0.0, 0
     for i in range(0, n, batch):
         logits = net(_as_float(obs[i:i + batch]))
         y = torch.from_numpy(actions[i:i + batch])
         correct += int((logits.argmax(-1) == y).sum())
         ce += float(nn.functional.cross_entropy(logits, y, reduction="sum"))
+        moved = y != STAY
+        if moved.any():
+            lg = logits[moved].clone()
+            lg[:, STAY] = -torch.inf
+            correct_ns += int((lg.argmax(-1) == y[moved]).sum())
+            ce_ns += float(-torch.log_softmax(lg, -1).gather(1, y[moved, None]).sum())
+            n_ns += int(moved.sum())
     net.train(was_training)
-    return {"accuracy": correct / n, "cross_entropy": ce / n, "n": n}
+    return {"accuracy": correct / n, "cross_entropy": ce / n, "n": n,
+            "accuracy_no_stay": correct_ns / n_ns if n_ns else math.nan,
+            "cross_entropy_no_stay": ce_ns / n_ns if n_ns else math.nan, "n_no_stay": n_ns}
 
 
 def majority_baseline(train_actions: np.ndarray, test_actions: np.ndarray) -> dict:
@@ -310,10 +325,19 @@ def majority_baseline(train_actions: np.ndarray, test_actions: np.ndarray) -> di
     counts = np.bincount(train_actions, minlength=N_ACTIONS).astype(np.float64)
     p = np.maximum(counts / counts.sum(), _CE_FLOOR)
     action = int(np.argmax(counts))
+    # among the moves: the commonest action other than STAY, on the samples that are not STAY
+    c_ns = counts.copy()
+    c_ns[STAY] = 0
+    p_ns = np.maximum(c_ns / max(c_ns.sum(), 1), _CE_FLOOR)
+    action_ns = int(np.argmax(c_ns))
+    moved = test_actions[test_actions != STAY]
     if test_actions.size == 0:
-        return {"action": action, "accuracy": math.nan, "cross_entropy": math.nan}
+        return {"action": action, "accuracy": math.nan, "cross_entropy": math.nan, "action_no_stay": action_ns,
+                "accuracy_no_stay": math.nan, "cross_entropy_no_stay": math.nan}
     return {"action": action, "accuracy": float(np.mean(test_actions == action)),
-            "cross_entropy": float(-np.mean(np.log(p[test_actions])))}
+            "cross_entropy": float(-np.mean(np.log(p[test_actions]))), "action_no_stay": action_ns,
+            "accuracy_no_stay": float(np.mean(moved == action_ns)) if moved.size else math.nan,
+            "cross_entropy_no_stay": float(-np.mean(np.log(p_ns[moved]))) if moved.size else math.nan}
 
 
 def _histories(data: HumanDataset, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -374,59 +398,160 @@ def _budget(budget: str | dict) -> tuple[str, dict]:
     return budget, dict(BUDGETS[budget])
 
 
+#: Carroll et al. 2019's published numbers (human_aware_rl's committed results; FACTS.md 1.5), per
+#: layout: BC held-out accuracy and cross-entropy (STAY included), BC_train + H_proxy sparse return
+#: per 400-step game in each seat order (BC_train first, then H_proxy first), H_proxy with itself,
+#: and the human-human games of the data.
+CARROLL: dict[str, dict[str, Any]] = {
+    "cramped_room": {"accuracy": 0.621, "cross_entropy": 1.117, "bc_train_h_proxy": [103.5, 110.0],
+                     "h_proxy_self_play": 115.0, "human_human": 97.5},
+    "asymmetric_advantages": {"accuracy": 0.495, "cross_entropy": 1.176, "bc_train_h_proxy": [136.5, 137.5],
+                              "h_proxy_self_play": 140.5, "human_human": 158.3},
+    "coordination_ring": {"accuracy": 0.477, "cross_entropy": 1.393, "bc_train_h_proxy": [59.0, 70.0],
+                          "h_proxy_self_play": 67.0, "human_human": 84.6},
+    "forced_coordination": {"accuracy": 0.603, "cross_entropy": 1.130, "bc_train_h_proxy": [20.5, 31.0],
+                            "h_proxy_self_play": 30.0, "human_human": 94.0},
+    "counter_circuit": {"accuracy": 0.456, "cross_entropy": 1.404, "bc_train_h_proxy": [38.0, 44.0],
+                        "h_proxy_self_play": 47.5, "human_human": 66.7},
+}
+
+#: how far from Carroll's numbers a layout may be and still meet the targets of issue #24
+TARGETS = {"accuracy_margin": 0.02, "return_fraction": 0.9}
+
+
+def human_human_return(games: Sequence[hd.HumanGame], horizon: int = 400) -> dict:
+    """The recorded games' sparse return (the data's reward x 4, as our engine pays a soup), per
+    game and per ``horizon`` steps (a game's total x ``horizon`` / its length: the recorded games
+    are about three 400-step episodes long)."""
+    games = list(games)
+    if not games:
+        raise ConcordError("no recorded games to measure the human-human return of")
+    total = np.array([float(np.sum(g.rewards)) * hd.REWARD_FACTOR for g in games])
+    length = np.array([len(g) for g in games], dtype=np.float64)
+    per = total * horizon / length
+    return {"games": len(games), "mean_length": float(length.mean()), "per_game": float(total.mean()),
+            "per_horizon": float(per.mean()), "per_horizon_stderr": float(per.std(ddof=1) / math.sqrt(len(per)))
+            if len(per) > 1 else math.nan, "horizon": horizon}
+
+
+def _ret(x: np.ndarray) -> dict:
+    x = np.asarray(x, dtype=np.float64)
+    return {"mean": float(x.mean()), "std": float(x.std()),
+            "stderr": float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan, "episodes": int(x.size)}
+
+
+def pair_returns(layout: str, bc_train: PolicyRecord, h_proxy: PolicyRecord, episodes: int = 100, seed: int = 0,
+                 horizon: int = 400) -> dict:
+    """Carroll's pairing: the train-split BC with the held-out-split BC, ``episodes`` games in each
+    seat order (and the h-proxy with itself), each member with the play rules of its record;
+    sampled actions, one batch per pairing. Deterministic for a seed."""
+    from concordctl.zoo.play import Team, play
+
+    if int(episodes) < 1:
+        raise ConcordError(f"pair returns need at least one episode, got {episodes}")
+    team = Team.from_records([bc_train, h_proxy])
+    zeros, ones = np.zeros(int(episodes), dtype=np.int64), np.ones(int(episodes), dtype=np.int64)
+    first = play(layout, team, zeros, team, ones, horizon=horizon, seed=seed).sparse_return
+    second = play(layout, team, ones, team, zeros, horizon=horizon, seed=seed + 1).sparse_return
+    own = play(layout, team, ones, team, ones, horizon=horizon, seed=seed + 2).sparse_return
+    return {"bc_train": bc_train.id, "h_proxy": h_proxy.id, "horizon": int(horizon),
+            "bc_train_first": _ret(first), "h_proxy_first": _ret(second),
+            "mean_of_orders": float((first.mean() + second.mean()) / 2), "h_proxy_self_play": _ret(own)}
+
+
+def targets_met(layout: str, heldout: dict, pairs: dict) -> dict:
+    """Issue #24's targets against Carroll's numbers: held-out cross-entropy at most theirs, accuracy
+    at least theirs - 0.02, the mean of the two seat orders' BC_train + H_proxy return at least 90%
+    of theirs."""
+    ref = CARROLL[layout]
+    return {"cross_entropy": bool(heldout["cross_entropy"] <= ref["cross_entropy"]),
+            "accuracy": bool(heldout["accuracy"] >= ref["accuracy"] - TARGETS["accuracy_margin"]),
+            "pair_return": bool(pairs["mean_of_orders"] >= TARGETS["return_fraction"]
+                                * float(np.mean(ref["bc_train_h_proxy"])))}
+
+
 def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
                      progress: Callable[[str, int, float, float | None], Any] | None = None,
-                     workers: bool = True, self_play_episodes: int = 16) -> list[PolicyRecord]:
-    """BC proxies of the human players of ``layout``: one per train worker, then a pooled one.
+                     workers: bool = True, self_play_episodes: int = 16,
+                     rules: PlayRules | None = CARROLL_RULES, h_proxy: bool = True,
+                     pair_episodes: int = 100) -> list[PolicyRecord]:
+    """BC proxies of the human players of ``layout``: one per train worker, a pooled one, and (with
+    ``h_proxy``) Carroll's held-out proxy.
 
-    Ids ``{layout}/bc-w{worker}/final`` and ``{layout}/bc-pooled/final``. Each record's stats hold
-    the held-out metrics on the whole test split of the layout (with the majority baseline of the
-    proxy's own training actions) and 16 sampled self-play episodes.  ``progress(proxy_name, epoch,
-    train_loss, val_loss)`` follows the training.  ``workers=False`` builds only the pooled proxy.
+    Ids ``{layout}/bc-w{worker}/final``, ``{layout}/bc-pooled/final`` (the train-split BC: every
+    train game, both seats) and ``{layout}/h-proxy/final`` (the same training on the test split).
+    Each record's stats hold the held-out metrics (on the whole test split; the h-proxy's on the
+    whole train split) with the majority baseline of the proxy's own training actions, and
+    ``self_play_episodes`` sampled self-play episodes.  Every proxy plays with ``rules`` (recorded
+    as ``provenance["play"]``; default Carroll's no-waits and unblock-after-3; None: no rules).
+    The h-proxy's stats also hold ``carroll_protocol``: :func:`pair_returns` of the pooled proxy
+    with the h-proxy over ``pair_episodes`` games per seat order, the human-human return of the
+    data, Carroll's numbers and whether the targets are met.  ``progress(proxy_name, epoch,
+    train_loss, val_loss)`` follows the training.  ``workers=False`` leaves out the per-worker proxies.
     """
     _check_layout(layout)
     budget_name, cfg = _budget(budget)
+    rules = rules or PlayRules()
     from concordctl.zoo.play import Team, self_play
 
-    train = human_dataset(layout, "train")
-    test = human_dataset(layout, "test")
-    groups = chunk_groups(train, cfg["chunk"])
-    jobs: list[tuple[str, list[int], np.ndarray]] = []
+    train_games = hd.load_games("train", layout)
+    test_games = hd.load_games("test", layout)
+    train = human_dataset(layout, "train", games=train_games)
+    test = human_dataset(layout, "test", games=test_games)
+    splits = {"train": (train, chunk_groups(train, cfg["chunk"]), test),
+              "test": (test, chunk_groups(test, cfg["chunk"]), train)}
+    jobs: list[tuple[str, str, list[int], np.ndarray]] = []
     if workers:
         for w in train.workers:
-            jobs.append((f"bc-w{w}", [w], train.worker == w))
-    jobs.append(("bc-pooled", train.workers, np.ones(len(train), dtype=bool)))
+            jobs.append((f"bc-w{w}", "train", [w], train.worker == w))
+    jobs.append(("bc-pooled", "train", train.workers, np.ones(len(train), dtype=bool)))
+    if h_proxy:
+        jobs.append(("h-proxy", "test", test.workers, np.ones(len(test), dtype=bool)))
 
     records = []
-    for name, job_workers, mask in jobs:
+    for name, split, job_workers, mask in jobs:
+        data, groups, other = splits[split]
         cb = None if progress is None else (lambda e, tl, vl, _n=name: progress(_n, e, tl, vl))
-        net, hist = train_bc(train.obs[mask], train.actions[mask], epochs=cfg["epochs"], hidden=cfg["hidden"],
+        net, hist = train_bc(data.obs[mask], data.actions[mask], epochs=cfg["epochs"], hidden=cfg["hidden"],
                              lr=cfg["lr"], batch_size=cfg["batch_size"], val_fraction=cfg["val_fraction"],
                              seed=seed, progress=cb, groups=groups[mask], patience=cfg.get("patience"))
         net = with_temperature(net, float(cfg.get("temperature", 1.0)))
-        held = evaluate(net, test.obs, test.actions)
-        base = majority_baseline(train.actions[mask], test.actions)
-        sp = self_play(layout, Team([net], [ENCODING]), 0, episodes=self_play_episodes, seed=seed).stats()
-        games = sorted({int(g) for g in np.unique(train.game[mask])})
+        held = evaluate(net, other.obs, other.actions)
+        base = majority_baseline(data.actions[mask], other.actions)
+        sp = self_play(layout, Team([net], [ENCODING], [rules]), 0, episodes=self_play_episodes, seed=seed).stats()
+        games = sorted({int(g) for g in np.unique(data.game[mask])})
         provenance = {
             "kind": "bc", "layout": layout, "seed": int(seed), "checkpoint": "final",
             "training_steps": int(hist["steps"]),
-            "data": {"source": DATA_SOURCE, "split": "train", "workers": [int(w) for w in job_workers],
-                     "samples": int(mask.sum()), "seats": "both",
-                     "runs": [train.games[g][1] for g in games]},
+            "data": {"source": DATA_SOURCE.replace("clean_train", f"clean_{split}"), "split": split,
+                     "workers": [int(w) for w in job_workers], "samples": int(mask.sum()), "seats": "both",
+                     "runs": [data.games[g][1] for g in games]},
             "budget": budget_name,
             "training": {"epochs_run": hist["epochs_run"], "best_epoch": hist["best_epoch"],
                          "steps_run": hist["steps_run"], "val_samples": hist["val_samples"],
                          "best_val_loss": hist["best_val_loss"], "hidden": list(cfg["hidden"]),
                          "lr": cfg["lr"], "batch_size": cfg["batch_size"],
                          "temperature": float(cfg.get("temperature", 1.0))},
+            "play": rules.to_dict(),
         }
-        stats = {"heldout": {"split": "test", "samples": held["n"], "accuracy": held["accuracy"],
+        stats = {"heldout": {"split": other.split, "samples": held["n"], "accuracy": held["accuracy"],
                              "cross_entropy": held["cross_entropy"], "majority_accuracy": base["accuracy"],
-                             "majority_cross_entropy": base["cross_entropy"]},
+                             "majority_cross_entropy": base["cross_entropy"],
+                             "samples_no_stay": held["n_no_stay"], "accuracy_no_stay": held["accuracy_no_stay"],
+                             "cross_entropy_no_stay": held["cross_entropy_no_stay"],
+                             "majority_accuracy_no_stay": base["accuracy_no_stay"],
+                             "majority_cross_entropy_no_stay": base["cross_entropy_no_stay"]},
                  **sp}
         rec = PolicyRecord(id=f"{layout}/{name}/final", architecture=net.architecture(), encoding=ENCODING,
                            params=to_arrays(net), provenance=provenance, stats=stats)
         rec.validate()
         records.append(rec)
+    if h_proxy:
+        pooled, hp = records[-2], records[-1]
+        pairs = pair_returns(layout, pooled, hp, episodes=pair_episodes, seed=seed)
+        hp.stats["carroll_protocol"] = {
+            "bc_train_heldout": pooled.stats["heldout"], "pairs": pairs,
+            "human_human": {"train": human_human_return(train_games), "test": human_human_return(test_games)},
+            "carroll": CARROLL[layout], "targets": targets_met(layout, pooled.stats["heldout"], pairs)}
+        hp.validate()
     return records
