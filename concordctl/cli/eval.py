@@ -66,6 +66,9 @@ def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by 
     fmt = lambda v: "n/a" if v is None else f"{v:.2f}"
     console.print(f"average {fmt(m['average'])}   forgetting {fmt(m['forgetting'])}   forward transfer "
                   f"{fmt(m['forward_transfer'])}")
+    for skipped in result.get("extra_skipped", []):
+        console.print(f"[yellow]{skipped} (the default eval.extra: human) is not in the zoo: not evaluated; "
+                      f"`concordctl zoo build --bc-human` builds it[/]")
     if result["missing_checkpoints"]:
         console.print(f"[yellow]incomplete: no checkpoint after teammate(s) {result['missing_checkpoints']}[/]")
     console.print(f"wrote {run / 'eval' / 'matrix.json'}")

@@ -135,15 +135,35 @@ def evaluate_run(run_dir: Path, episodes: int | None = None, recognition_episode
     eps = float(epsilon if epsilon is not None else spec.eval.epsilon)
     if not 0 <= eps <= 1:
         raise ConcordError(f"--epsilon must be from 0 to 1, got {eps}")
+    extra_ids, skipped = _with_spec_extras(spec, list(extra_ids))
     threads_before = torch.get_num_threads()
     torch.set_num_threads(max(1, int(config["learner"].get("threads", 1))))
     try:
-        return _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress, eps)
+        return _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress, eps, skipped)
     finally:
         torch.set_num_threads(threads_before)
 
 
-def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress, eps=0.0) -> dict:
+def _with_spec_extras(spec, extra_ids: list[str]) -> tuple[list[str], list[str]]:
+    """``--extra`` ids, then the spec's ``eval.extra`` ones (:func:`extra_teammates`); the default
+    ``[human]`` rows the zoo cannot give are left out and returned as skipped."""
+    from concordctl.streams.spec import extra_teammates
+
+    wanted, required = extra_teammates(spec)
+    wanted = [i for i in wanted if i not in extra_ids]
+    if not wanted or not Path(spec.zoo).exists():
+        return extra_ids + (wanted if required else []), ([] if required else wanted)
+    with Zoo(spec.zoo) as zoo:
+        have = [i for i in wanted if i in zoo]
+    if required:
+        missing = [i for i in wanted if i not in have]
+        if missing:
+            raise ConcordError(f"{spec.zoo}: no policy {missing[0]!r}, which the stream's eval.extra names "
+                               f"(build it with `concordctl zoo build --layout {spec.env.layout} --bc-human`)")
+    return extra_ids + have, [i for i in wanted if i not in have]
+
+
+def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress, eps=0.0, skipped=()) -> dict:
     team, ids = _team(spec, extra_ids)
     N, X = len(spec.tasks), len(extra_ids)
     players = N + X
@@ -199,6 +219,8 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress,
     }
     if X:
         result["extra"] = {"teammates": list(extra_ids), "P": P[N:], "episodes": returns[N:]}
+    if skipped:  # the default eval.extra rows the zoo does not hold
+        result["extra_skipped"] = list(skipped)
     out = run_dir / "eval"
     out.mkdir(exist_ok=True)
     write_json(out / "matrix.json", result)

@@ -40,7 +40,12 @@ _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 _ID = re.compile(r"^[A-Za-z0-9_.+-]+(/[A-Za-z0-9_.+-]+)*$")  # as concordctl.zoo.store.check_id
 _TOP_KEYS = ("name", "description", "env", "zoo", "teammates", "steps_per_teammate", "eval", "learner")
 _ENV_KEYS = ("family", "layout", "horizon")
-_EVAL_KEYS = ("test_episodes", "recognition_episodes", "epsilon")
+_EVAL_KEYS = ("test_episodes", "recognition_episodes", "epsilon", "extra")
+#: ``eval.extra: human``: the layout's held-out human proxy, as ``zoo build --bc-human`` names it
+HUMAN_EXTRA = "human"
+#: the layouts of the 2019 human data, on which ``eval.extra`` defaults to ``[human]``
+HUMAN_LAYOUTS = ("cramped_room", "asymmetric_advantages", "coordination_ring", "forced_coordination",
+                 "counter_circuit")
 _TASK_KEYS = ("id", "ids", "label", "select")
 _SELECT_KEYS = ("kind", "checkpoint", "match", "count")
 _SUFFIX = {"": 1, "k": 10**3, "m": 10**6, "g": 10**9, "b": 10**9}
@@ -67,6 +72,9 @@ class EvalSpec:
     test_episodes: int = 32
     recognition_episodes: int = 2
     epsilon: float = 0.0  # share of uniformly random actions mixed into the evaluated policy
+    # teammates outside the stream that `eval matrix` adds as rows: zoo ids, or "human" (the layout's
+    # h-proxy); None: not given, which on the human-data layouts means [human] if the zoo holds it
+    extra: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -478,13 +486,15 @@ def _parse(data: Any, source: str, path: Path | None, default_name: str | None,
     steps = parse_budget(top["steps_per_teammate"], "steps_per_teammate", source)
     ev_raw = top.get("eval")
     ev = _mapping(ctx, {} if ev_raw is None else ev_raw, "eval", _EVAL_KEYS,
-                  "a mapping with test_episodes, recognition_episodes and epsilon")
+                  "a mapping with test_episodes, recognition_episodes, epsilon and extra")
     ev_args: dict[str, Any] = {k: _positive_int(ctx, ev[k], f"eval.{k}") for k in _EVAL_KEYS[:2] if k in ev}
     if "epsilon" in ev:
         e = ev["epsilon"]
         if isinstance(e, bool) or not isinstance(e, (int, float)) or not 0 <= e <= 1:
             raise ctx.error("eval.epsilon", f"expected a number from 0 to 1, got {_type_name(e)} ({e!r})")
         ev_args["epsilon"] = float(e)
+    if "extra" in ev:
+        ev_args["extra"] = _eval_extra(ctx, ev["extra"], env)
     ev_spec = EvalSpec(**ev_args)
     learner = _learner(ctx, top.get("learner"))
     raw_tasks = top.get(tasks_field)
@@ -701,10 +711,46 @@ def to_dict(spec: StreamSpec) -> dict[str, Any]:
         "steps_per_teammate": spec.steps_per_teammate,
         "eval": {"test_episodes": spec.eval.test_episodes, "recognition_episodes": spec.eval.recognition_episodes,
                  # written only when set, so the records of runs from before the field stay the same
-                 **({"epsilon": spec.eval.epsilon} if spec.eval.epsilon else {})},
+                 **({"epsilon": spec.eval.epsilon} if spec.eval.epsilon else {}),
+                 **({"extra": list(spec.eval.extra)} if spec.eval.extra is not None else {})},
         "learner": _copy(spec.learner),
         "resolved": spec.resolved,
     }
+
+
+def _eval_extra(ctx, raw: Any, env: EnvSpec) -> tuple[str, ...]:
+    """``eval.extra``: a list of zoo ids and/or ``human`` (also one such string alone); ``[]`` for none."""
+    items = [raw] if isinstance(raw, str) else raw
+    if not isinstance(items, list) or not all(isinstance(x, str) for x in items):
+        raise ctx.error("eval.extra", f"expected a list of zoo ids and/or {HUMAN_EXTRA!r}, got {_type_name(raw)} "
+                        f"({raw!r})")
+    out: list[str] = []
+    for i, x in enumerate(items):
+        where = f"eval.extra[{i}]" if not isinstance(raw, str) else "eval.extra"
+        if x == HUMAN_EXTRA:
+            if env.family != "overcooked" or env.layout not in HUMAN_LAYOUTS:
+                raise ctx.error(where, f"{HUMAN_EXTRA!r} needs a layout of the 2019 human data "
+                                f"({', '.join(HUMAN_LAYOUTS)}); {env.layout!r} has none")
+        elif not _ID.fullmatch(x):
+            raise ctx.error(where, f"expected a zoo id (e.g. {env.layout}/sp-0/final) or {HUMAN_EXTRA!r}, got {x!r}")
+        if x not in out:
+            out.append(x)
+    return tuple(out)
+
+
+def extra_teammates(spec: StreamSpec) -> tuple[list[str], bool]:
+    """The zoo ids ``eval matrix`` adds as rows by the spec's ``eval.extra`` (``human`` becomes
+    ``<layout>/h-proxy/final``), and whether they are required: True when the spec names them
+    (a missing one is an error), False for the default ``[human]`` of the human-data layouts
+    (left out where the zoo does not hold it)."""
+    given = spec.eval.extra
+    if given is None:
+        if spec.env.family != "overcooked" or spec.env.layout not in HUMAN_LAYOUTS:
+            return [], False
+        given, required = (HUMAN_EXTRA,), False
+    else:
+        required = True
+    return [f"{spec.env.layout}/h-proxy/final" if x == HUMAN_EXTRA else x for x in given], required
 
 
 def _copy(v: Any) -> Any:
