@@ -43,7 +43,7 @@ def train_data(train_games):
 
 @pytest.fixture(scope="module")
 def quick_records():
-    return bc.build_bc_proxies(LAYOUT, "quick", seed=0, pair_episodes=8)
+    return bc.build_bc_proxies(LAYOUT, "quick", seed=0, pair_episodes=8, groups=2)
 
 
 # ------------------------------------------------------------------------------------------
@@ -231,7 +231,7 @@ def test_train_bc_rejects_bad_input(train_data):
 def test_build_bc_proxies_quick(quick_records, train_games, test_games):
     workers = sorted({g.worker for g in train_games})
     ids = [r.id for r in quick_records]
-    assert ids == ([f"{LAYOUT}/bc-w{w}/final" for w in workers]
+    assert ids == ([f"{LAYOUT}/bc-w{w}/final" for w in workers] + [f"{LAYOUT}/bc-g{k}/final" for k in range(2)]
                    + [f"{LAYOUT}/bc-pooled/final", f"{LAYOUT}/h-proxy/final"])
     n_test = 2 * sum(len(g) for g in test_games)
     for rec in quick_records[:-1]:
@@ -258,6 +258,11 @@ def test_build_bc_proxies_quick(quick_records, train_games, test_games):
     assert pooled.stats["heldout"]["cross_entropy"] < pooled.stats["heldout"]["majority_cross_entropy"] - 0.2
     assert pooled.provenance["data"]["workers"] == workers
     assert pooled.provenance["data"]["samples"] == 2 * sum(len(g) for g in train_games)
+    groups = bc.worker_groups(bc.human_dataset(LAYOUT, "train", games=train_games), 2)
+    for k, rec in enumerate(quick_records[len(workers):len(workers) + 2]):  # the proxy sets of groups
+        assert rec.provenance["data"]["workers"] == groups[k]
+        assert rec.provenance["data"]["grouping"] == {"by": "stay_share", "groups": groups, "group": k}
+        assert rec.provenance["data"]["samples"] == 2 * sum(len(g) for g in train_games if g.worker in groups[k])
     for rec, w, g in zip(quick_records, workers, train_games):
         assert rec.provenance["data"]["workers"] == [w]
         assert rec.provenance["data"]["samples"] == 2 * sum(len(x) for x in train_games if x.worker == w)
@@ -332,6 +337,28 @@ def test_pair_returns_at_a_tiny_budget(train_data):
         assert res[k]["episodes"] == 3 and math.isfinite(res[k]["mean"])
     with pytest.raises(ConcordError, match="episode"):
         bc.pair_returns(LAYOUT, a, b, episodes=0)
+
+
+def test_worker_groups_are_deterministic_balanced_and_alike(train_data):
+    d = train_data
+    share = {w: float(np.mean(d.actions[d.worker == w] == 4)) for w in d.workers}
+    for n in (4, 8):
+        if n > len(d.workers):
+            continue
+        groups = bc.worker_groups(d, n)
+        assert groups == bc.worker_groups(d, n)
+        assert sorted(w for g in groups for w in g) == d.workers  # a partition of the workers
+        sizes = [len(g) for g in groups]
+        assert max(sizes) - min(sizes) <= 1 and sizes == sorted(sizes, reverse=True)
+        for a, b in zip(groups, groups[1:]):  # alike workers together: groups ordered by share of STAY
+            assert max(share[w] for w in a) <= min(share[w] for w in b)
+    # the same games in another order give the same groups
+    idx = np.random.default_rng(0).permutation(len(d))
+    shuffled = bc.HumanDataset(d.layout, d.split, d.obs[idx], d.actions[idx], d.worker[idx], d.seat[idx],
+                               d.game[idx], d.timestep[idx], d.games)
+    assert bc.worker_groups(shuffled, 4) == bc.worker_groups(d, 4)
+    with pytest.raises(ConcordError, match="allowed: 1 to"):
+        bc.worker_groups(d, len(d.workers) + 1)
 
 
 def test_build_bc_proxies_rejects_bad_layout_and_budget():

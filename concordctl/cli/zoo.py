@@ -67,6 +67,9 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                                              "unblock after 3 steps stuck), recorded in each policy."),
           bc_pair_episodes: int = typer.Option(100, "--bc-pair-episodes", min=1,
                                                help="Games per seat order of the train-split BC with the h-proxy."),
+          bc_groups: int = typer.Option(0, "--bc-groups", min=0, max=8,
+                                        help="Also BC proxies of N groups of alike train workers (ids "
+                                             "<layout>/bc-g<k>/final), the teammates of stream_specs/humans_*.yaml."),
           scripted: bool = typer.Option(False, "--scripted",
                                         help="Rule-based teammates with fixed roles: script-onion (only fetches onions), "
                                              "script-dish (only serves) and script-all (both)."),
@@ -210,7 +213,8 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                 hsp_worker.stop()
         if bc_human:
             # the proxies are written together, so the pooled one stands for the set
-            if missing([f"{lay.name}/bc-pooled/final", f"{lay.name}/h-proxy/final"]):
+            if missing([f"{lay.name}/bc-pooled/final", f"{lay.name}/h-proxy/final"]
+                       + [f"{lay.name}/bc-g{k}/final" for k in range(bc_groups)]):
                 task = progress.add_task(f"BC proxies of {lay.name} ({budget}): reading the human data", total=None)
 
                 def bc_step(name, epoch, train_loss, val_loss):
@@ -220,7 +224,8 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                 from concordctl.zoo.play import CARROLL_RULES
 
                 save(bc.build_bc_proxies(lay.name, budget=budget, seed=seed, progress=bc_step,
-                                         rules=CARROLL_RULES if bc_rules else None, pair_episodes=bc_pair_episodes))
+                                         rules=CARROLL_RULES if bc_rules else None, pair_episodes=bc_pair_episodes,
+                                         groups=bc_groups))
                 proto = records[-1].stats.get("carroll_protocol")
                 if proto:
                     console.print(carroll_table(lay.name, proto))

@@ -470,11 +470,35 @@ def targets_met(layout: str, heldout: dict, pairs: dict) -> dict:
                                 * float(np.mean(ref["bc_train_h_proxy"])))}
 
 
+def worker_groups(data: HumanDataset, n_groups: int) -> list[list[int]]:
+    """The workers of ``data`` in ``n_groups`` groups of alike play, for proxy sets of real people.
+
+    A worker's game (both seats) is summarised by its share of STAY: how often the people in it
+    paused, the one number that differs most between games (0.31-0.75 on coordination_ring,
+    docs/zoo.md) and that sets the pace of play. Workers are ordered by that share (then by id),
+    and the order is cut into ``n_groups`` contiguous runs as equal in size as possible (the first
+    ones one worker larger), so each group pools workers who play at a similar pace and the groups
+    get about the same amount of data. Deterministic: the same data gives the same groups.
+    """
+    workers = data.workers
+    if not 1 <= int(n_groups) <= len(workers):
+        raise ConcordError(f"{data.layout}: {n_groups} worker groups asked, the {data.split} split has "
+                           f"{len(workers)} workers; allowed: 1 to {len(workers)}")
+    share = {w: float(np.mean(data.actions[data.worker == w] == STAY)) for w in workers}
+    order = sorted(workers, key=lambda w: (share[w], w))
+    sizes = [len(order) // n_groups + (1 if k < len(order) % n_groups else 0) for k in range(n_groups)]
+    out, i = [], 0
+    for size in sizes:
+        out.append(sorted(order[i:i + size]))
+        i += size
+    return out
+
+
 def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
                      progress: Callable[[str, int, float, float | None], Any] | None = None,
                      workers: bool = True, self_play_episodes: int = 16,
                      rules: PlayRules | None = CARROLL_RULES, h_proxy: bool = True,
-                     pair_episodes: int = 100) -> list[PolicyRecord]:
+                     pair_episodes: int = 100, groups: int = 0) -> list[PolicyRecord]:
     """BC proxies of the human players of ``layout``: one per train worker, a pooled one, and (with
     ``h_proxy``) Carroll's held-out proxy.
 
@@ -488,6 +512,8 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
     with the h-proxy over ``pair_episodes`` games per seat order, the human-human return of the
     data, Carroll's numbers and whether the targets are met.  ``progress(proxy_name, epoch,
     train_loss, val_loss)`` follows the training.  ``workers=False`` leaves out the per-worker proxies.
+    ``groups`` (> 0) adds that many proxies of groups of alike train workers (:func:`worker_groups`),
+    ids ``{layout}/bc-g{k}/final``, before the pooled one: the proxy sets of a stream of real people.
     """
     _check_layout(layout)
     budget_name, cfg = _budget(budget)
@@ -504,6 +530,9 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
     if workers:
         for w in train.workers:
             jobs.append((f"bc-w{w}", "train", [w], train.worker == w))
+    grouping = worker_groups(train, groups) if groups else []
+    for k, ws in enumerate(grouping):
+        jobs.append((f"bc-g{k}", "train", ws, np.isin(train.worker, ws)))
     jobs.append(("bc-pooled", "train", train.workers, np.ones(len(train), dtype=bool)))
     if h_proxy:
         jobs.append(("h-proxy", "test", test.workers, np.ones(len(test), dtype=bool)))
@@ -534,6 +563,9 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
                          "temperature": float(cfg.get("temperature", 1.0))},
             "play": rules.to_dict(),
         }
+        if name.startswith("bc-g"):
+            provenance["data"]["grouping"] = {"by": "stay_share", "groups": grouping,
+                                              "group": int(name[len("bc-g"):])}
         stats = {"heldout": {"split": other.split, "samples": held["n"], "accuracy": held["accuracy"],
                              "cross_entropy": held["cross_entropy"], "majority_accuracy": base["accuracy"],
                              "majority_cross_entropy": base["cross_entropy"],

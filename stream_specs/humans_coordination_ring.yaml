@@ -1,0 +1,18 @@
+# A stream of real people (the paper's 4.3, on the public 2019 data): four proxy sets of the
+# coordination_ring players, each a BC proxy of a group of alike train-split workers, met one after another.
+name: humans_coordination_ring
+description: >-
+  Four behaviour-cloned proxies of groups of the 2019 human players of coordination_ring (train split,
+  workers pooled by their share of pauses; concordctl.zoo.bc.worker_groups), played with Carroll
+  et al.'s play-time rules, 1M env steps each; evaluated also with the held-out h-proxy (the test
+  split's players). Build the zoo with
+  `concordctl zoo build --layout coordination_ring --bc-human --bc-groups 4 --budget default`.
+env: {family: overcooked, layout: coordination_ring, horizon: 400}
+zoo: zoo/coordination_ring.h5
+teammates:
+  - {id: coordination_ring/bc-g0/final, label: humans-0}
+  - {id: coordination_ring/bc-g1/final, label: humans-1}
+  - {id: coordination_ring/bc-g2/final, label: humans-2}
+  - {id: coordination_ring/bc-g3/final, label: humans-3}
+steps_per_teammate: 1M
+eval: {test_episodes: 32, recognition_episodes: 2, extra: [human]}

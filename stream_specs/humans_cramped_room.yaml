@@ -1,0 +1,18 @@
+# A stream of real people (the paper's 4.3, on the public 2019 data): four proxy sets of the
+# cramped_room players, each a BC proxy of a group of alike train-split workers, met one after another.
+name: humans_cramped_room
+description: >-
+  Four behaviour-cloned proxies of groups of the 2019 human players of cramped_room (train split,
+  workers pooled by their share of pauses; concordctl.zoo.bc.worker_groups), played with Carroll
+  et al.'s play-time rules, 1M env steps each; evaluated also with the held-out h-proxy (the test
+  split's players). Build the zoo with
+  `concordctl zoo build --layout cramped_room --bc-human --bc-groups 4 --budget default`.
+env: {family: overcooked, layout: cramped_room, horizon: 400}
+zoo: zoo/cramped_room.h5
+teammates:
+  - {id: cramped_room/bc-g0/final, label: humans-0}
+  - {id: cramped_room/bc-g1/final, label: humans-1}
+  - {id: cramped_room/bc-g2/final, label: humans-2}
+  - {id: cramped_room/bc-g3/final, label: humans-3}
+steps_per_teammate: 1M
+eval: {test_episodes: 32, recognition_episodes: 2, extra: [human]}
