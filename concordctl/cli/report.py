@@ -45,7 +45,6 @@ def report(folders: Optional[list[str]] = typer.Argument(None, metavar="RUN",
 
     import glob as globmod
 
-    from concordctl.errors import ConcordError
     from concordctl.fileio import ensure_writable_dir
 
     # folders named one by one are patterns that match only themselves

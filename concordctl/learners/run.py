@@ -293,7 +293,7 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
     note = budget_note(spec)
     if note:
         log(note)
-    steps_at_start, timings = total_steps, learner.timings
+    timings = learner.timings
     prior = _read_timings(run_dir)  # a resumed run's seconds so far
     sessions_steps = 0
 
