@@ -648,3 +648,15 @@ def test_resume_refuses_a_curve_line_that_is_not_a_record(trained, tmp_path):
     refused(cli("train", "--stream", "tiny.yaml", "--algo", "concord", "--out", "run", "--resume", "--quiet", cwd=d),
             "curves.jsonl")
     assert snapshot(d) == before
+
+
+def test_a_spec_whose_zoo_is_a_folder_says_so(tmp_path):
+    from concordctl.errors import ConcordError
+    from concordctl.streams import load_stream
+
+    (tmp_path / "zdir").mkdir()
+    spec = tmp_path / "t.yaml"
+    spec.write_text("name: t\nenv: {family: overcooked, layout: cramped_room, horizon: 400}\n"
+                    f"zoo: {tmp_path / 'zdir'}\nteammates: [cramped_room/script-onion/final]\nsteps_per_teammate: 1000\n")
+    with pytest.raises(ConcordError, match=r"field 'zoo': .*zdir is a folder, not a zoo file"):
+        load_stream(str(spec))

@@ -643,6 +643,9 @@ def resolve(spec: StreamSpec, zoo_override: Path | str | None = None) -> StreamS
     zoo_path = Path(zoo_override) if zoo_override is not None else spec.zoo
     zoo_field = "zoo"
     given = " (given in place of the spec's zoo)" if zoo_override is not None else ""
+    if zoo_path.is_dir():
+        raise ctx.error(zoo_field, f"{zoo_path}{given} is a folder, not a zoo file (an HDF5 file such as "
+                        f"zoo/{spec.env.layout}.h5)")
     if not zoo_path.is_file():
         raise ctx.error(zoo_field, f"zoo file {zoo_path}{given} not found"
                         + (f" (relative to the working directory {Path.cwd()})" if not zoo_path.is_absolute() else "")
