@@ -145,8 +145,9 @@ def test_killed_build_leaves_the_zoo_as_it_was(tmp_path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert out.read_bytes() == before
-    # nothing else but, maybe, the stage's training snapshot for a rerun to continue from
-    assert set(p.name for p in tmp_path.iterdir()) <= {"z.h5", ".z.h5.mep2.resume.npz"}
+    # nothing else but, maybe, the stage's training snapshot for a rerun to continue from and the
+    # killed build's lock (taken when the build starts; a rerun takes it over, see the test below)
+    assert set(p.name for p in tmp_path.iterdir()) <= {"z.h5", ".z.h5.mep2.resume.npz", "z.h5.lock"}
     with Zoo(out) as z:
         assert len(z.ids()) == 3
 
@@ -378,7 +379,8 @@ def test_mep_and_hsp_in_two_processes_give_the_zoo_of_one(tmp_path):
     assert r1.returncode == 0, r1.stderr
     r2 = cli(*args, "--jobs", "2", "--out", str(two))
     assert r2.returncode == 0, r2.stderr
-    assert "MEP:" in r2.stdout and "HSP:" in r2.stdout
+    out2 = r2.stdout + r2.stderr  # the stage summaries print through the progress display (stderr)
+    assert "MEP:" in out2 and "HSP:" in out2
     with Zoo(one) as a, Zoo(two) as b:
         assert a.ids() == b.ids() and len(a.ids()) == 9
         for i in a.ids():

@@ -12,8 +12,8 @@ from rich.markup import escape
 
 from concordctl.errors import ConcordError
 
-app = typer.Typer(help="Play Overcooked in the browser (people with people, zoo policies or trained runs) and "
-                       "record every game.", no_args_is_help=True)
+app = typer.Typer(help="Overcooked in the browser with people, zoo policies or runs; recorded.",
+                  no_args_is_help=True)
 console = Console(stderr=True)
 _STUDY = re.compile(r"^[A-Za-z0-9_.+-]+$")
 
@@ -67,8 +67,9 @@ def serve(layout: str = typer.Option("cramped_room", "--layout", help="Layout of
                                    "(<out>/<study>/<game>.h5)."),
           study: str = typer.Option("default", "--study", help="Name the recordings are filed under."),
           seed: int = typer.Option(0, "--seed", help="Seed of the AI partners' sampling (plus the game's number).")):
-    """Serve the game page: open http://HOST:PORT/ in a browser, pick a partner, play with the arrow keys
-    and space.  The server steps the engine at --tick-rate; each game is written to
+    """Serve the Overcooked game page for people to play in a browser.
+
+    Open http://HOST:PORT/ in a browser, pick a partner, play with the arrow keys and space.  The server steps the engine at --tick-rate; each game is written to
     <out>/<study>/<game>.h5 (a zoo file with one trajectory set) when it ends, also when a browser
     leaves early (then marked incomplete)."""
     from concordctl.envs.overcooked import get_layout
@@ -95,8 +96,9 @@ def serve(layout: str = typer.Option("cramped_room", "--layout", help="Layout of
 def study(spec_file: Path = typer.Argument(..., help="The study's YAML file (see docs/play.md)."),
           host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on (default: this machine only)."),
           port: int = typer.Option(8000, "--port", help="Port to listen on.")):
-    """Run a human study: each participant who opens http://HOST:PORT/ plays with every method's agent
-    in a Latin-square order, and after each new partner says which of the last two they preferred
+    """Run a human study: games with each method's agent, then preferences.
+
+    Each participant who opens http://HOST:PORT/ plays with every method's agent in a Latin-square order, and after each new partner says which of the last two they preferred
     (and rates it, with `rating: true`).  Games, answers and the participants' order go to
     <out>/<name>/ as they happen; stop the server at any time and run the same command again to go on."""
     from concordctl.envs.overcooked import get_layout

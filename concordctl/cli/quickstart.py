@@ -120,9 +120,11 @@ def _train_parallel(jobs: list[tuple[Path, list[str]]], workers: int, total_step
 
 
 def _finished_tasks(run: Path) -> int:
+    from concordctl.fileio import read_json
+
     try:
-        return int(json.loads((run / "state.json").read_text()).get("finished_tasks", 0))
-    except (OSError, ValueError):
+        return int(read_json(run / "state.json", "run state").get("finished_tasks", 0))
+    except (ConcordError, AttributeError, TypeError, ValueError):
         return 0
 
 

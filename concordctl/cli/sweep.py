@@ -34,8 +34,10 @@ def sweep(file: Optional[Path] = typer.Argument(None, metavar="[SWEEP.yaml]",
           no_report: bool = typer.Option(False, "--no-report", help="Train and evaluate only; no report at the end."),
           as_json: bool = typer.Option(False, "--json", help="No live table; print the summary as one JSON object."),
           ) -> None:
-    """Train every run of the grid (skipping finished ones, resuming the others), evaluate each
-    (eval/matrix.json) and write the report of the whole grid.
+    """Train, evaluate and report a grid of streams x learners x seeds.
+
+    Trains every run of the grid (skipping finished ones, resuming the others), evaluates each
+    (eval/matrix.json) and writes the report of the whole grid.
 
     Writes results/<stream>__<algo>__s<seed>/ per run, results/.sweeps/<name>.json (the state,
     updated while it runs), results/.logs/<name>/ (logs of failed runs) and the report folder

@@ -11,13 +11,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from concordctl.errors import ConcordError
-from concordctl.fileio import save_figure, write_json, write_text
+from concordctl.fileio import read_json, save_figure, write_json, write_text
 
 __all__ = ["study_summary", "study_report"]
 
@@ -30,7 +29,7 @@ def _answers(folder: Path) -> list[dict]:
     out = []
     for f in files:
         try:
-            rec = json.loads(f.read_text())
+            rec = read_json(f, "answers file")
             rec["order"], rec["games"], rec["answers"]  # noqa: B018 - the fields a report reads
         except (ValueError, KeyError, TypeError) as exc:
             raise ConcordError(f"{f}: damaged answers file ({exc.__class__.__name__}: {exc})") from None

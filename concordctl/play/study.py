@@ -33,7 +33,6 @@ that comes back (its participant id is kept in the page's storage) continues its
 
 from __future__ import annotations
 
-import json
 import re
 import threading
 from dataclasses import dataclass
@@ -41,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from concordctl.errors import ConcordError
-from concordctl.fileio import write_json
+from concordctl.fileio import read_json, write_json
 
 __all__ = ["StudySpec", "Study", "load_study", "latin_square"]
 
@@ -89,15 +88,10 @@ class StudySpec:
 
 
 def load_study(path: Path) -> StudySpec:
-    import yaml
+    from concordctl.fileio import read_yaml
 
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ConcordError(f"{path}: study file not found") from None
-    except yaml.YAMLError as exc:
-        raise ConcordError(f"{path}: not valid YAML ({exc})") from None
+    raw = read_yaml(path, "study file")  # the one YAML reader: not found, not UTF-8, malformed, alias bombs
     if not isinstance(raw, dict):
         raise ConcordError(f"{path}: a study is a mapping with name, layout, partners, ...")
     unknown = set(raw) - _KEYS
@@ -153,7 +147,7 @@ class Study:
         f = folder / "participants.json"
         if f.exists():
             try:
-                self.participants = {str(k): int(v) for k, v in json.loads(f.read_text()).items()}
+                self.participants = {str(k): int(v) for k, v in read_json(f, "participants file").items()}
             except (ValueError, AttributeError) as exc:
                 raise ConcordError(f"{f}: damaged ({exc}); it maps participant ids to Latin-square rows") from None
 
@@ -164,10 +158,7 @@ class Study:
     def record(self, participant: str) -> dict:
         f = self._answers_path(participant)
         if f.exists():
-            try:
-                return json.loads(f.read_text())
-            except ValueError as exc:
-                raise ConcordError(f"{f}: damaged ({exc})") from None
+            return read_json(f, "answers file")
         row = self.participants[participant]
         order = [self.spec.methods[i] for i in self.square[row % len(self.square)]]
         return {"participant": participant, "study": self.spec.name, "latin_square_row": row, "order": order,

@@ -29,7 +29,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Optional
 
-from concordctl.fileio import write_atomic
+from concordctl.errors import ConcordError
+from concordctl.fileio import read_json, write_atomic
 
 # config.json is the driver's (written before the run is scheduled); files being written are skipped
 _NOT_SENT = ("config.json",)
@@ -40,17 +41,17 @@ def evaluated(run_dir: Path) -> bool:
     """A complete run whose complete matrix is at least as new as its last checkpoint."""
     m, s = run_dir / "eval" / "matrix.json", run_dir / "state.json"
     try:
-        if not json.loads(s.read_text()).get("complete"):
+        if not read_json(s, "run state").get("complete"):
             return False
-        return json.loads(m.read_text()).get("complete", False) and m.stat().st_mtime >= s.stat().st_mtime
-    except (OSError, ValueError):
+        return read_json(m, "evaluation matrix").get("complete", False) and m.stat().st_mtime >= s.stat().st_mtime
+    except (ConcordError, OSError, AttributeError):
         return False
 
 
 def finished(run_dir: Path) -> int:
     try:
-        return int(json.loads((run_dir / "state.json").read_text()).get("finished_tasks", 0))
-    except (OSError, ValueError):
+        return int(read_json(run_dir / "state.json", "run state").get("finished_tasks", 0))
+    except (ConcordError, AttributeError, TypeError, ValueError):
         return 0
 
 
@@ -155,7 +156,7 @@ def run_in_place(job: dict, report: Callable[[dict], None]) -> dict:
     run_dir = Path(job["run_dir"])
     report({"state": "running", "pid": os.getpid(), "node": node_name(), "start_teammate": finished(run_dir)})
     if evaluated(run_dir):
-        return {"run_state": json.loads((run_dir / "state.json").read_text()), "skipped": True}
+        return {"run_state": read_json(run_dir / "state.json", "run state"), "skipped": True}
     return _train_and_evaluate(run_dir, job["config"], report, lambda rec: None)
 
 
