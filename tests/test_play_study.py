@@ -95,19 +95,8 @@ class _Server:
         self.log.close()
 
 
-async def _play(port: int, seat: dict, seed: int) -> dict:
-    import websockets
-
-    rng = np.random.default_rng(seed)
-    names = ["north", "south", "east", "west", "stay", "interact"]
-    async with websockets.connect(f"ws://127.0.0.1:{port}/ws/{seat['game']}") as ws:
-        await ws.send(json.dumps({"token": seat["token"]}))
-        async for raw in ws:
-            msg = json.loads(raw)
-            if msg["type"] == "end":
-                return msg
-            await ws.send(json.dumps({"action": names[int(rng.integers(6))]}))
-    raise AssertionError("socket closed early")
+# a participant pressing random keys until the game ends: the load benchmark's player
+from concordctl.play.bench import _game as _play  # noqa: E402
 
 
 def test_a_study_by_script_and_by_browser_stops_resumes_and_reports(study):
