@@ -166,16 +166,22 @@ def test_imported_policy_has_the_original_action_probabilities(checkpoints, tmp_
     np.testing.assert_array_equal(actions, want.reshape(32, 2, 6)[:, 1].argmax(-1))
 
 
-def test_self_play_stats_have_a_standard_error_and_json_carries_the_source(checkpoints, tmp_path, capsys):
-    """The default is 32 self-play episodes; the table prints the mean with its standard error; ``zoo
-    list --json`` and ``zoo show --json`` name the source file and its sha256 (imported entries only)."""
-    nets, files = checkpoints
+def _zoo_with_an_mlp_member(tmp_path):
+    """A zoo holding one self-play MLP member on the old-dynamics layout (seeded weights)."""
     zoo = tmp_path / "zoo.h5"
     torch.manual_seed(0)
     mlp = MLPPolicy((5, 5, 26), (16,))
     with ZooWriter(zoo) as w:
         w.put(PolicyRecord(f"{OLD}/sp-0/final", mlp.architecture(), "lossless", to_arrays(mlp),
                            {"kind": "sp", "layout": OLD, "checkpoint": "final"}))
+    return zoo
+
+
+def test_self_play_stats_have_a_standard_error_and_json_carries_the_source(checkpoints, tmp_path, capsys):
+    """The default is 32 self-play episodes; the table prints the mean with its standard error; ``zoo
+    list --json`` and ``zoo show --json`` name the source file and its sha256 (imported entries only)."""
+    nets, files = checkpoints
+    zoo = _zoo_with_an_mlp_member(tmp_path)
     code, out, err = concordctl(capsys, "zoo", "import", "--format", "hsp-ractor", "--layout", OLD, "--seed", "5",
                                 "--zoo", zoo, files[OLD])
     assert code == 0, err
@@ -305,12 +311,7 @@ def test_one_real_process_refusal_and_format_check(checkpoints, tmp_path):
 
 def test_imported_member_crossplays_with_an_mlp_member(checkpoints, tmp_path, capsys):
     nets, files = checkpoints
-    zoo = tmp_path / "zoo.h5"
-    torch.manual_seed(0)
-    mlp = MLPPolicy((5, 5, 26), (16,))
-    with ZooWriter(zoo) as w:
-        w.put(PolicyRecord(f"{OLD}/sp-0/final", mlp.architecture(), "lossless", to_arrays(mlp),
-                           {"kind": "sp", "layout": OLD, "checkpoint": "final"}))
+    zoo = _zoo_with_an_mlp_member(tmp_path)
     code, _, err = _import(capsys, zoo, OLD, files[OLD])
     assert code == 0, err
     with Zoo(zoo) as z:
