@@ -14,6 +14,11 @@ from concordctl.envs.overcooked import EVENT_NAMES, HSP_EVENT_NAMES, OvercookedV
 
 # orientations as the reference writes them
 NORTH, SOUTH, EAST, WEST = (0, -1), (0, 1), (1, 0), (-1, 0)
+# learner settings small enough for a run of a few hundred env steps in a test
+TINY_LEARNER = {"batch_episodes": 4, "minibatches": 2, "recogniser_train_episodes": 3, "recogniser_val_episodes": 1,
+                "recogniser_epochs": 3, "clear_replay_episodes": 4, "ewc_batches": 2, "critic_hidden": 32,
+                "buffer_episodes": 16, "threads": 1, "rollout_batches": 1}
+
 # action indices (overcooked-ai's order)
 A_N, A_S, A_E, A_W, A_STAY, A_INTERACT = range(6)
 

@@ -33,9 +33,7 @@ from concordctl.zoo.store import PolicyRecord, TrajectorySet, Zoo, ZooError, Zoo
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = "cramped_room"
 MLP_ID = f"{LAYOUT}/sp-0/final"
-TINY_LEARNER = {"batch_episodes": 4, "minibatches": 2, "recogniser_train_episodes": 3, "recogniser_val_episodes": 1,
-                "recogniser_epochs": 3, "clear_replay_episodes": 4, "ewc_batches": 2, "critic_hidden": 32,
-                "buffer_episodes": 16, "threads": 1, "rollout_batches": 1}
+from conftest import TINY_LEARNER  # noqa: E402  (the learners' settings for tiny test runs)
 # 90 env steps per teammate at horizon 20 is 4.5 episodes: each teammate trains 5 whole episodes
 # (a batch of 4, then one), 100 env steps, so the recorded totals are not tasks x budget (cause K)
 STEPS = 90

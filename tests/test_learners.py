@@ -23,9 +23,7 @@ from concordctl.zoo.policies import CategoricalPolicy, to_arrays
 from concordctl.zoo.store import PolicyRecord, ZooWriter
 
 ALGOS = ["vanilla", "ewc", "clear", "oracle", "concord", "concord-id"]
-TINY_LEARNER = {"batch_episodes": 4, "minibatches": 2, "recogniser_train_episodes": 3, "recogniser_val_episodes": 1,
-                "recogniser_epochs": 3, "clear_replay_episodes": 4, "ewc_batches": 2, "critic_hidden": 32,
-                "buffer_episodes": 16, "threads": 1, "rollout_batches": 1}
+from conftest import TINY_LEARNER  # noqa: E402  (the learners' settings for tiny test runs)
 
 
 def _policy(layout: str, name: str, logits) -> PolicyRecord:
