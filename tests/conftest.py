@@ -90,3 +90,15 @@ def reference_step(layout: str, state_dict: dict, action_pair, horizon: int = 40
     enc = mdp.lossless_state_encoding(new_state, horizon=horizon)
     return new_state.to_dict(), infos, enc
 
+
+
+def fixed_policy(name: str, logits):
+    """A zoo record ``cramped_room/<name>/final`` of a policy with fixed action logits (a scripted
+    teammate for tiny learner runs)."""
+    from concordctl.zoo.policies import CategoricalPolicy, to_arrays
+    from concordctl.zoo.store import PolicyRecord
+
+    net = CategoricalPolicy(logits=logits)
+    return PolicyRecord(id=f"cramped_room/{name}/final", architecture=net.architecture(), encoding="lossless",
+                        params=to_arrays(net), provenance={"kind": "scripted", "layout": "cramped_room",
+                                                           "checkpoint": "final"})

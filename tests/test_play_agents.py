@@ -18,18 +18,13 @@ from concordctl.errors import ConcordError
 from concordctl.play.agents import RunAgent, load_run_partner
 from concordctl.play.game import Game, Seat
 from concordctl.play.record import read_sets, replay_set
-from concordctl.zoo.policies import CategoricalPolicy, to_arrays
-from concordctl.zoo.store import PolicyRecord, ZooWriter
+from concordctl.zoo.store import ZooWriter
 
 from conftest import TINY_LEARNER  # noqa: E402  (the learners' settings for tiny test runs)
 HORIZON = 20
 
 
-def _policy(name: str, logits) -> PolicyRecord:
-    net = CategoricalPolicy(logits=logits)
-    return PolicyRecord(id=f"cramped_room/{name}/final", architecture=net.architecture(), encoding="lossless",
-                        params=to_arrays(net), provenance={"kind": "scripted", "layout": "cramped_room",
-                                                           "checkpoint": "final"})
+from conftest import fixed_policy as _policy  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -16,17 +16,12 @@ from concordctl.cli.main import app
 from concordctl.evaluation import matrix
 from concordctl.learners.run import budget_note, planned_task_steps, prepare_run, train
 from concordctl.streams import load_stream
-from concordctl.zoo.policies import CategoricalPolicy, to_arrays
-from concordctl.zoo.store import PolicyRecord, ZooWriter
+from concordctl.zoo.store import ZooWriter
 
 from conftest import TINY_LEARNER as LEARNER  # noqa: E402  (the learners' settings for tiny test runs)
 
 
-def _policy(name: str, logits) -> PolicyRecord:
-    net = CategoricalPolicy(logits=logits)
-    return PolicyRecord(id=f"cramped_room/{name}/final", architecture=net.architecture(), encoding="lossless",
-                        params=to_arrays(net), provenance={"kind": "scripted", "layout": "cramped_room",
-                                                           "checkpoint": "final"})
+from conftest import fixed_policy as _policy  # noqa: E402
 
 
 @pytest.fixture(scope="module")
