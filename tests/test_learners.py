@@ -478,6 +478,9 @@ def test_every_learner_trains_checkpoints_resumes_and_evaluates(tiny, tmp_path, 
     assert [c["stage"] for c in curves] == [1, 1, 2, 2]
     # the policy's entropy, in nats, between a deterministic policy and the uniform one
     assert all(0 < c["entropy"] <= np.log(6) + 1e-6 for c in curves)
+    # the size of the actor's signal and of its steps: the actor is non-empty and every iteration moves it
+    assert all(c["actor_norm"] > 0 and c["actor_update"] > 0 and c["adv_rms"] >= 0 and c["grad_actor"] >= 0
+               for c in curves)
 
     # an interrupted run (killed after the first teammate) resumes to the same numbers
     cut = tmp_path / f"{algo}-cut"

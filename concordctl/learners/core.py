@@ -489,6 +489,7 @@ class Learner:
             y_on = td_lambda_targets(reward, tq, cfg.gamma, cfg.td_lambda, valid)
         off = self._off_policy_targets(env, buffer, B, eps) if cfg.off_policy and buffer.size >= B else None
         stats: dict[str, float] = {}
+        before = self._actor_vector()
         for _ in range(cfg.updates_per_batch):
             for mb in np.array_split(self.rng.permutation(B), min(cfg.minibatches, B)):
                 off_mb = None if off is None else (*(None if x is None else x[:, mb] for x in off[:4]), off[4])
@@ -503,11 +504,22 @@ class Learner:
                     stats.update(self._actor_steps(env, eps, task, batch.members[idx], *(
                         None if x is None else x[:, idx] for x in (obs, state, actions, valid, avail)), cols))
             t0 = self._tick("actor", t0)
+        after = self._actor_vector()
+        # the size of the current teammate's actor and how far this iteration moved it (for a generated
+        # actor: the generated weights), in the run's curves
+        stats["actor_norm"] = float(after.norm())
+        stats["actor_update"] = float((after - before).norm())
         self.episodes_since_target += B
         if self.episodes_since_target >= cfg.target_update_episodes:
             self.target.load_state_dict(self.critic.state_dict())
             self.episodes_since_target = 0
         return stats
+
+    @torch.no_grad()
+    def _actor_vector(self) -> torch.Tensor:
+        """The parameters of the current teammate's actor as one vector."""
+        p = self.actor_params(self.task)
+        return torch.cat([p[k].reshape(-1) for k in sorted(p)])
 
     def _critic_step(self, state, actions, y_on, off, valid=None, cols=None) -> dict:
         """One critic step on a minibatch of the new episodes and as many replayed ones
@@ -581,7 +593,9 @@ class Learner:
             log_pi = torch.log(pi.gather(-1, a_ai).squeeze(-1))
             adv = q_ai.gather(-1, a_ai).squeeze(-1) - (pi.detach() * q_ai).sum(-1)
             m = None if vc is None else vc[:, sel_t].unsqueeze(-1)  # [L, n, 1]: the steps episodes ran
-            loss_a = -masked_mean(k_ai * adv * log_pi, m)
+            weighted = k_ai * adv
+            adv_scale = masked_mean(weighted.detach() ** 2, m).sqrt()  # in the curves: the actor's signal
+            loss_a = -masked_mean(weighted * log_pi, m)
             neg_entropy = masked_mean((pi * torch.log(pi.clamp_min(1e-30))).sum(-1), m)
             total = loss_a
             if cfg.entropy_coef:
@@ -595,11 +609,12 @@ class Learner:
             actor_params = [p for m in self.actor_modules() for p in m.parameters()]
             self.opt_actor.zero_grad()
             total.backward()
-            torch.nn.utils.clip_grad_norm_(actor_params, cfg.grad_clip)
+            grad_norm = torch.nn.utils.clip_grad_norm_(actor_params, cfg.grad_clip)
             self.opt_actor.step()
             if self.opt_extra is not None:
                 extra = self.extra_step(env)
-            stats = {"loss_actor": loss_a.item(), "entropy": -neg_entropy.item()}
+            stats = {"loss_actor": loss_a.item(), "entropy": -neg_entropy.item(), "adv_rms": adv_scale.item(),
+                     "grad_actor": float(grad_norm)}
             if extra is not None:
                 stats["loss_extra"] = extra.item()
         return stats
