@@ -204,10 +204,11 @@ def test_a_worker_killed_mid_run_costs_only_its_teammate(tiny, cluster, tmp_path
 def test_an_interrupted_sweep_finishes_only_what_was_missing(tiny, cluster, tmp_path):
     results = tmp_path / "results"
     log = tmp_path / "driver.log"
-    # two runs on the cluster's two CPUs, written by the workers into a shared folder (--storage):
-    # interrupted once one of them is past its first teammate
+    # two runs on the cluster's two CPUs, their files through a filesystem (--storage, a file://
+    # URI) rather than the object store: interrupted once one of them is past its first teammate
+    staging = tmp_path / "shared"
     grid = ["--streams", str(tiny / "long.yaml"), "--algos", "vanilla", "--seeds", "0,1", "--backend", "ray",
-            "--address", cluster, "--storage", str(results), "--no-report"]
+            "--address", cluster, "--results", str(results), "--storage", staging.as_uri(), "--no-report"]
     proc = _driver(grid, log)
     status = results / ".sweeps" / "sweep.json"
     s = _wait_for(proc, status, lambda s: any(r["state"] == "running" and r["finished_teammates"] == 1
@@ -228,14 +229,15 @@ def test_an_interrupted_sweep_finishes_only_what_was_missing(tiny, cluster, tmp_
     for r in out["runs"]:  # each resumed from what it had finished, not from scratch
         assert r["starts"] == [before[r["run"]]["finished_teammates"]]
     assert {p: p.stat().st_mtime_ns for p in kept} == kept  # the finished teammate was not trained again
+    assert not [p for p in staging.rglob("*") if p.is_file()]  # every transfer was read and deleted
     code, out, _ = _sweep(*grid)
     assert code == 0 and out["counts"] == {"reused": 2}
 
 
-def test_a_failing_run_is_reported_with_its_log_and_the_others_finish(tiny, cluster, tmp_path):
+def _broken_run(tiny: Path, results: Path) -> Path:
+    """tiny__vanilla__s0 with a first teammate whose weights file is not an npz file."""
     from concordctl.learners.run import run_config
 
-    results = tmp_path / "results"
     broken = results / "tiny__vanilla__s0"
     (broken / "checkpoints" / "task-01").mkdir(parents=True)
     config = run_config(load_stream(tiny / "tiny.yaml"), "vanilla", 0, {"threads": 1})
@@ -307,3 +309,52 @@ def test_the_papers_sweep_file_expands_to_its_grid():
     spec = load_sweep(root / "sweeps" / "paper_overcooked.yaml")
     assert len(spec.streams) == 4 and len(spec.seeds) == 5
     assert {l.algo for l in spec.learners} >= {"concord", "vanilla", "ewc", "clear", "oracle"}
+
+
+def test_a_sweep_through_storage_equals_a_local_sweep(tiny, cluster, tmp_path):
+    """--storage file://...: a temp folder stands in for shared storage (S3, GCS, HDFS or a mount);
+    the workers' files go through it, the driver copies them into --results, and every file equals
+    the local backend's."""
+    grid = ["--streams", str(tiny / "tiny.yaml"), "--algos", "vanilla,clear", "--seeds", "2", "--no-report"]
+    staging = tmp_path / "shared"
+    code, out, text = _sweep(*grid, "--backend", "ray", "--address", cluster, "--storage", staging.as_uri(),
+                             "--results", str(tmp_path / "ray"))
+    assert code == 0 and out["counts"] == {"done": 2}, text
+    for r in out["runs"]:
+        assert r["starts"] == [0] and len(r["bytes_sent"]) == 3 and all(b > 0 for b in r["bytes_sent"])
+    assert not [p for p in staging.rglob("*") if p.is_file()]  # the transfers and the zoo were deleted
+    code, local, text = _sweep(*grid, "--backend", "local", "--jobs", "2", "--results", str(tmp_path / "local"))
+    assert code == 0 and local["counts"] == {"done": 2}, text
+    for name in ("tiny__vanilla__s2", "tiny__clear__s2"):
+        by_storage, by_local = _content(tmp_path / "ray" / name), _content(tmp_path / "local" / name)
+        assert "eval/matrix.json" in by_local and "checkpoints/task-02/weights.npz" in by_local
+        assert by_storage.keys() == by_local.keys()
+        for rel in by_local:
+            assert by_storage[rel] == by_local[rel], (name, rel)
+    # a plain path is the same filesystem: the finished runs are reused, nothing is sent
+    code, again, _ = _sweep(*grid, "--backend", "ray", "--address", cluster, "--storage", str(staging),
+                            "--results", str(tmp_path / "ray"))
+    assert code == 0 and again["counts"] == {"reused": 2}
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--backend", "ray", "--storage", "s4://bucket/runs"],
+     "--storage s4://bucket/runs: cannot open it (Unrecognized filesystem type in URI: s4://bucket/runs); "
+     "allowed: a folder path, or a URI that pyarrow.fs opens: file://"),
+    (["--backend", "ray", "--storage", "ftp://host/runs"], "allowed: a folder path, or a URI that pyarrow.fs opens"),
+    (["--storage", "file:///tmp"], "--storage needs --backend ray"),
+])
+def test_a_bad_storage_gives_one_error_naming_the_option(tiny, tmp_path, monkeypatch, capsys, args, message):
+    from concordctl.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["concordctl", "sweep", "--streams", str(tiny / "tiny.yaml"), "--algos", "vanilla",
+                                      "--seeds", "0", *args])
+    with pytest.raises(SystemExit) as exc:
+        main()
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and err.startswith("error:") and "\n" not in err and message in err, err
+    if "allowed" in message:
+        assert all(s in err for s in ("s3://", "gs://", "hdfs://"))
+    assert not (tmp_path / "results").exists()  # nothing written
+

@@ -25,9 +25,10 @@ def sweep(file: Optional[Path] = typer.Argument(None, metavar="[SWEEP.yaml]",
           backend: str = typer.Option("local", "--backend", help="local (a process per run) or ray (a Ray task per run)."),
           address: Optional[str] = typer.Option(None, "--address", help="Ray: auto or HOST:PORT of a running cluster "
                                                                          "(default: a new in-process one)."),
-          storage: Optional[Path] = typer.Option(None, "--storage", help="A folder every worker and the driver see: "
-                                                                         "the runs live there and Ray workers write "
-                                                                         "it directly."),
+          storage: Optional[str] = typer.Option(None, "--storage", metavar="PATH_OR_URI",
+                                                help="Ray: the files travel through this filesystem instead of "
+                                                     "Ray's object store (a shared folder, file://, s3://, gs://, "
+                                                     "hdfs://); the runs stay in --results."),
           jobs: int = typer.Option(0, "--jobs", min=0, help="Local: runs at once (0: one per core)."),
           gpu: bool = typer.Option(False, "--gpu", help="Ray: ask one GPU per run where the cluster has GPUs."),
           force: bool = typer.Option(False, "--force", help="Delete the sweep's run folders and train them again."),
@@ -53,14 +54,17 @@ def sweep(file: Optional[Path] = typer.Argument(None, metavar="[SWEEP.yaml]",
         raise ConcordError(f"--backend {backend!r}: allowed: local, ray")
     if address is not None and backend != "ray":
         raise ConcordError("--address needs --backend ray")
-    if storage is not None and "://" in str(storage):
-        raise ConcordError(f"--storage {storage}: give a folder path (a shared mount); URIs are not supported")
+    if storage is not None and backend != "ray":
+        raise ConcordError("--storage needs --backend ray (the local backend trains in the run folders themselves)")
     spec = load_sweep(file, streams, algos, seeds, steps_per_teammate, results)
-    root = storage if storage is not None else spec.results
-    if storage is not None and spec.report_out is None:
-        spec.report_out = Path(storage) / f"{spec.name}-report"
+    root = spec.results
     grid = expand(spec, root)
-    back = LocalBackend(jobs) if backend == "local" else RayBackend(address, storage, gpu)
+    store = None
+    if storage is not None:
+        from concordctl.sweep.storage import Storage
+
+        store = Storage.open(storage)
+    back = LocalBackend(jobs) if backend == "local" else RayBackend(address, store, gpu)
     console = Console(stderr=True)
     argv = sys.argv[1:]
     hint = (f"`concordctl {shlex.join(argv)}`" if argv[:1] == ["sweep"] else "run the same `concordctl sweep` again")

@@ -5,8 +5,9 @@
 * :class:`RayBackend`: one Ray task per run, each asking for one CPU (or one GPU), on whatever
   cluster ``ray.init`` reaches (in-process without ``--address``).  The run folders travel
   through Ray's object store to a :class:`Sink` actor pinned to the driver's node, which writes
-  them under the driver's results folder, or (``--storage``) the workers write a shared folder
-  themselves.  A task whose worker dies is retried by Ray and resumes from the sink's copy.
+  them under the driver's results folder; with ``--storage`` they travel through a filesystem
+  instead (:mod:`concordctl.sweep.storage`) and only small messages pass through Ray.  A task
+  whose worker dies is retried by Ray and resumes from the sink's copy.
 
 Both call ``events(name, record)`` as runs start, progress and end (``record['state']``:
 ``running``, ``evaluating``, ``done`` or ``failed``), and raise :class:`Interrupted` on Ctrl-C
@@ -146,9 +147,10 @@ class Sink:
     """The driver's side of the transfers (a Ray actor on the driver's node): hands a worker the
     run folder as the driver has it, writes what the worker sends, and queues progress records."""
 
-    def __init__(self, root: str, sweep: str):
+    def __init__(self, root: str, sweep: str, storage=None):
         self.root = Path(root)
         self.sweep = sweep
+        self.storage = storage  # a concordctl.sweep.storage.Storage with --storage, else None
         self.events: list[tuple[str, dict]] = []
 
     def snapshot(self, name: str) -> dict:
@@ -160,6 +162,25 @@ class Sink:
         from concordctl.sweep.worker import write_files
 
         n = write_files(self.root / name, files)
+        self.events.append((name, {"received": n}))
+        return n
+
+    def stage(self, name: str) -> tuple[Optional[str], list[str]]:
+        """--storage: upload the run folder as the driver has it; (transfer key, its files)."""
+        from concordctl.sweep.worker import read_files
+
+        files = read_files(self.root / name)
+        if not files:
+            return None, []
+        return self.storage.put_files(f"{self.sweep}/{name}", files), sorted(files)
+
+    def fetch(self, name: str, key: str, rels: list[str]) -> int:
+        """--storage: copy a worker's transfer into the run folder (each file atomically,
+        ``state.json`` last), then delete the transfer."""
+        from concordctl.sweep.worker import write_files
+
+        n = write_files(self.root / name, self.storage.get_files(key, rels))
+        self.storage.delete_dir(key)
         self.events.append((name, {"received": n}))
         return n
 
@@ -191,6 +212,25 @@ class _ActorFiles:
         return self.actor.put.remote(name, files)
 
 
+class _StagedFiles:
+    """The same calls with ``--storage``: the files go through the storage, the sink is told."""
+
+    def __init__(self, actor, storage, sweep: str):
+        self.actor, self.storage, self.sweep = actor, storage, sweep
+
+    def snapshot(self, name):
+        key, rels = _await(self.actor.stage.remote(name))
+        if key is None:
+            return {}
+        files = self.storage.get_files(key, rels)
+        self.storage.delete_dir(key)
+        return files
+
+    def put(self, name, files):
+        key = self.storage.put_files(f"{self.sweep}/{name}", files)
+        return _await(self.actor.fetch.remote(name, key, sorted(files)))
+
+
 def _await(ref):
     """An object's value, waited for without ``ray.get``: a task blocked in ``ray.get`` or ``ray.wait``
     gives its CPU back to the scheduler, which then starts another run on it (two runs on one core
@@ -201,19 +241,20 @@ def _await(ref):
     return fut.result()
 
 
-def _ray_entry(job: dict, zoo_bytes: Optional[bytes], sink, storage: Optional[str]) -> dict:
-    """One run as a Ray task (the worker's side)."""
+def _ray_entry(job: dict, zoo, sink, storage, sweep: str) -> dict:
+    """One run as a Ray task (the worker's side).  ``zoo``: the zoo file's bytes (through the object
+    store), or with ``storage`` (a :class:`~concordctl.sweep.storage.Storage`) its key there."""
     import torch
 
-    from concordctl.sweep.worker import FileSink, run_through_sink
+    from concordctl.sweep.worker import run_through_sink
 
     torch.set_num_threads(1)
     name = job["name"]
     report = lambda rec: sink.progress.remote(name, rec)  # noqa: E731  (fire and forget)
     try:
         if storage is not None:
-            return run_through_sink(job, zoo_bytes, FileSink(storage), report)
-        return run_through_sink(job, zoo_bytes, _ActorFiles(sink), report, call=_await)
+            return run_through_sink(job, storage.read(zoo), _StagedFiles(sink, storage, sweep), report)
+        return run_through_sink(job, zoo, _ActorFiles(sink), report, call=_await)
     except Exception as exc:
         text = "".join(traceback.format_exception(exc))
         log = _await(sink.log.remote(name, f"{name} on {socket.gethostname()} (pid {os.getpid()})\n{text}"))
@@ -264,7 +305,8 @@ def connect(address: Optional[str], timeout_s: float = 5.0) -> None:
 class RayBackend:
     name = "ray"
 
-    def __init__(self, address: Optional[str] = None, storage: Optional[Path] = None, gpu: bool = False):
+    def __init__(self, address: Optional[str] = None, storage=None, gpu: bool = False):
+        """``storage``: an opened :class:`~concordctl.sweep.storage.Storage`, or None (the object store)."""
         self.address, self.storage, self.gpu = address, storage, gpu
         self.info = ""
 
@@ -278,7 +320,8 @@ class RayBackend:
         res = ray.cluster_resources()
         nodes = [n for n in ray.nodes() if n.get("Alive")]
         self.info = (f"{len(nodes)} node{'s' if len(nodes) != 1 else ''}, {res.get('CPU', 0):g} CPUs"
-                     + (f", {res.get('GPU', 0):g} GPUs" if res.get("GPU") else ""))
+                     + (f", {res.get('GPU', 0):g} GPUs" if res.get("GPU") else "")
+                     + (f", files through {self.storage.uri}" if self.storage is not None else ""))
         self.use_gpu = bool(self.gpu and res.get("GPU", 0) >= 1)
 
     def run(self, jobs: list[dict], events: Events, root: Path, sweep: str) -> None:
@@ -288,22 +331,27 @@ class RayBackend:
         here = ray.get_runtime_context().get_node_id()
         sink = ray.remote(Sink).options(
             num_cpus=0, scheduling_strategy=NodeAffinitySchedulingStrategy(node_id=here, soft=False),
-        ).remote(str(Path(root).resolve()), sweep)
-        zoos: dict[str, ray.ObjectRef] = {}
+        ).remote(str(Path(root).resolve()), sweep, self.storage)
+        zoos: dict[str, object] = {}  # a zoo's object (its bytes), or its key on the storage
         opts = dict(num_cpus=1, max_retries=RETRIES, retry_exceptions=False)
         if self.use_gpu:
             opts["num_gpus"] = 1
         task = ray.remote(_ray_entry).options(**opts)
         refs = {}
-        storage = str(Path(self.storage).resolve()) if self.storage is not None else None
+        storage = self.storage
         for job in jobs:
             zoo = job["config"]["stream"]["zoo"]
             if zoo not in zoos:
                 try:
-                    zoos[zoo] = ray.put(Path(zoo).read_bytes())
+                    data = Path(zoo).read_bytes()
                 except OSError as exc:
                     raise ConcordError(f"{zoo}: cannot read the zoo file ({exc.strerror})") from None
-            refs[task.remote(job, zoos[zoo], sink, storage)] = job["name"]
+                if storage is None:
+                    zoos[zoo] = ray.put(data)
+                else:
+                    zoos[zoo] = f"{sweep}/.zoos/{len(zoos)}-{Path(zoo).name}"
+                    storage.write(zoos[zoo], data)
+            refs[task.remote(job, zoos[zoo], sink, storage, sweep)] = job["name"]
 
         def pump() -> None:
             for name, rec in ray.get(sink.poll.remote()):
@@ -327,7 +375,11 @@ class RayBackend:
                         events(name, {"state": "failed", "error": first_line(f"{type(exc).__name__}: {exc}")})
                         continue
                     pump()
+                    if storage is not None:  # what killed attempts may have left there
+                        storage.delete_dir(f"{sweep}/{name}")
                     events(name, {"state": "done", **out})
+            if storage is not None:
+                storage.delete_dir(f"{sweep}/.zoos")
         except KeyboardInterrupt:
             for ref in refs:
                 ray.cancel(ref, force=True)

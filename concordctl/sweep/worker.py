@@ -8,9 +8,10 @@ Two ways, one per kind of backend:
   disk.  It asks the sink for the run folder as the driver has it (nothing, or the teammates
   finished so far), rebuilds it in a scratch folder, trains there, and after every finished
   teammate sends the folder's new and changed files (``{relpath: bytes}``) back to the sink, which
-  writes them atomically where the driver keeps its runs (or, with ``--storage``, into a shared
-  folder).  A worker that dies loses at most the teammate it was on: the retried task asks the sink
-  again and resumes from the last teammate the sink received.
+  writes them atomically where the driver keeps its runs.  The files travel through Ray's object
+  store, or (``--storage``) through a filesystem both sides open (:mod:`concordctl.sweep.storage`).
+  A worker that dies loses at most the teammate it was on: the retried task asks the sink again
+  and resumes from the last teammate the sink received.
 
 The learner itself is :func:`concordctl.learners.run.train` and the matrix
 :func:`concordctl.evaluation.matrix.evaluate_run`, called as they are; the worker only watches the
@@ -97,19 +98,6 @@ def read_files(run_dir: Path, include_eval: bool = False) -> dict[str, bytes]:
     return {rel: (run_dir / rel).read_bytes() for rel in run_files(run_dir, include_eval)}
 
 
-class FileSink:
-    """The sink of a shared folder (``--storage``): the worker reads and writes it directly."""
-
-    def __init__(self, root: str | Path):
-        self.root = Path(root)
-
-    def snapshot(self, name: str) -> dict[str, bytes]:
-        return read_files(self.root / name)
-
-    def put(self, name: str, files: dict[str, bytes]) -> int:
-        return write_files(self.root / name, files)
-
-
 def node_name() -> str:
     try:
         import ray
@@ -163,8 +151,8 @@ def run_in_place(job: dict, report: Callable[[dict], None]) -> dict:
 def run_through_sink(job: dict, zoo_bytes: Optional[bytes], sink: Any, report: Callable[[dict], None],
                      call: Callable[[Any], Any] = lambda x: x) -> dict:
     """The Ray backend: rebuild the run from the sink in a scratch folder, train and evaluate there,
-    and send every teammate's files back.  ``sink`` is a :class:`FileSink` or a Ray actor handle
-    (``call`` turns a method call's result into its value: ``ray.get`` for an actor)."""
+    and send every teammate's files back.  ``sink`` has ``snapshot(name)`` and ``put(name, files)``
+    (``call`` turns what they return into its value: an object's value for a Ray actor's call)."""
     name = job["name"]
     scratch = Path(tempfile.mkdtemp(prefix=f"concordctl-sweep-{name}-"))
     sent_bytes: list[int] = []
