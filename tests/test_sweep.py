@@ -358,3 +358,37 @@ def test_a_bad_storage_gives_one_error_naming_the_option(tiny, tmp_path, monkeyp
         assert all(s in err for s in ("s3://", "gs://", "hdfs://"))
     assert not (tmp_path / "results").exists()  # nothing written
 
+
+def test_an_address_where_something_else_listens_gives_one_error(tiny, tmp_path):
+    """A TCP port that accepts connections but is not Ray (ray.init alone would wait there for
+    minutes): the driver says so and stops."""
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+    port = server.getsockname()[1]
+    held = []
+
+    def accept() -> None:  # accept and say nothing, like a stuck service
+        while True:
+            try:
+                held.append(server.accept()[0])
+            except OSError:
+                return
+
+    threading.Thread(target=accept, daemon=True).start()
+    try:
+        res = subprocess.run([sys.executable, "-m", "concordctl.cli.main", "sweep", "--streams", str(tiny / "tiny.yaml"),
+                              "--algos", "vanilla", "--seeds", "0", "--backend", "ray", "--address", f"127.0.0.1:{port}"],
+                             cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    finally:
+        server.close()
+        for c in held:
+            c.close()
+    err = res.stderr.strip()
+    assert res.returncode == 2, err
+    assert err.startswith("error:") and "\n" not in err, err
+    assert f"--address 127.0.0.1:{port}: something listens there but it is not a Ray cluster" in err
+    assert held  # the driver did reach the listener
+    assert not (tmp_path / "results").exists()

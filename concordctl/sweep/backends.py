@@ -271,10 +271,27 @@ def _split_address(address: str) -> tuple[str, int]:
     return host, int(port)
 
 
+def _answers_grpc(target: str, timeout_s: float) -> bool:
+    """Whether a gRPC (HTTP/2) server answers at ``target``: a Ray head's GCS does at once; a port
+    held by anything else (or by a process that accepts and says nothing) does not, and
+    ``ray.init`` would wait there for minutes."""
+    import grpc
+
+    channel = grpc.insecure_channel(target)
+    try:
+        grpc.channel_ready_future(channel).result(timeout=timeout_s)
+        return True
+    except grpc.FutureTimeoutError:
+        return False
+    finally:
+        channel.close()
+
+
 def connect(address: Optional[str], timeout_s: float = 5.0) -> None:
     """``ray.init``: a new in-process cluster without an address, else the cluster at ``address``
     (``auto``: the one this machine's ``ray start`` made).  An address that does not answer gives
-    one error within ``timeout_s`` (a TCP connection is tried first)."""
+    one error within twice ``timeout_s``: a TCP connection is tried first, then a gRPC handshake
+    (a port that answers TCP but is not Ray's)."""
     try:
         import ray
     except ImportError:
@@ -287,6 +304,10 @@ def connect(address: Optional[str], timeout_s: float = 5.0) -> None:
         except OSError as exc:
             raise ConcordError(f"--address {address}: no Ray cluster answers there ({exc.strerror or exc}); start "
                                "one with `ray start --head` on that machine, or check the host and port") from None
+        if not _answers_grpc(f"{host}:{port}", timeout_s):
+            raise ConcordError(f"--address {address}: something listens there but it is not a Ray cluster (no gRPC "
+                               f"answer within {timeout_s:g} s); give the head's GCS port (`ray start --head "
+                               "--port 6379` listens on 6379), or check the host and port") from None
     if ray.is_initialized():
         return
     kwargs = dict(log_to_driver=False, logging_level="warning", configure_logging=True)
