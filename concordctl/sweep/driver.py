@@ -129,6 +129,8 @@ def run_sweep(sweep: SweepSpec, jobs: list[Job], backend, root: Path, console: C
         if show is not None:
             show.update(table(states, title), refresh=True)
             show.stop()
+            if not console.is_terminal:  # rich ends the last frame without a newline when it is not a terminal
+                console.line()
     rep_path = None
     if interrupted:
         done = sum(s.state in ("done", "reused") for s in states)
