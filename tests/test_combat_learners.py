@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from concordctl.cli.main import app
 from concordctl.errors import ConcordError
-from concordctl.learners.algos import LEARNERS
+from concordctl.learners.registry import LEARNERS
 from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
 from concordctl.learners.config import LearnerConfig
 from concordctl.learners.core import EpisodeBuffer, mixed_probs, td_lambda_targets, tree_backup_targets

@@ -13,9 +13,10 @@ import torch
 from typer.testing import CliRunner
 
 from concordctl.cli.main import app
-from concordctl.learners.algos import LEARNERS, Concord
-from concordctl.learners.config import LearnerConfig, settings_read_by
-from concordctl.learners.core import EpisodeBuffer, td_lambda_targets, tree_backup_targets
+from concordctl.learners.concord import Concord
+from concordctl.learners.registry import LEARNERS
+from concordctl.learners.registry import LearnerConfig, settings_read_by
+from concordctl.learners.core import EpisodeBuffer, StepContext, td_lambda_targets, tree_backup_targets
 from concordctl.learners.nets import DecomposedCritic, HyperActor, actor_sequence, actor_step
 from concordctl.learners.run import prepare_run, train
 from concordctl.streams import load_stream
@@ -123,13 +124,13 @@ def test_regulariser_is_zero_for_the_current_hypernetwork_and_grows_when_it_move
     info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
     c = Concord(cfg, info, n_tasks=3, seed=0)
     c.before_task(0)
-    assert c.extra_actor_loss({}) is None  # nothing to remember at the first teammate
+    assert c.extra_loss(None) is None  # nothing to remember at the first teammate
     c.before_task(2)
-    assert c.extra_actor_loss({}).item() == 0.0
+    assert c.extra_loss(None).item() == 0.0
     with torch.no_grad():
         for p in c.hyper.parameters():
             p.add_(0.01)
-    assert c.extra_actor_loss({}).item() > 0.0
+    assert c.extra_loss(None).item() > 0.0
 
 
 @pytest.mark.parametrize("algo, L", [("vanilla", 5), ("concord", 4), ("oracle", 20)])
@@ -218,7 +219,8 @@ def test_reg_step_separate_gives_the_regulariser_its_own_adam_that_pulls_back():
     c = Concord(LearnerConfig(critic_hidden=8, reg_step="separate", lr_anneal=True, lr_hyper=1e-3), info, n_tasks=3,
                 seed=0)
     c.before_task(0)
-    assert c.extra_step(None) is None  # nothing to remember at the first teammate
+    ctx = StepContext(None, 0, list(c.hyper.parameters()))
+    assert c.extra_step(ctx) is None  # nothing to remember at the first teammate
     c.before_task(2)
     assert isinstance(c.opt_extra, torch.optim.Adam)
     assert {id(p) for g in c.opt_extra.param_groups for p in g["params"]} == {id(p) for p in c.hyper.parameters()}
@@ -229,7 +231,7 @@ def test_reg_step_separate_gives_the_regulariser_its_own_adam_that_pulls_back():
         for p in c.hyper.parameters():
             p.add_(0.01 * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
     z = c.embeddings.detach().clone()
-    losses = [c.extra_step(None).item() for _ in range(20)]
+    losses = [c.extra_step(ctx).item() for _ in range(20)]
     assert losses[0] > 0 and losses[-1] < 0.5 * losses[0]
     with pytest.raises(Exception, match="'reg_step' must be joint or separate, got 'both'"):
         LearnerConfig.from_overrides({"reg_step": "both"}, "test")
@@ -419,7 +421,7 @@ def test_regulariser_estimate_samples_earlier_teammates_without_bias():
         for p in c.hyper.parameters():
             p.add_(0.01 * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
         full = cfg.beta_reg * ((c.hyper.flat(c.embeddings[:5]) - c.reg_targets) ** 2).sum()
-        estimates = [c.extra_actor_loss({}).item() for _ in range(400)]
+        estimates = [c.extra_loss(None).item() for _ in range(400)]
     assert np.mean(estimates) == pytest.approx(full.item(), rel=0.1)
     assert np.std(estimates) > 0  # it does sample
 

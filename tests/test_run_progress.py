@@ -105,7 +105,7 @@ def test_the_recognisers_epochs_are_capped_and_it_stops_on_a_plateau(stream, tmp
 
 def test_groups_of_one_actor_play_as_the_actor_itself(stream):
     """A rollout whose envs are split among groups that hold the same actor is the plain rollout."""
-    from concordctl.learners.algos import Vanilla
+    from concordctl.learners.vanilla import Vanilla
     from concordctl.learners.config import LearnerConfig
     from concordctl.learners.run import env_info, load_team, make_env
 

@@ -28,7 +28,8 @@ import torch
 from concordctl.errors import ConcordError
 from concordctl.evaluation.metrics import all_metrics
 from concordctl.fileio import write_text
-from concordctl.learners.algos import Concord, Oracle
+from concordctl.learners.concord import Concord
+from concordctl.learners.oracle import Oracle
 from concordctl.learners.runfolder import read_config, read_state
 from concordctl.learners.run import (build_learner, checkpoint_dir, env_info, load_checkpoint, make_env, read_json,
                                      write_json)

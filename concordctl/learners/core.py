@@ -1,4 +1,5 @@
-"""The DOP core shared by every learner, and the episode batches it learns from.
+"""The DOP core shared by every learner, the episode batches it learns from, and the hooks a
+learner overrides.
 
 One iteration rolls out ``batch_episodes`` whole episodes in parallel on the batched engine, adds
 them to the off-policy buffer, and makes ``updates_per_batch`` updates:
@@ -9,10 +10,9 @@ them to the off-policy buffer, and makes ``updates_per_batch`` updates:
 * actor: DOP's ``-mean(k_i * A_i * log pi_i(a_i))`` with ``A_i = Q_i(a_i) - sum_a pi_i(a) Q_i(a)``,
   where ``pi`` is the epsilon-mixed policy, plus whatever the continual strategy adds.
 
-Strategies (:mod:`concordctl.learners.algos`) override named hooks: ``actor_params``,
-``actor_extra``, ``actor_groups`` / ``rollout_params`` (Oracle's actor per teammate),
-``critic_state``, ``before_task``, ``after_task``, ``extra_actor_loss``, ``replay_batch``,
-``arrays`` / ``load_arrays``.
+A learner (one module each: ``learners/<name>.py``, its class beside its config dataclass,
+registered in :mod:`concordctl.learners.registry`) overrides the hooks of :class:`Learner` that are
+listed, with their types, in ``docs/learners.md`` ("The learner contract").
 """
 
 from __future__ import annotations
@@ -20,12 +20,13 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from concordctl.learners.config import LearnerConfig
+from concordctl.learners.config import CoreConfig
 from concordctl.compact import compact, sparse_linear
 from concordctl.learners.nets import (Actor, ActorParams, DecomposedCritic, actor_sequence, actor_step,
                                      actor_step_groups)
@@ -64,6 +65,17 @@ class Batch:
                      np.concatenate([b.members for b in batches]))
 
 
+@dataclass
+class StepContext:
+    """What an actor step hands the hooks ``extra_loss`` and ``before_actor_update``: the env the
+    batch was played in (to decode replayed records and their masks), the task whose actor is
+    stepped, and the actor's parameters (the tensors the step's gradients land on)."""
+
+    env: Any
+    task: int
+    params: list[torch.Tensor]
+
+
 class EpisodeBuffer:
     """A ring of whole episodes stored compactly (cell codes, small integer actions)."""
 
@@ -98,7 +110,7 @@ class EpisodeBuffer:
                      self.members[idx])
 
 
-def epsilon_at(cfg: LearnerConfig, steps: int) -> float:
+def epsilon_at(cfg: CoreConfig, steps: int) -> float:
     frac = min(1.0, steps / max(cfg.epsilon_steps, 1))
     return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
 
@@ -182,8 +194,10 @@ class Learner:
     after_task_name = "the end of the teammate"  # what ``after_task`` does, in words (for the run's log)
     after_task_part = "after_task"  # and the name of its share of the run's seconds
 
-    def __init__(self, cfg: LearnerConfig, env_info: dict, n_tasks: int, seed: int):
-        self.cfg, self.n_tasks, self.seed = cfg, n_tasks, seed
+    Config: type[CoreConfig] = CoreConfig  # the settings this learner reads (a subclass adds its own)
+
+    def __init__(self, cfg: CoreConfig, env_info: dict, n_tasks: int, seed: int):
+        self.cfg, self.n_tasks, self.seed = self.Config.of(cfg), n_tasks, seed
         self.obs_dim, self.state_dim = env_info["obs_dim"], env_info["state_dim"]
         self.n_ai, self.n_tm, self.n_actions = env_info["n_ai"], env_info["n_teammates"], env_info["n_actions"]
         self.n_critic = self.n_ai + (self.n_tm if cfg.human_critic else 0)
@@ -266,16 +280,21 @@ class Learner:
         return torch.optim.RMSprop([p for m in self.actor_modules() for p in m.parameters()], lr=self.cfg.lr_actor,
                                    alpha=self.cfg.rms_alpha, eps=self.cfg.rms_eps)
 
-    def extra_actor_loss(self, batch_stats: dict) -> torch.Tensor | None:
+    def extra_loss(self, ctx: StepContext) -> torch.Tensor | None:
+        """A loss added to the actor's at every actor step (a regulariser, a cloning loss), or None."""
         return None
 
     def make_extra_optimizer(self) -> torch.optim.Optimizer | None:
-        """An optimiser of its own for ``extra_actor_loss``, stepped after the actor's step (None: the
+        """An optimiser of its own for ``extra_loss``, stepped after the actor's step (None: the
         extra loss is added to the actor loss and stepped with it)."""
         return None
 
+    def before_actor_update(self, ctx: StepContext) -> None:
+        """Called with the actor's gradients of the step's whole loss in place, before they are clipped
+        and the optimiser steps (a strategy may change them: A-GEM projects them)."""
+
     def replay_batch(self, n: int) -> Batch | None:
-        """Episodes of earlier teammates mixed into the critic's off-policy batch (CLEAR)."""
+        """Episodes of earlier teammates mixed into the critic's off-policy batch of ``n`` (CLEAR), or None."""
         return None
 
     def before_task(self, task: int) -> None:
@@ -311,6 +330,17 @@ class Learner:
     def after_task(self, task: int, buffer: EpisodeBuffer, env_factory) -> dict:
         """Called when training on ``task`` ends, before the checkpoint; returns stats to log."""
         return {}
+
+    state_files: tuple[str, ...] = ("weights",)  # the checkpoint's .npz files, as named in ``state()``
+
+    def state(self) -> dict[str, dict[str, np.ndarray]]:
+        """Everything a checkpoint holds, by file (``state_files``): arrays only, so a checkpoint is
+        read back without unpickling.  ``load_state(state())`` restores the learner exactly."""
+        return {"weights": self.arrays()}
+
+    def load_state(self, files: dict[str, dict[str, np.ndarray]], folder: str) -> None:
+        """Restore what ``state()`` returned (read back from the checkpoint ``folder``; errors name its files)."""
+        self.load_arrays(files["weights"], f"{folder}/weights.npz")
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Everything learned, as arrays (module state dicts under prefixes)."""
@@ -589,27 +619,29 @@ class Learner:
                     uniform_cross_entropy(logits.view(L, len(sel), self.n_ai, -1),
                                           None if avc is None else avc[:, sel_t], m)
                 total = total + cfg.entropy_coef * bonus
-            extra = self.extra_actor_loss({"env": env}) if self.opt_extra is None else None
+            actor_params = [p for m in self.actor_modules() for p in m.parameters()]
+            ctx = StepContext(env, task, actor_params)
+            extra = self.extra_loss(ctx) if self.opt_extra is None else None
             if extra is not None:
                 total = total + extra
-            actor_params = [p for m in self.actor_modules() for p in m.parameters()]
             self.opt_actor.zero_grad()
             total.backward()
+            self.before_actor_update(ctx)
             torch.nn.utils.clip_grad_norm_(actor_params, cfg.grad_clip)
             self.opt_actor.step()
             if self.opt_extra is not None:
-                extra = self.extra_step(env)
+                extra = self.extra_step(ctx)
             stats = {"loss_actor": loss_a.item(), "entropy": -neg_entropy.item()}
             if extra is not None:
                 stats["loss_extra"] = extra.item()
         return stats
 
-    def extra_step(self, env) -> torch.Tensor | None:
-        """One step of ``opt_extra`` on ``extra_actor_loss`` at the current parameters (after the
+    def extra_step(self, ctx: StepContext) -> torch.Tensor | None:
+        """One step of ``opt_extra`` on ``extra_loss`` at the current parameters (after the
         actor's step); returns the loss it stepped on."""
-        extra = self.extra_actor_loss({"env": env})
+        extra = self.extra_loss(ctx)
         if extra is not None:
-            params = [p for m in self.actor_modules() for p in m.parameters()]
+            params = ctx.params
             self.opt_extra.zero_grad()
             extra.backward()
             torch.nn.utils.clip_grad_norm_(params, self.cfg.grad_clip)
@@ -633,7 +665,7 @@ class Learner:
         """``n`` replayed episodes (CLEAR mixes in old ones) with their tree-backup targets from the
         target critic and the current policy: ``(state, actions, targets)``, time first."""
         cfg = self.cfg
-        replay = self.replay_batch(int(round(n * cfg.clear_replay_fraction)))
+        replay = self.replay_batch(n)
         if replay is not None:
             sample = Batch.cat([buffer.sample(n - replay.episodes, self.rng), replay])
         else:

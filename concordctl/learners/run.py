@@ -23,10 +23,10 @@ import torch
 from concordctl.errors import ConcordError
 from concordctl import fileio
 from concordctl.fileio import write_json, write_text
-from concordctl.learners.algos import LEARNERS, Concord
+from concordctl.learners.concord import Concord
 from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
 from concordctl.learners import runfolder
-from concordctl.learners.config import LearnerConfig, settings_read_by
+from concordctl.learners.registry import LEARNERS, LearnerConfig, settings_read_by
 from concordctl.learners.core import EpisodeBuffer, Learner, epsilon_at
 from concordctl.learners.teamenv import OvercookedTeamEnv
 from concordctl.streams import StreamSpec, from_dict, to_dict

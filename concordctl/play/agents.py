@@ -111,7 +111,8 @@ class RunAgent:
     predictions from this participant's earlier games with the same run (Concord)."""
 
     def __init__(self, model: _RunModel, seat: int, seed: int, memory: list | None, game_index: int = 0):
-        from concordctl.learners.algos import Concord, Oracle
+        from concordctl.learners.concord import Concord
+        from concordctl.learners.oracle import Oracle
 
         self.m, self.seat = model, seat
         lr = model.learner

@@ -121,7 +121,7 @@ def _stream(source: str, name: str, where: str) -> None:
 
 
 def _learner(source: str, raw: Any, where: str) -> LearnerEntry:
-    from concordctl.learners.algos import LEARNERS
+    from concordctl.learners.registry import LEARNERS
 
     if isinstance(raw, str):
         raw = {"algo": raw}

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from concordctl.envs.combat.maps import get_map
-from concordctl.learners.algos import Vanilla
+from concordctl.learners.vanilla import Vanilla
 from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
 from concordctl.learners.config import LearnerConfig
 from concordctl.learners.core import EpisodeBuffer, epsilon_at

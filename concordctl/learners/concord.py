@@ -1,0 +1,245 @@
+"""Concord: a hyper-network actor generated from a teammate embedding, a regulariser that keeps the
+earlier teammates' actors, and a recogniser that tells the teammate from a few episodes at test."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from concordctl.compact import compact
+from concordctl.learners.config import NONNEG, RATE, UNIT, CoreConfig, setting, size
+from concordctl.learners.core import EpisodeBuffer, Learner, StepContext
+from concordctl.learners.nets import ActorParams, HyperActor, Recogniser
+
+
+@dataclass
+class ConcordConfig(CoreConfig):
+    emb_dim: int = setting(32, size(1024))
+    hyper_hidden: int = setting(20, size(4096))
+    lr_hyper: float = setting(1e-3, RATE)  # Adam, hyper-network and embeddings
+    lr_embedding: float = setting(0.0, UNIT, below="0 (the hyper-network's rate) or positive")  # the embeddings'
+    # own Adam rate; 0: lr_hyper (the paper: one rate for both)
+    beta_reg: float = setting(2.0, NONNEG)
+    embedding_init: str = setting("random", choices=("random", "previous"))  # a new teammate's embedding: random
+    # (N(0, 1)) or previous (the last one's,
+    embedding_init_noise: float = setting(0.5, NONNEG)  # plus this much noise), so that its actor starts as the
+    # last one
+    reg_sample: int = setting(4, size(10_000))  # earlier teammates in each step's estimate of the regulariser's sum
+    reg_step: str = setting("joint", choices=("joint", "separate"))  # joint: one Adam step on actor loss +
+    # regulariser (the paper); separate: the actor loss's Adam step, then the regulariser's own Adam step
+    # (docs/learners.md)
+    recognition_probe: str = setting("actor", choices=("actor", "random"))  # how the agent plays the episodes
+    # the recogniser reads, in its buffer and at test: actor (its own actor in the buffer, the mean embedding's
+    # at test) or random (uniform random actions in both, so test episodes look like the training ones;
+    # docs/learners.md)
+    recogniser_hidden: int = setting(64, size(4096))
+    recogniser_dropout: float = setting(0.3, (0.0, 1.0, True, False))
+    recogniser_lambda: float = setting(0.994, UNIT)
+    recogniser_lr: float = setting(1e-3, RATE)
+    recogniser_train_episodes: int = setting(32, size(100_000))
+    recogniser_val_episodes: int = setting(4, (0, 100_000, True, True))
+    recogniser_epochs: int = setting(100, size(100_000))  # at most this many Adam steps, one per epoch
+    recogniser_batch_episodes: int = setting(64, (0, 100_000, True, True))  # an epoch's training episodes: all
+    # while they are at most this many, else this many drawn afresh each epoch, as many of every teammate (so its
+    # cost stays flat as teammates add up)
+    recogniser_patience: int = setting(20, (0, 100_000, True, True))  # stop after this many epochs without a
+    # better validation loss (0: never)
+
+
+class Concord(Learner):
+    """Concord: a hyper-network generates the actor from a learned embedding of the teammate; a
+    regulariser keeps the actors it generates for earlier teammates; a recogniser, trained after
+    each teammate on a small buffer of every teammate met so far, recognises the teammate at test
+    from a few episodes."""
+
+    algo = "concord"
+    Config = ConcordConfig
+    after_task_name = "the recogniser"
+    after_task_part = "recogniser"
+
+    def build_actor(self) -> None:
+        cfg = self.cfg
+        self.hyper = HyperActor(self.actor_in, cfg.actor_hidden, self.n_actions, cfg.emb_dim, cfg.hyper_hidden, self.gen)
+        self.embeddings = torch.nn.Parameter(torch.randn(self.n_tasks, cfg.emb_dim, generator=self.gen))
+        self.recogniser = Recogniser(self.n_tm * (self.obs_dim + self.n_actions), cfg.recogniser_hidden, cfg.emb_dim,
+                                     cfg.recogniser_dropout)
+        self.reg_targets: torch.Tensor | None = None  # generated parameters of earlier teammates' actors
+        self.rec_buffer: dict[str, np.ndarray] = {}
+        self.recogniser_trained = False
+
+    def actor_modules(self) -> list[torch.nn.Module]:
+        return [self.hyper]
+
+    def modules(self) -> dict[str, torch.nn.Module]:
+        holder = torch.nn.Module()
+        holder.register_parameter("z", self.embeddings)
+        return {"hyper": self.hyper, "embeddings": holder, "recogniser": self.recogniser, "critic": self.critic}
+
+    def make_actor_optimizer(self) -> torch.optim.Optimizer:
+        lr_z = self.cfg.lr_embedding or self.cfg.lr_hyper
+        return torch.optim.Adam([{"params": list(self.hyper.parameters())}, {"params": [self.embeddings], "lr": lr_z}],
+                                lr=self.cfg.lr_hyper)
+
+    def make_extra_optimizer(self) -> torch.optim.Optimizer | None:
+        # reg_step separate: the regulariser has its own Adam, so its gradients, large next to a
+        # new teammate's actor gradients, do not fill the actor's Adam statistics
+        if self.cfg.reg_step != "separate":
+            return None
+        return torch.optim.Adam(self.hyper.parameters(), lr=self.cfg.lr_hyper)
+
+    def actor_params(self, task: int | None = None) -> ActorParams:
+        t = self.task if task is None else task
+        return self.hyper.params(self.embeddings[t])
+
+    def params_for(self, z: torch.Tensor) -> ActorParams:
+        return self.hyper.params(z)
+
+    def before_task(self, task: int) -> None:
+        super().before_task(task)
+        with torch.no_grad():
+            self.reg_targets = self.hyper.flat(self.embeddings[:task]).clone() if task > 0 else None
+            if task > 0 and self.cfg.embedding_init == "previous":
+                # the new teammate's actor starts as the last one (plus a little noise to tell them apart)
+                noise = torch.randn(self.cfg.emb_dim, generator=self.gen) * self.cfg.embedding_init_noise
+                self.embeddings[task] = self.embeddings[task - 1] + noise
+
+    def extra_loss(self, ctx: StepContext) -> torch.Tensor | None:
+        # only the current teammate's embedding gets gradients (from the actor loss); earlier ones are
+        # fixed, as the recogniser's targets
+        if self.reg_targets is None or self.cfg.beta_reg == 0:
+            return None
+        # the sum over earlier teammates, estimated without bias from a few of them per step (each
+        # generated actor is ~70k numbers; all twelve of a long stream at every step would dominate)
+        t = self.task
+        m = min(t, self.cfg.reg_sample)
+        idx = torch.from_numpy(np.sort(self.rng.choice(t, size=m, replace=False))) if m < t else torch.arange(t)
+        gen = self.hyper.flat(self.embeddings[idx].detach())
+        return self.cfg.beta_reg * (t / m) * ((gen - self.reg_targets[idx]) ** 2).sum(-1).sum()
+
+    # ------------------------------------------------------------------ recogniser
+    def recogniser_inputs(self, env, records: np.ndarray, tm_actions: np.ndarray,
+                          timestep: np.ndarray | int | None = None) -> torch.Tensor:
+        """Inputs ``[..., n_tm * (D + A)]``: every teammate's observation and action, from records
+        ``[T, E, ...]`` and actions ``[T, E, n_tm]`` (or one step's, with its ``timestep``)."""
+        if timestep is None:
+            timestep = np.arange(records.shape[0])[:, None]
+        obs, _ = env.decode(records, timestep, who="teammates")  # [..., n_tm, D]
+        a = F.one_hot(torch.from_numpy(np.asarray(tm_actions).astype(np.int64)), self.n_actions).float()
+        x = torch.cat([obs, a], -1)
+        return x.reshape(*x.shape[:-2], -1)
+
+    @staticmethod
+    def _last_valid(valid: torch.Tensor | None, T: int, E: int) -> torch.Tensor:
+        """Index of every episode's last step ``[E]`` (all T steps without masks)."""
+        if valid is None:
+            return torch.full((E,), T - 1, dtype=torch.long)
+        return (valid.sum(0).long() - 1).clamp_min(0)
+
+    def after_task(self, task: int, buffer: EpisodeBuffer, env_factory) -> dict:
+        cfg = self.cfg
+        n = cfg.recogniser_train_episodes + cfg.recogniser_val_episodes
+        env = env_factory(n)
+        self._phase("recogniser: playing its episodes", 0, 1)
+        batch, _ = self.rollout(env, np.full(n, task), eps=self.probe_epsilon(0.0),
+                                params={k: v.detach() for k, v in self.actor_params(task).items()})
+        self.rec_buffer[f"records.{task}"] = batch.records
+        self.rec_buffer[f"tm_actions.{task}"] = batch.tm_actions.astype(np.int8)
+        self._phase("recogniser: playing its episodes", 1, 1)
+        return self.train_recogniser(env, task)
+
+    def train_recogniser(self, env, task: int) -> dict:
+        cfg = self.cfg
+        ntr = cfg.recogniser_train_episodes
+        opt = torch.optim.Adam(self.recogniser.parameters(), lr=cfg.recogniser_lr)
+        z = self.embeddings.detach()
+        recs = [self.rec_buffer[f"records.{i}"] for i in range(task + 1)]
+        inputs = [self.recogniser_inputs(env, r, self.rec_buffer[f"tm_actions.{i}"]) for i, r in enumerate(recs)]
+        T = inputs[0].shape[0]
+        # weights lambda^(L-1-t) over each episode's L steps, normalised per episode
+        last = torch.cat([self._last_valid(env.masks(r)[0], T, r.shape[1]) for r in recs])  # [E]
+        t = torch.arange(T, dtype=torch.float32)[:, None]
+        w_all = torch.where(t <= last[None].float(), cfg.recogniser_lambda ** (last[None].float() - t),
+                            torch.zeros(()))
+        w_all = w_all / w_all.sum(0, keepdim=True)
+        sizes = [x.shape[1] for x in inputs]
+        starts = np.cumsum([0] + sizes[:-1])
+        tr_idx = torch.from_numpy(np.concatenate([s + np.arange(ntr) for s in starts]))
+        va_idx = torch.from_numpy(np.concatenate([s + np.arange(ntr, n) for s, n in zip(starts, sizes)]).astype(np.int64))
+        x_all, cols = compact(torch.cat(inputs, 1))  # the input features these episodes use, once for every epoch
+        x_tr, x_va = x_all[:, tr_idx], x_all[:, va_idx]
+        w_tr, w_va = w_all[:, tr_idx], w_all[:, va_idx]
+        z_tr = torch.cat([z[i].expand(ntr, -1) for i in range(task + 1)])
+        z_va = torch.cat([z[i].expand(x.shape[1] - ntr, -1) for i, x in enumerate(inputs)])
+
+        def loss_of(x, zz, w):
+            pred = self.recogniser(x, cols)
+            return (w * ((pred - zz.unsqueeze(0)) ** 2).sum(-1)).sum(0).mean()
+
+        # each epoch's training episodes: all of them, or (beyond recogniser_batch_episodes) as many of
+        # every teammate drawn afresh, so an epoch costs the same however many teammates were met
+        cap, k = cfg.recogniser_batch_episodes, ntr
+        if cap and (task + 1) * ntr > cap:
+            k = max(1, cap // (task + 1))
+        draw = torch.Generator().manual_seed(self.seed * 1000 + task + 77)
+        best, best_state, since_best, epochs = float("inf"), None, 0, 0
+        for epoch in range(cfg.recogniser_epochs):
+            self._phase("recogniser: training", epoch, cfg.recogniser_epochs)
+            self.recogniser.train()
+            if k < ntr:
+                pick = torch.cat([i * ntr + torch.randperm(ntr, generator=draw)[:k] for i in range(task + 1)])
+                loss = loss_of(x_tr[:, pick], z_tr[pick], w_tr[:, pick])
+            else:
+                loss = loss_of(x_tr, z_tr, w_tr)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            epochs = epoch + 1
+            self.recogniser.eval()
+            with torch.no_grad():
+                val = float(loss_of(x_va, z_va, w_va)) if x_va.shape[1] else float(loss)
+            if val < best:
+                best, best_state, since_best = val, {k_: v.clone() for k_, v in self.recogniser.state_dict().items()}, 0
+            else:
+                since_best += 1
+                if cfg.recogniser_patience and since_best >= cfg.recogniser_patience:
+                    break  # the validation loss has stopped improving
+        self._phase("recogniser: training", cfg.recogniser_epochs, cfg.recogniser_epochs)
+        if best_state is not None:
+            self.recogniser.load_state_dict(best_state)
+        self.recogniser.eval()
+        self.recogniser_trained = True
+        return {"recogniser_train_loss": loss.item(), "recogniser_val_loss": best, "recogniser_epochs": epochs,
+                "recogniser_episodes_per_epoch": k * (task + 1)}
+
+    def probe_epsilon(self, eps: float) -> float:
+        """The share of random actions in the episodes the recogniser reads: ``eps`` with the actor
+        probe, 1 (uniformly random actions) with ``recognition_probe: random``."""
+        return 1.0 if self.cfg.recognition_probe == "random" else eps
+
+    @torch.no_grad()
+    def recognise(self, env, records: np.ndarray, tm_actions: np.ndarray) -> torch.Tensor:
+        """The recogniser's prediction at each episode's last step ``[E, emb]``."""
+        self.recogniser.eval()
+        pred = self.recogniser(*compact(self.recogniser_inputs(env, records, tm_actions)))  # [T, E, emb]
+        last = self._last_valid(env.masks(records)[0], pred.shape[0], pred.shape[1])
+        return pred[last, torch.arange(pred.shape[1])]
+
+    def recogniser_buffer(self) -> dict[str, np.ndarray]:
+        out = dict(self.rec_buffer)
+        out["embeddings"] = self.embeddings.detach().numpy().copy()
+        return out
+
+    def load_recogniser_buffer(self, arrays: dict[str, np.ndarray]) -> None:
+        self.rec_buffer = {k: np.array(v) for k, v in arrays.items() if k != "embeddings"}
+        self.recogniser_trained = bool(self.rec_buffer)
+
+
+class ConcordID(Concord):
+    """Concord told the teammate at test: the learned embedding instead of the recognised one."""
+
+    algo = "concord-id"
+    Config = ConcordConfig
+    told_identity = True
