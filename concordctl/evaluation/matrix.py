@@ -1,17 +1,16 @@
 """P_i(t): the return with teammate i of the agent saved after training on teammate t.
 
 Every teammate (the stream's, and any others from the zoo) plays its test episodes in one batch
-per checkpoint.  How the agent knows whom it plays with depends on the learner:
+per checkpoint.  How the agent knows whom it plays with is the learner's own (its test hooks in
+:class:`concordctl.learners.core.Learner`, described in docs/learners.md "The learner contract"):
 
-* Vanilla, EWC, CLEAR: one actor for everyone, nothing to know;
-* Oracle: told the teammate (its one-hot input, or with an actor per teammate that teammate's actor);
-  a teammate outside the stream gets the mean one-hot, or the stream teammates' actors in turn;
-* Concord (ID): told the teammate (its learned embedding); outside the stream it recognises, as Concord;
-* Concord: plays ``recognition_episodes`` with each teammate first, with the actor of the mean of the
-  embeddings learned so far (or at random, with ``recognition_probe: random``); the recogniser's
-  last-step prediction from each episode, averaged, generates the actor for the test episodes.  With
-  ``zero_shot`` it recognises within the test episode instead: after every step the recogniser's
-  running prediction generates the next action's actor.
+* ``test_probe``: episodes it plays with each teammate first (Concord's recognition episodes,
+  ``recognition_episodes`` of them), batched over checkpoints as the test episodes are;
+* ``test_policy``: the actors (and extra actor input) its test envs are played with, from those
+  episodes (Vanilla, EWC, CLEAR: one actor; Oracle: told the teammate; Concord: the actor generated
+  from the recognised embedding), and records to keep beside the matrix (Concord's embeddings);
+* ``test_rollout``: with ``zero_shot``, a learner that ``adapts_in_episode`` plays the test
+  episodes itself (Concord recognises within the episode), one checkpoint at a time.
 """
 
 from __future__ import annotations
@@ -28,8 +27,7 @@ import torch
 from concordctl.errors import ConcordError
 from concordctl.evaluation.metrics import all_metrics
 from concordctl.fileio import write_text
-from concordctl.learners.concord import Concord
-from concordctl.learners.oracle import Oracle
+from concordctl.learners.core import Probe, TestPolicy
 from concordctl.learners.runfolder import read_config, read_state
 from concordctl.learners.run import (build_learner, checkpoint_dir, env_info, load_checkpoint, make_env, read_json,
                                      write_json)
@@ -73,60 +71,11 @@ def _combat_team(spec, extra: Sequence[str]):
     return team, ["+".join(g) for g in groups]
 
 
-@torch.no_grad()
-def _recognise(learner: Concord, spec, team: Team, n_players: int, rec_eps: int, t: int, seed: int,
-               eps: float = 0.0):
-    """Recognition episodes with every player; returns the mean prediction per player ``[P, emb]`` and
-    every episode's prediction ``[P * rec_eps, emb]``."""
-    members = np.repeat(np.arange(n_players), rec_eps)
-    env = make_env(spec, team, members.size, seed)
-    prior = learner.embeddings[:t].mean(0)
-    batch, _ = learner.rollout(env, members, eps=learner.probe_epsilon(eps), params=learner.params_for(prior))
-    preds = learner.recognise(env, batch.records, batch.tm_actions)
-    per = preds.view(n_players, rec_eps, -1)
-    return per.mean(1), preds
-
-
-@torch.no_grad()
-def _zero_shot_rollout(learner: Concord, env, members: np.ndarray, t: int, eps: float = 0.0):
-    """Test episodes in which the recogniser's running prediction picks the actor at every step."""
-    from concordctl.learners.core import mixed_probs
-    from concordctl.learners.nets import actor_step
-
-    B, T, n = env.num_envs, env.horizon, learner.n_ai
-    env.reset(members)
-    rec = learner.recogniser
-    rec.eval()
-    z = learner.embeddings[:t].mean(0).expand(B, -1)
-    h = torch.zeros(B * n, learner.cfg.actor_hidden)
-    hr = torch.zeros(1, B, rec.gru.hidden_size)
-    prev = torch.full((B, n), -1, dtype=torch.long)
-    info = {}
-    for step in range(T):
-        record = env.record()
-        obs, _ = env.decode(record, step)
-        params = learner.params_for(z)
-        if n > 1:
-            params = {k: v.repeat_interleave(n, 0) for k, v in params.items()}
-        logits, h = actor_step(params, learner.actor_inputs(obs[:, :n], prev, None), h)
-        avail = env.masks(record)[1]
-        probs = mixed_probs(logits, eps, None if avail is None else avail.reshape(B * n, -1))
-        a = torch.multinomial(probs, 1, generator=learner.gen).squeeze(-1)
-        tm, _, _, done, info = env.step(a.view(B, n).numpy())
-        x = learner.recogniser_inputs(env, record, tm, timestep=step)
-        y, hr = rec.gru(torch.relu(rec.fc(x)).unsqueeze(0), hr)
-        z = rec.out(y[0])
-        prev = a.view(B, n)
-        if done.all():
-            break
-    return info.get("episode", {})
-
-
 def evaluate_run(run_dir: Path, episodes: int | None = None, recognition_episodes: int | None = None,
                  zero_shot: bool = False, extra_ids: Sequence[str] = (), seed: int = 12345,
                  progress: Callable[[int, int], None] | None = None, epsilon: float | None = None) -> dict:
-    """Compute the matrix of a run folder; writes ``eval/matrix.json``, ``eval/matrix.csv`` and, for
-    Concord, ``eval/embeddings.json``; returns the matrix record."""
+    """Compute the matrix of a run folder; writes ``eval/matrix.json``, ``eval/matrix.csv`` and the
+    records the learner's test policy keeps (Concord: ``eval/embeddings.json``); returns the matrix record."""
     run_dir = Path(run_dir)
     config = read_config(run_dir)
     spec = from_dict(config["stream"])
@@ -181,36 +130,15 @@ def _chunks(blocks: Sequence[int], size: int, cap: int = MAX_ENVS) -> list[list[
     return out
 
 
-def _runs(keys: np.ndarray) -> list[tuple[int, int, int]]:
-    """``(key, start, stop)`` for every run of equal consecutive ``keys``."""
-    cut = np.flatnonzero(np.diff(keys)) + 1
-    starts, stops = np.r_[0, cut], np.r_[cut, len(keys)]
-    return [(int(keys[a]), int(a), int(b)) for a, b in zip(starts, stops)]
-
-
-def _test_actors(learner, t: int, members: np.ndarray, z_hat: torch.Tensor | None
-                 ) -> tuple[list[tuple[dict, int, int]], torch.Tensor | None]:
-    """The actors checkpoint ``t``'s learner plays its test envs with (``(params, start, stop)``
-    over envs whose players are ``members``) and its extra actor input (None when it has none)."""
-    if isinstance(learner, Concord):
-        return [(learner.params_for(z_hat[i]), a, b) for i, a, b in _runs(members)], None
-    if isinstance(learner, Oracle):
-        actor, extra = learner.test_actors(members)
-        if actor is None:
-            return [(learner.actor_params(), 0, len(members))], extra
-        return [(learner.actor_params(k), a, b) for k, a, b in _runs(actor)], extra
-    return [(learner.actor_params(t - 1), 0, len(members))], None
-
-
-def _batched_rollout(driver, spec, team, blocks: list[tuple[list, torch.Tensor | None]], members: np.ndarray,
-                     eps: float, seed: int, on_step=None):
+def _batched_rollout(driver, spec, team, blocks: list[TestPolicy], members: np.ndarray, eps: float, seed: int,
+                     on_step=None):
     """One rollout of several checkpoints' envs side by side: ``blocks`` holds each checkpoint's
-    ``(groups, extra)`` over ``len(members)`` envs; returns the batch and the episodes' returns in env order."""
+    test policy over ``len(members)`` envs; returns the batch and the episodes' returns in env order."""
     E = len(members)
     groups, extras = [], []
-    for k, (g, extra) in enumerate(blocks):
-        groups += [(p, k * E + a, k * E + b) for p, a, b in g]
-        extras.append(extra)
+    for k, policy in enumerate(blocks):
+        groups += [(p, k * E + a, k * E + b) for p, a, b in policy.groups]
+        extras.append(policy.extra)
     env = make_env(spec, team, E * len(blocks), seed)
     driver.gen.manual_seed(seed)
     extra = None if extras[0] is None else torch.cat(extras)
@@ -231,7 +159,7 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress,
     probe = make_env(spec, team, 1, seed)
     info = env_info(probe)
     returns: list[list[list[float] | None]] = [[None] * N for _ in range(players)]
-    missing, embeddings = [], None
+    missing = []
     learners = {}
     for t in range(1, N + 1):
         if not (checkpoint_dir(run_dir, t) / "meta.json").exists():
@@ -243,51 +171,45 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress,
         learners[t] = learner
     members = np.repeat(np.arange(players), E)
     present = sorted(learners)
-    if zero_shot and present and isinstance(learners[present[0]], Concord):
+    policies: dict[int, TestPolicy] = {}
+    if zero_shot and present and learners[present[0]].adapts_in_episode:
         for i, t in enumerate(present):  # the actor changes at every step: one checkpoint at a time
             if progress:
                 progress(i, len(present))
             learner = learners[t]
             learner.gen.manual_seed(seed + t)
             env = make_env(spec, team, members.size, seed + t)
-            ep = _zero_shot_rollout(learner, env, members, t, eps)
+            ep = learner.test_rollout(env, members, eps)
             ret = ep[probe.metric][np.argsort(ep["env_ids"])]
             for p in range(players):
                 returns[p][t - 1] = ret[members == p].tolist()
     elif present:
-        z_hats: dict[int, torch.Tensor] = {}
+        probes = {t: learners[t].test_probe(eps) for t in present}
+        probing = [t for t in present if probes[t] is not None]
         chunks = _chunks(present, members.size)
-        is_concord = isinstance(learners[present[0]], Concord)
-        n_calls, done = len(chunks) + (len(_chunks(present, R * players)) if is_concord else 0), 0
+        n_calls, done = len(chunks) + len(_chunks(probing, R * players)), 0
         T = spec.env.horizon
 
         def stepped(t: int) -> None:
             if progress and t % 10 == 9:
                 progress(done * T + t + 1, n_calls * T)
 
-        if is_concord:  # recognition episodes of every checkpoint, in batches
-            rec_members = np.repeat(np.arange(players), R)
-            for c, chunk in enumerate(_chunks(present, rec_members.size)):
-                blocks = [([(learners[t].params_for(learners[t].embeddings[:t].mean(0)), 0, rec_members.size)], None)
-                          for t in chunk]
-                driver = learners[chunk[0]]
-                env, batch, _ = _batched_rollout(driver, spec, team, blocks, rec_members,
-                                                 driver.probe_epsilon(eps), seed + 1000 + c, stepped)
-                S = rec_members.size
-                for k, t in enumerate(chunk):
-                    lr = learners[t]
-                    preds = lr.recognise(env, batch.records[:, k * S:(k + 1) * S], batch.tm_actions[:, k * S:(k + 1) * S])
-                    z_hat = preds.view(players, R, -1).mean(1)
-                    if lr.told_identity:
-                        z_hat[:N] = lr.embeddings[:N].detach()
-                    z_hats[t] = z_hat
-                    if t == N:
-                        embeddings = {"teammates": ids, "learned": lr.embeddings[:N].detach().tolist(),
-                                      "predicted": [{"teammate": int(p // R), "checkpoint": t, "episode": int(p % R),
-                                                     "z": preds[p].tolist()} for p in range(preds.shape[0])]}
-                done += 1
+        # the episodes learners play before their test (Concord's recognition), batched over checkpoints
+        probe_members = np.repeat(np.arange(players), R)
+        S = probe_members.size
+        for c, chunk in enumerate(_chunks(probing, S)):
+            blocks = [TestPolicy([(probes[t][0], 0, S)]) for t in chunk]
+            env, batch, _ = _batched_rollout(learners[chunk[0]], spec, team, blocks, probe_members,
+                                             probes[chunk[0]][1], seed + 1000 + c, stepped)
+            for k, t in enumerate(chunk):
+                played = Probe(env, batch.records[:, k * S:(k + 1) * S], batch.tm_actions[:, k * S:(k + 1) * S], R)
+                policies[t] = learners[t].test_policy(members, ids, played)
+            done += 1
+        for t in present:
+            if t not in policies:
+                policies[t] = learners[t].test_policy(members, ids)
         for c, chunk in enumerate(chunks):
-            blocks = [_test_actors(learners[t], t, members, z_hats.get(t)) for t in chunk]
+            blocks = [policies[t] for t in chunk]
             _, _, ret = _batched_rollout(learners[chunk[0]], spec, team, blocks, members, eps, seed + c, stepped)
             for k, t in enumerate(chunk):
                 r = ret[k * members.size:(k + 1) * members.size]
@@ -316,8 +238,8 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress,
     out.mkdir(exist_ok=True)
     write_json(out / "matrix.json", result)
     _write_csv(out / "matrix.csv", result)
-    if embeddings is not None:
-        write_json(out / "embeddings.json", embeddings)
+    for name, record in (policies[N].records if N in policies else {}).items():  # the last checkpoint's
+        write_json(out / f"{name}.json", record)
     return result
 
 

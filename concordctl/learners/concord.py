@@ -4,6 +4,7 @@ earlier teammates' actors, and a recogniser that tells the teammate from a few e
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -11,8 +12,8 @@ import torch.nn.functional as F
 
 from concordctl.compact import compact
 from concordctl.learners.config import NONNEG, RATE, UNIT, CoreConfig, setting, size
-from concordctl.learners.core import EpisodeBuffer, Learner, StepContext
-from concordctl.learners.nets import ActorParams, HyperActor, Recogniser
+from concordctl.learners.core import EpisodeBuffer, Learner, Probe, StepContext, TestPolicy, mixed_probs, runs_of
+from concordctl.learners.nets import ActorParams, HyperActor, Recogniser, actor_step
 
 
 @dataclass
@@ -227,14 +228,77 @@ class Concord(Learner):
         last = self._last_valid(env.masks(records)[0], pred.shape[0], pred.shape[1])
         return pred[last, torch.arange(pred.shape[1])]
 
-    def recogniser_buffer(self) -> dict[str, np.ndarray]:
-        out = dict(self.rec_buffer)
-        out["embeddings"] = self.embeddings.detach().numpy().copy()
-        return out
+    # ------------------------------------------------------------------ checkpoint
+    state_files = ("weights", "recogniser")
 
-    def load_recogniser_buffer(self, arrays: dict[str, np.ndarray]) -> None:
-        self.rec_buffer = {k: np.array(v) for k, v in arrays.items() if k != "embeddings"}
+    def state(self) -> dict[str, dict[str, np.ndarray]]:
+        """The weights, and the recogniser's buffer (every teammate's episodes so far, and the
+        embeddings it is trained towards), which the next teammate's recogniser is trained on."""
+        buffer = dict(self.rec_buffer)
+        buffer["embeddings"] = self.embeddings.detach().numpy().copy()
+        return {**super().state(), "recogniser": buffer}
+
+    def load_state(self, files: dict[str, dict[str, np.ndarray]], folder: str) -> None:
+        super().load_state(files, folder)
+        self.rec_buffer = {k: np.array(v) for k, v in files["recogniser"].items() if k != "embeddings"}
         self.recogniser_trained = bool(self.rec_buffer)
+
+    # ------------------------------------------------------------------ test time
+    def test_probe(self, eps: float) -> tuple[ActorParams, float]:
+        """Recognition episodes first, played by the actor of the mean of the embeddings learned so
+        far (or at random, with ``recognition_probe: random``)."""
+        return self.params_for(self.embeddings[:self.task + 1].mean(0)), self.probe_epsilon(eps)
+
+    def test_policy(self, members: np.ndarray, players: Sequence[str], probe: Probe | None = None) -> TestPolicy:
+        """Each player's actor generated from the recogniser's last-step prediction, averaged over its
+        recognition episodes (Concord (ID): a stream teammate's learned embedding instead); the
+        predictions and the learned embeddings go to ``eval/embeddings.json``."""
+        if probe is None:
+            raise ValueError("Concord's test policy needs its recognition episodes (see test_probe)")
+        R, N = probe.episodes, self.n_tasks
+        preds = self.recognise(probe.env, probe.records, probe.tm_actions)
+        z_hat = preds.view(-1, R, preds.shape[-1]).mean(1)
+        if self.told_identity:
+            z_hat[:N] = self.embeddings[:N].detach()
+        record = {"teammates": list(players), "learned": self.embeddings[:N].detach().tolist(),
+                  "predicted": [{"teammate": int(p // R), "checkpoint": self.task + 1, "episode": int(p % R),
+                                 "z": preds[p].tolist()} for p in range(preds.shape[0])]}
+        return TestPolicy([(self.params_for(z_hat[i]), a, b) for i, a, b in runs_of(members)],
+                          records={"embeddings": record})
+
+    adapts_in_episode = True
+
+    @torch.no_grad()
+    def test_rollout(self, env, members: np.ndarray, eps: float) -> dict:
+        """Zero-shot: within the test episode, after every step the recogniser's running prediction
+        (from the mean embedding at the first step) generates the actor of the next action."""
+        B, T, n = env.num_envs, env.horizon, self.n_ai
+        env.reset(members)
+        rec = self.recogniser
+        rec.eval()
+        z = self.embeddings[:self.task + 1].mean(0).expand(B, -1)
+        h = torch.zeros(B * n, self.cfg.actor_hidden)
+        hr = torch.zeros(1, B, rec.gru.hidden_size)
+        prev = torch.full((B, n), -1, dtype=torch.long)
+        info = {}
+        for step in range(T):
+            record = env.record()
+            obs, _ = env.decode(record, step)
+            params = self.params_for(z)
+            if n > 1:
+                params = {k: v.repeat_interleave(n, 0) for k, v in params.items()}
+            logits, h = actor_step(params, self.actor_inputs(obs[:, :n], prev, None), h)
+            avail = env.masks(record)[1]
+            probs = mixed_probs(logits, eps, None if avail is None else avail.reshape(B * n, -1))
+            a = torch.multinomial(probs, 1, generator=self.gen).squeeze(-1)
+            tm, _, _, done, info = env.step(a.view(B, n).numpy())
+            x = self.recogniser_inputs(env, record, tm, timestep=step)
+            y, hr = rec.gru(torch.relu(rec.fc(x)).unsqueeze(0), hr)
+            z = rec.out(y[0])
+            prev = a.view(B, n)
+            if done.all():
+                break
+        return info.get("episode", {})
 
 
 class ConcordID(Concord):

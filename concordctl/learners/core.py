@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -74,6 +74,38 @@ class StepContext:
     env: Any
     task: int
     params: list[torch.Tensor]
+
+
+@dataclass
+class Probe:
+    """The episodes one checkpoint played before its test episodes, as its ``test_probe`` asked:
+    ``episodes`` with each player in turn (player-major: envs ``p * episodes ...`` played player
+    ``p``), in ``env`` (to decode the records), with the teammates' actions ``[T, E, n_tm]``."""
+
+    env: Any
+    records: np.ndarray
+    tm_actions: np.ndarray
+    episodes: int
+
+
+@dataclass
+class TestPolicy:
+    """How one checkpoint plays a batch of test envs: ``groups`` of ``(actor parameters, first env,
+    end env)`` over consecutive envs (shared or, with a leading batch axis, per env), the extra
+    actor input per env ``[B, extra_dim]`` (None when it has none), and JSON ``records`` to keep
+    beside the matrix (``eval/<name>.json``, the last checkpoint's; Concord: its embeddings)."""
+
+    groups: list[tuple[ActorParams, int, int]]
+    extra: torch.Tensor | None = None
+    records: dict[str, Any] = field(default_factory=dict)
+
+
+def runs_of(keys: np.ndarray) -> list[tuple[int, int, int]]:
+    """``(key, start, stop)`` for every run of equal consecutive ``keys``."""
+    keys = np.asarray(keys)
+    cut = np.flatnonzero(np.diff(keys)) + 1
+    starts, stops = np.r_[0, cut], np.r_[cut, len(keys)]
+    return [(int(keys[a]), int(a), int(b)) for a, b in zip(starts, stops)]
 
 
 class EpisodeBuffer:
@@ -341,6 +373,28 @@ class Learner:
     def load_state(self, files: dict[str, dict[str, np.ndarray]], folder: str) -> None:
         """Restore what ``state()`` returned (read back from the checkpoint ``folder``; errors name its files)."""
         self.load_arrays(files["weights"], f"{folder}/weights.npz")
+
+    # ------------------------------------------------------------------ test time (evaluation/matrix.py)
+    def test_probe(self, eps: float) -> tuple[ActorParams, float] | None:
+        """Episodes this checkpoint plays with every test player before its test episodes (Concord's
+        few-shot recognition): ``(the actor that plays them, their share of random actions)`` given
+        the test's ``eps``; None (the default): it plays its test episodes straight away."""
+        return None
+
+    def test_policy(self, members: np.ndarray, players: Sequence[str], probe: Probe | None = None) -> TestPolicy:
+        """How this checkpoint plays test envs of which env b plays player ``members[b]``, an index
+        into ``players`` (the stream's teammates first, in stream order, then teammates from outside
+        it); ``probe``: the episodes it played first, where ``test_probe`` asked for them.  The
+        default: the current teammate's actor (Vanilla, EWC, CLEAR: one actor for everyone)."""
+        return TestPolicy([(self.actor_params(self.task), 0, len(members))])
+
+    adapts_in_episode = False  # whether ``test_rollout`` plays the test adapting within each episode
+
+    def test_rollout(self, env, members: np.ndarray, eps: float) -> dict:
+        """The test episodes of ``env`` (env b with player ``members[b]``) played adapting within the
+        episode (``eval matrix --zero-shot``; Concord recognises the teammate as it plays); only
+        called where ``adapts_in_episode``.  Returns the env's episode record (``info["episode"]``)."""
+        raise NotImplementedError(f"{self.algo} does not adapt within the test episode")
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Everything learned, as arrays (module state dicts under prefixes)."""

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from concordctl.learners.config import CoreConfig, setting
-from concordctl.learners.core import Learner
+from concordctl.learners.core import Learner, Probe, TestPolicy, runs_of
 from concordctl.learners.nets import Actor, ActorParams, DecomposedCritic, TaskCritics, init_actor_params
 
 
@@ -132,6 +133,14 @@ class Oracle(Learner):
         their parameters stacked per env."""
         actor, extra = self.test_actors(members)
         return (None if actor is None else self.stacked_params(actor)), extra
+
+    def test_policy(self, members: np.ndarray, players: Sequence[str], probe: Probe | None = None) -> TestPolicy:
+        """Told the teammate: its one-hot input, or its own actor (see :meth:`test_actors` for
+        teammates outside the stream)."""
+        actor, extra = self.test_actors(members)
+        if actor is None:
+            return TestPolicy([(self.actor_params(), 0, len(members))], extra)
+        return TestPolicy([(self.actor_params(k), a, b) for k, a, b in runs_of(actor)], extra)
 
     @property
     def told_critic(self) -> bool:

@@ -23,7 +23,6 @@ import torch
 from concordctl.errors import ConcordError
 from concordctl import fileio
 from concordctl.fileio import write_json, write_text
-from concordctl.learners.concord import Concord
 from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
 from concordctl.learners import runfolder
 from concordctl.learners.registry import LEARNERS, LearnerConfig, settings_read_by
@@ -88,9 +87,8 @@ def save_checkpoint(run_dir: Path, learner: Learner, task: int, meta: dict) -> N
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
-    np.savez(tmp / "weights.npz", **learner.arrays())
-    if isinstance(learner, Concord):
-        np.savez(tmp / "recogniser.npz", **learner.recogniser_buffer())
+    for name, arrays in learner.state().items():  # weights.npz, and what else the learner keeps
+        np.savez(tmp / f"{name}.npz", **arrays)
     write_json(tmp / "meta.json", meta)
     if final.exists():
         shutil.rmtree(final)
@@ -113,9 +111,7 @@ def load_checkpoint(run_dir: Path, task: int, learner: Learner) -> dict:
     """Fill ``learner`` from the checkpoint after 1-based ``task``; returns its meta record."""
     ck = checkpoint_dir(run_dir, task)
     meta = runfolder.read_meta(ck / "meta.json")
-    learner.load_arrays(_npz(ck / "weights.npz"), str(ck / "weights.npz"))
-    if isinstance(learner, Concord):
-        learner.load_recogniser_buffer(_npz(ck / "recogniser.npz"))
+    learner.load_state({name: _npz(ck / f"{name}.npz") for name in learner.state_files}, str(ck))
     return meta
 
 
