@@ -23,7 +23,7 @@ from concordctl.streams import load_stream
 from concordctl.zoo.policies import CategoricalPolicy, to_arrays
 from concordctl.zoo.store import PolicyRecord, ZooWriter
 
-ALGOS = ["vanilla", "ewc", "clear", "oracle", "concord", "concord-id"]
+ALGOS = ["vanilla", "ewc", "clear", "oracle", "concord", "concord-id", "l2", "mas", "agem"]
 from conftest import TINY_LEARNER  # noqa: E402  (the learners' settings for tiny test runs)
 
 

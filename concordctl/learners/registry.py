@@ -21,6 +21,9 @@ REGISTRY: dict[str, str] = {
     "ewc": "concordctl.learners.ewc:OnlineEWC",
     "clear": "concordctl.learners.clear:Clear",
     "oracle": "concordctl.learners.oracle:Oracle",
+    "l2": "concordctl.learners.l2:L2",
+    "mas": "concordctl.learners.mas:MAS",
+    "agem": "concordctl.learners.agem:AGEM",
 }
 
 
