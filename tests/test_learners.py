@@ -493,8 +493,16 @@ def test_every_learner_trains_checkpoints_resumes_and_evaluates(tiny, tmp_path, 
         f.write('{"stage": 2, "task": 2, "partial": tr')  # a line cut by the kill
     res = _cli("train", "--stream", str(tiny / "tiny.yaml"), "--algo", algo, "--out", str(cut), "--resume", "--quiet")
     assert res.exit_code == 0, res.output
-    a, b = _weights(run, 2), _weights(cut, 2)
-    assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    for ck in ("task-01", "task-02"):  # every checkpoint file the learner's state() wrote, array by array
+        files = sorted(p.name for p in (run / "checkpoints" / ck).iterdir())
+        assert files == sorted(p.name for p in (cut / "checkpoints" / ck).iterdir())
+        for name in (f for f in files if f.endswith(".npz")):
+            with np.load(run / "checkpoints" / ck / name) as x, np.load(cut / "checkpoints" / ck / name) as y:
+                assert sorted(x.files) == sorted(y.files), name
+                assert all(np.array_equal(x[k], y[k]) for k in x.files), (ck, name)
+        metas = [json.loads((r / "checkpoints" / ck / "meta.json").read_text()) for r in (run, cut)]
+        assert [{k: v for k, v in m.items() if k != "task_seconds"} for m in metas] == \
+            [{k: v for k, v in metas[0].items() if k != "task_seconds"}] * 2
     assert _curves(cut) == curves
 
     # the evaluation matrix
@@ -674,3 +682,89 @@ def test_lr_embedding_gives_the_embeddings_their_own_rate():
     with pytest.raises(Exception, match="'lr_embedding' must be 0 .the hyper-network's rate. or positive, got -0.1"):
         LearnerConfig.from_overrides({"lr_embedding": -0.1}, "test")
     assert "lr_embedding" in settings_read_by("concord", {}) and "lr_embedding" not in settings_read_by("vanilla", {})
+
+
+# ------------------------------------------------------------------ L2, MAS, A-GEM
+def _tiny_learner(tiny, algo: str, **overrides):
+    from concordctl.learners.run import env_info, load_team, make_env
+
+    spec = load_stream(tiny / "tiny.yaml")
+    team = load_team(spec)
+    env = make_env(spec, team, 4, 0)
+    learner = LEARNERS[algo](LearnerConfig.from_overrides({**TINY_LEARNER, **overrides}, "test"), env_info(env), 2, 0)
+    learner.before_task(0)
+    batch, _ = learner.rollout(env, np.zeros(4, dtype=int), eps=0.5)
+    buffer = EpisodeBuffer(16, 20, env.record_shape, env.code_dtype, 1, 1)
+    buffer.add(batch)
+    return learner, env, batch, buffer, lambda n: make_env(spec, team, n, 7)
+
+
+def _nudge(learner, scale: float = 0.01) -> None:
+    with torch.no_grad():
+        for p in learner.actor.parameters():
+            p.add_(scale * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
+
+
+def test_l2_penalises_the_distance_to_the_previous_teammates_weights(tiny):
+    l2, env, _, buffer, envs = _tiny_learner(tiny, "l2", l2_lambda=3.0)
+    assert l2.extra_loss(None) is None  # nothing to keep at the first teammate
+    l2.after_task(0, buffer, envs)
+    l2.before_task(1)
+    assert l2.extra_loss(None).item() == 0.0
+    star = {n: p.detach().clone() for n, p in l2.actor.named_parameters()}
+    _nudge(l2)
+    want = 1.5 * sum(((p.detach() - star[n]) ** 2).sum() for n, p in l2.actor.named_parameters())
+    assert l2.extra_loss(None).item() == pytest.approx(want.item(), rel=1e-5) and want > 0
+
+
+def test_mas_importance_is_the_output_norms_gradient_and_adds_up_over_teammates(tiny):
+    mas, env, _, buffer, envs = _tiny_learner(tiny, "mas", mas_batches=2)
+    assert mas.extra_loss(None) is None
+    stats = mas.after_task(0, buffer, envs)
+    first = {n: o.clone() for n, o in mas.omega.items()}
+    assert all((o >= 0).all() for o in first.values()) and stats["mas_importance_mean"] > 0
+    # a weight the output does not depend on has no importance: the first layer's inputs that are
+    # always zero (most observation features of a 20-step cramped_room episode never light up)
+    assert (first["p.fc1__weight"] == 0).any() and (first["p.fc1__weight"] > 0).any()
+    mas.before_task(1)
+    assert mas.extra_loss(None).item() == 0.0
+    _nudge(mas)
+    assert mas.extra_loss(None).item() > 0
+    mas.after_task(1, buffer, envs)
+    assert all((mas.omega[n] >= first[n]).all() for n in first)  # Omega_old + Omega_task
+    assert any((mas.omega[n] > first[n]).any() for n in first)
+
+
+def test_agem_projects_a_gradient_that_would_raise_the_memorys_loss(tiny):
+    from concordctl.learners.core import StepContext
+
+    agem, env, batch, buffer, envs = _tiny_learner(tiny, "agem", agem_memory_episodes=1, agem_batch_episodes=1)
+    params = list(agem.actor.parameters())
+    agem.after_task(0, buffer, envs)
+    agem.before_task(1)
+    assert agem.memory.episodes == 1
+    loss = -agem.log_likelihood(env, agem.memory, agem.actor_params(1))
+    g_ref = torch.cat([g.reshape(-1) for g in torch.autograd.grad(loss, params)])
+    flat = lambda: torch.cat([p.grad.reshape(-1) for p in params])  # noqa: E731
+    noise = torch.randn(g_ref.shape, generator=torch.Generator().manual_seed(1))
+
+    def set_grad(g):
+        at = 0
+        for p in params:
+            p.grad = g[at:at + p.numel()].view_as(p).clone()
+            at += p.numel()
+
+    # against the memory: projected onto the plane where the memory's loss does not change
+    set_grad(-g_ref + 0.1 * noise)
+    agem.before_actor_update(StepContext(env, 1, params))
+    g = flat()
+    assert torch.dot(g, g_ref).abs() < 1e-4 * g.norm() * g_ref.norm()
+    want = -g_ref + 0.1 * noise
+    want = want - torch.dot(want, g_ref) / torch.dot(g_ref, g_ref) * g_ref
+    assert torch.allclose(g, want, atol=1e-6)
+    # along with it: left as it is
+    set_grad(g_ref + 0.1 * noise)
+    agem.before_actor_update(StepContext(env, 1, params))
+    assert torch.equal(flat(), g_ref + 0.1 * noise)
+    assert (agem.steps, agem.projected) == (2, 1)
+    assert agem.after_task(1, buffer, envs)["agem_projected"] == 0.5

@@ -346,3 +346,25 @@ def test_malformed_extra_is_a_cli_error(tmp_path):
     assert r.returncode == 2
     err = r.stderr.replace("\n", "")
     assert "error:" in err and str(path) in err and "field 'extra' is list" in err
+
+
+def test_every_registered_learner_gets_a_column_with_no_edit_to_the_report(tmp_path):
+    """A learner added to the registry (L2, MAS, A-GEM among them) appears in the tables by its
+    ``--algo`` name, marked against the reference, without the report knowing it."""
+    from concordctl.learners.registry import LEARNERS
+    from concordctl.report.tables import algo_name
+
+    root = tmp_path / "results"
+    for i, algo in enumerate(LEARNERS):
+        for s in SEEDS:
+            write_run(root, algo, s, [[50.0 + i + s]] * 3 if algo == "oracle" else
+                      [[v + i for v in row] for row in vanilla_P(s)])
+    build_report([str(root / "toy__*")], out=tmp_path / "report")
+    header = (tmp_path / "report" / "table4.md").read_text().splitlines()[0]
+    assert all(f" {algo_name(a)} |" in header for a in LEARNERS), header
+    assert {"l2", "mas", "agem"} <= set(LEARNERS)
+    with open(tmp_path / "report" / "table4.csv") as fh:
+        rows = {r["algo"]: r for r in csv.DictReader(fh)}
+    assert set(rows) == set(LEARNERS) and rows["agem"]["seeds"] == "0;1;2"
+    table3 = (tmp_path / "report" / "table3.md").read_text()
+    assert all(f"| {algo_name(a)} |" in table3 for a in LEARNERS)

@@ -18,7 +18,7 @@ console = Console(stderr=True)
 
 
 def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, or a built-in name (coord_ring, quickstart, ...)."),
-          algo: str = typer.Option("concord", "--algo", help="concord, concord-id, vanilla, ewc, clear or oracle."),
+          algo: str = typer.Option("concord", "--algo", help="The learner: a name in concordctl/learners/registry.py (concord, vanilla, ewc, clear, oracle, l2, mas, agem, ...); a wrong one lists them all."),
           seed: int = typer.Option(0, "--seed", **limits.SEED),
           steps_per_teammate: Optional[str] = typer.Option(None, "--steps-per-teammate",
                                                            help="Override the spec's budget (e.g. 200000, 200k, 1.5M)."),

@@ -221,7 +221,7 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress,
     P = [[None if r is None else float(np.mean(r)) for r in row] for row in returns]
     stream_P = np.array([[np.nan if v is None else v for v in row] for row in P[:N]], dtype=float)
     complete = not missing
-    metrics = all_metrics(stream_P) if complete else {"average": None, "forgetting": None, "forward_transfer": None}
+    metrics = all_metrics(stream_P) if complete else dict.fromkeys(all_metrics(stream_P))  # incomplete: none
     result = {
         "format": FORMAT, "version": 1, "run": run_dir.name, "stream": spec.name, "algo": config.get("label", config["algo"]),
         "seed": config["seed"], "metric": probe.metric, "teammates": [t.label for t in spec.tasks],
