@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -13,13 +14,35 @@ from typer.testing import CliRunner
 
 from concordctl.cli import quickstart as qs
 from concordctl.cli.main import app
+from concordctl.zoo.build import BuildRequest
 
 
 @pytest.fixture
 def recorded(tmp_path, monkeypatch):
+    """The quick start with its steps' library calls recorded instead of run: the zoo build's request,
+    each run trained here (algo, seed, threads, resume, force) or side by side (its `train` arguments),
+    each run evaluated, and the report's runs and folder."""
     monkeypatch.chdir(tmp_path)
-    calls: list[list[str]] = []
-    monkeypatch.setattr(qs, "_invoke", lambda args: calls.append(list(args)))
+    calls: list = []
+    import concordctl.cli.eval
+    import concordctl.cli.report
+    import concordctl.cli.train
+    import concordctl.report
+    import concordctl.zoo.build
+    from concordctl.zoo.build import BuildResult
+
+    def build_zoo(req, on_event):
+        calls.append(("zoo", req))
+        return BuildResult(Path("zoo/cramped_room.h5"), [], ["the scripted teammates (no budget: rule-based)"])
+
+    monkeypatch.setattr(concordctl.zoo.build, "build_zoo", build_zoo)
+    monkeypatch.setattr(concordctl.cli.train, "train_and_show", lambda spec, algo, seed, overrides, run_dir, **kw:
+                        calls.append(("train", algo, seed, overrides["threads"], kw["resume"], kw["force"])))
+    monkeypatch.setattr(concordctl.cli.eval, "evaluate_with_progress", lambda run: calls.append(("eval", run)))
+    monkeypatch.setattr(concordctl.cli.eval, "print_matrix", lambda run, result: None)
+    monkeypatch.setattr(concordctl.report, "build_report", lambda patterns, out, reference: calls.append(
+        ("report", patterns, out, reference)))
+    monkeypatch.setattr(concordctl.cli.report, "print_report", lambda rep, reference: None)
     monkeypatch.setattr(qs, "_train_parallel", lambda jobs, workers, total: calls.extend(
         list(args) + [f"parallel x{workers} of {total}"] for _, args in jobs))
     import concordctl.streams
@@ -50,21 +73,21 @@ def _finished(run, evaluated: bool, **learner):
 
 
 def test_fresh_quick_start_runs_every_stage(recorded):
-    assert CliRunner().invoke(app, ["quickstart", "--jobs", "2"]).exit_code == 0
-    assert recorded[0] == ["zoo", "build", "--layout", "cramped_room", "--scripted"]
+    result = CliRunner().invoke(app, ["quickstart", "--jobs", "2"])
+    assert result.exit_code == 0, result.output
+    assert recorded[0] == ("zoo", BuildRequest(layout="cramped_room", scripted=True))
     # the two runs side by side, one torch thread each, their bars sized for 2 teammates x 10 steps
     for algo in ("concord", "vanilla"):
         assert ["train", "--stream", "quickstart", "--algo", algo, "--seed", "0", "--threads", "1",
                 "parallel x2 of 20"] in recorded
-    assert ["eval", "matrix", "--run", os.path.join("results", "quickstart__concord__s0")] in recorded
-    assert recorded[-1][:3] == ["report", "--runs", "results/quickstart__*"]
+    assert ("eval", Path("results", "quickstart__concord__s0")) in recorded
+    assert recorded[-1] == ("report", ["results/quickstart__*"], Path("results/quickstart-report"), "concord")
 
 
 def test_one_job_trains_the_runs_one_after_another(recorded):
     assert CliRunner().invoke(app, ["quickstart", "--jobs", "1"]).exit_code == 0
-    trains = [c for c in recorded if c[0] == "train"]
-    assert trains == [["train", "--stream", "quickstart", "--algo", a, "--seed", "0", "--threads", "1"]
-                      for a in ("concord", "vanilla")]
+    trains = [c for c in recorded if c[0] == "train"]  # here, one after the other, one thread each
+    assert trains == [("train", a, 0, 1, False, False) for a in ("concord", "vanilla")]
 
 
 def test_existing_runs_are_reused_interrupted_ones_resumed_and_force_redoes(recorded, tmp_path):
@@ -74,10 +97,9 @@ def test_existing_runs_are_reused_interrupted_ones_resumed_and_force_redoes(reco
     (interrupted / "config.json").write_text(json.dumps(_config("vanilla", 0)))
     assert CliRunner().invoke(app, ["quickstart"]).exit_code == 0
     trains = [c for c in recorded if c[0] == "train"]
-    assert trains == [["train", "--stream", "quickstart", "--algo", "vanilla", "--seed", "0", "--threads", "1",
-                       "--resume"]]
+    assert trains == [("train", "vanilla", 0, 1, True, False)]  # resumed
     evals = [c for c in recorded if c[0] == "eval"]
-    assert evals == [["eval", "matrix", "--run", os.path.join("results", "quickstart__vanilla__s0")]]
+    assert evals == [("eval", Path("results", "quickstart__vanilla__s0"))]
     recorded.clear()
     assert CliRunner().invoke(app, ["quickstart", "--force", "--jobs", "2"]).exit_code == 0
     trains = [c for c in recorded if c[0] == "train"]
@@ -95,8 +117,7 @@ def test_runs_made_with_other_settings_are_trained_again(recorded, tmp_path):
     result = CliRunner().invoke(app, ["quickstart", "--jobs", "1"])
     assert result.exit_code == 0, result.output
     trains = [c for c in recorded if c[0] == "train"]
-    assert trains == [["train", "--stream", "quickstart", "--algo", a, "--seed", "0", "--threads", "1", "--force"]
-                      for a in ("concord", "vanilla")]
+    assert trains == [("train", a, 0, 1, False, True) for a in ("concord", "vanilla")]  # from the start
     said = " ".join(result.output.split())  # the console wraps long lines
     assert "(learner (lr_anneal) differ)" in said and "(seed differ)" in said
     assert len([c for c in recorded if c[0] == "eval"]) == 2

@@ -36,29 +36,43 @@ def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by 
 
     P_i(t) for every checkpoint t and teammate i; writes RUN/eval/matrix.json, matrix.csv (and
     embeddings.json for Concord)."""
-    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
     from concordctl.errors import ConcordError
-    from concordctl.evaluation.matrix import evaluate_run
 
     if not (run / "config.json").exists():
         raise ConcordError(f"{run}: not a run folder (no config.json); train one with `concordctl train`")
+    result = evaluate_with_progress(run, episodes, recognition_episodes, zero_shot, extra, seed, epsilon,
+                                    quiet=as_json)
+    if as_json:
+        print(json.dumps(result))
+        return
+    print_matrix(run, result)
+
+
+def evaluate_with_progress(run: Path, episodes: Optional[int] = None, recognition_episodes: Optional[int] = None,
+                           zero_shot: bool = False, extra: Optional[list[str]] = None, seed: int = 12345,
+                           epsilon: Optional[float] = None, quiet: bool = False) -> dict:
+    """:func:`concordctl.evaluation.matrix.evaluate_run` with ``eval matrix``'s progress bar (none
+    if ``quiet``), after checking that RUN/eval/ can be written; returns the matrix record."""
+    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from concordctl.evaluation.matrix import evaluate_run
     from concordctl.fileio import ensure_writable_dir
 
     ensure_writable_dir(run / "eval", "--run")  # the matrix goes to RUN/eval/: checked before the work
     with Progress(TextColumn("evaluating every checkpoint with every teammate"), BarColumn(), TaskProgressColumn(),
                   TimeElapsedColumn(), TimeRemainingColumn(),
-                  console=Console(stderr=True), transient=True, disable=as_json) as bar:
+                  console=Console(stderr=True), transient=True, disable=quiet) as bar:
         task = bar.add_task("eval", total=None)
 
         def show(done: int, total: int) -> None:
             bar.update(task, completed=done, total=total)
 
-        result = evaluate_run(run, episodes, recognition_episodes, zero_shot, extra, seed, progress=show,
-                              epsilon=epsilon)
-    if as_json:
-        print(json.dumps(result))
-        return
+        return evaluate_run(run, episodes, recognition_episodes, zero_shot, list(extra or []), seed, progress=show,
+                            epsilon=epsilon)
+
+
+def print_matrix(run: Path, result: dict) -> None:
+    """``eval matrix``'s table of P_i(t), its metrics and notes, and the file it wrote."""
     table = Table(title=f"{result['run']}: P_i(t), mean {result['metric']} ({result['settings']['episodes']} episodes)")
     table.add_column("teammate i \\ after t")
     for t in range(1, len(result["teammates"]) + 1):

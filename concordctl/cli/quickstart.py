@@ -4,6 +4,10 @@ A zoo of scripted role teammates on cramped_room (a feeder, a server and an all-
 build), the ``quickstart`` stream, Concord and Vanilla trained on it, their evaluation matrices,
 and a report.  Every stage that already exists (the zoo entries, finished runs made with the spec's
 current settings, evaluated matrices) is reused, so a second call only redoes what is missing.
+
+What each step has to do is :mod:`concordctl.quickstart`'s plan; the steps call the library (the
+zoo builder, the learners' training, the evaluation matrix, the report) and print what the
+commands ``zoo build``, ``train``, ``eval matrix`` and ``report`` print.
 """
 
 from __future__ import annotations
@@ -17,19 +21,9 @@ from rich.console import Console
 
 from concordctl.cli import limits
 from concordctl.errors import ConcordError
+from concordctl.quickstart import QUICK_STREAM, QUICK_THREADS
 
 console = Console(stderr=True)
-
-QUICK_LAYOUT = "cramped_room"
-QUICK_STREAM = "quickstart"
-
-
-def _invoke(args: list[str]) -> None:
-    from concordctl.cli.main import app
-
-    code = app(args, standalone_mode=False)
-    if isinstance(code, int) and code != 0:  # a step that failed stops the pipeline with its exit code
-        raise typer.Exit(code)
 
 
 def _last_curve(run: Path) -> dict:
@@ -128,6 +122,53 @@ def _finished_tasks(run: Path) -> int:
         return 0
 
 
+def _zoo_step() -> None:
+    """``zoo build --layout cramped_room --scripted``."""
+    from concordctl.cli import zoo as zoo_cli
+    from concordctl.quickstart import zoo_request
+    from concordctl.zoo.build import build_zoo
+
+    display = zoo_cli.BuildDisplay()
+    try:
+        result = build_zoo(zoo_request(), display)
+    finally:
+        display.close()
+    zoo_cli.print_build_result(result)
+
+
+def _train_step(plan) -> None:
+    """``train --stream quickstart --algo A --seed S --threads 1`` (with --force / --resume as planned),
+    in this process."""
+    from concordctl.cli import train as train_cli
+    from concordctl.learners.run import run_name
+    from concordctl.streams import load_stream
+
+    spec = load_stream(QUICK_STREAM)
+    run_dir = Path("results") / run_name(spec.name, plan.algo, plan.seed)
+    train_cli.train_and_show(spec, plan.algo, plan.seed, {"threads": QUICK_THREADS}, run_dir,
+                             resume=plan.action == "resume", force=plan.action == "force",
+                             interrupted=lambda: train_cli.interrupted_error(
+                                 run_dir, len(spec.tasks), QUICK_STREAM, plan.algo, plan.seed, None, None, [], False,
+                                 QUICK_THREADS))
+
+
+def _eval_step(run: Path) -> None:
+    """``eval matrix --run RUN``."""
+    from concordctl.cli import eval as eval_cli
+
+    eval_cli.print_matrix(run, eval_cli.evaluate_with_progress(run))
+
+
+def _report_step(pattern: str, out: Path) -> None:
+    """``report --runs PATTERN --out OUT``."""
+    from concordctl.cli import report as report_cli
+    from concordctl.fileio import ensure_writable_dir
+    from concordctl.report import build_report
+
+    ensure_writable_dir(out, "--out")  # before reading and drawing anything
+    report_cli.print_report(build_report([pattern], out=out, reference="concord"), "concord")
+
+
 def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
                                                help="Learners to train and compare (repeatable)."),
                seeds: int = typer.Option(1, "--seeds", **limits.QUICKSTART_SEEDS, help="Seeds per learner (0, 1, ...)."),
@@ -140,60 +181,43 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
     """The whole pipeline on the built-in default: zoo, train, eval, report.
 
     Prints the report's path at the end."""
-    from concordctl.learners.run import config_differences, read_json, run_config, run_name
+    from concordctl.quickstart import needs_evaluation, plan_runs, quick_zoo, report_pattern, train_args
     from concordctl.streams import load_stream
 
-    zoo = Path("zoo") / f"{QUICK_LAYOUT}.h5"
     console.rule("[bold]1/4 zoo")
-    _invoke(["zoo", "build", "--layout", QUICK_LAYOUT, "--scripted"])
-    spec = load_stream(QUICK_STREAM, zoo_override=zoo)
+    _zoo_step()
+    spec = load_stream(QUICK_STREAM, zoo_override=quick_zoo())
     console.rule("[bold]2/4 training")
-    runs, todo = [], []
-    for algo in algos:
-        for seed in range(seeds):
-            run = Path("results") / run_name(spec.name, algo, seed)
-            runs.append(run)
-            # one thread per run whether runs go one by one or side by side, so the numbers do not
-            # depend on the machine's cores
-            args = ["train", "--stream", QUICK_STREAM, "--algo", algo, "--seed", str(seed), "--threads", "1"]
-            redo = force
-            if not force and (run / "config.json").exists():
-                # a run made with other settings (an older quickstart.yaml, say) is not reused
-                diff = config_differences(read_json(run / "config.json"), run_config(spec, algo, seed, {"threads": 1}))
-                if diff:
-                    console.print(f"{run}: trained with other settings ({', '.join(diff)} differ), trained again")
-                    redo = True
-                elif (run / "state.json").exists() and read_json(run / "state.json").get("complete"):
-                    console.print(f"{run}: already trained, reused")
-                    continue
-            if redo:
-                args.append("--force")
-            elif (run / "config.json").exists():  # an interrupted run continues
-                args.append("--resume")
-            todo.append((run, args))
+    plans = plan_runs(spec, algos, seeds, force)
+    for plan in plans:
+        if plan.differs:
+            console.print(f"{plan.run}: trained with other settings ({', '.join(plan.differs)} differ), trained again")
+        elif not plan.trains:
+            console.print(f"{plan.run}: already trained, reused")
+    todo = [plan for plan in plans if plan.trains]
     workers = jobs or min(2, os.cpu_count() or 1)
     if workers > 1 and len(todo) > 1:
-        _train_parallel(todo, workers, spec.steps_per_teammate * len(spec.tasks))
+        # each run a `concordctl train` process of its own, its output in results/.logs/
+        _train_parallel([(plan.run, train_args(plan)) for plan in todo], workers,
+                        spec.steps_per_teammate * len(spec.tasks))
     else:
         import time
 
         from concordctl.learners.run import fmt_seconds
 
         t0 = time.perf_counter()
-        for i, (_, args) in enumerate(todo):
+        for i, plan in enumerate(todo):
             if i:  # the whole job's pace from the runs done so far
                 el = time.perf_counter() - t0
                 console.print(f"run {i + 1}/{len(todo)}; elapsed {fmt_seconds(el)}, remaining "
                               f"~{fmt_seconds(el * (len(todo) - i) / i)}")
-            _invoke(args)
+            _train_step(plan)
     console.rule("[bold]3/4 evaluation")
-    trained = {run for run, _ in todo}
-    for run in runs:
-        m = run / "eval" / "matrix.json"
-        if run not in trained and m.exists() and m.stat().st_mtime >= (run / "state.json").stat().st_mtime \
-                and read_json(m).get("complete"):
-            console.print(f"{run}: already evaluated, reused")
+    trained = {plan.run for plan in todo}
+    for plan in plans:
+        if not needs_evaluation(plan.run, plan.run in trained):
+            console.print(f"{plan.run}: already evaluated, reused")
             continue
-        _invoke(["eval", "matrix", "--run", str(run)])
+        _eval_step(plan.run)
     console.rule("[bold]4/4 report")
-    _invoke(["report", "--runs", f"results/{spec.name}__*", "--out", str(out)])
+    _report_step(report_pattern(spec), out)

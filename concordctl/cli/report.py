@@ -41,7 +41,6 @@ def report(folders: Optional[list[str]] = typer.Argument(None, metavar="RUN",
         return _study_report(study, out or study / "report", json_out)
     out = out or Path("results/report")
     from concordctl.report import build_report
-    from concordctl.report.tables import seeds_phrase, table4_rows
 
     import glob as globmod
 
@@ -54,6 +53,14 @@ def report(folders: Optional[list[str]] = typer.Argument(None, metavar="RUN",
                            "glob (--runs 'results/quickstart__*') or a study folder (--study DIR)")
     ensure_writable_dir(out, "--out")  # before reading and drawing anything
     rep = build_report(patterns, out=out, reference=reference)
+    print_report(rep, reference, json_out)
+
+
+def print_report(rep, reference: str, json_out: bool = False) -> None:
+    """What ``report`` says about a built report: its incomplete runs (stderr), then the JSON, or
+    its notes, the average-performance table and the path of report.md."""
+    from concordctl.report.tables import seeds_phrase, table4_rows
+
     err = Console(stderr=True)
     for r in rep.incomplete:
         err.print(f"[yellow]warning:[/] {escape(str(r.path))} is incomplete ({escape(r.reason)}); "

@@ -44,9 +44,7 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
     find_stream(stream)  # a missing spec file fails at once, before torch is imported
     from concordctl.learners.budget import steps_option
     from concordctl.learners.config import parse_set
-    from concordctl.fileio import ensure_writable_dir
     from concordctl.learners.run import run_name
-    from concordctl.learners.runfolder import lock_run
     from concordctl.streams import load_stream
 
     steps = None if steps_per_teammate is None else steps_option(steps_per_teammate, "--steps-per-teammate")
@@ -64,13 +62,30 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
     if threads is not None:
         overrides["threads"] = threads
     run_dir = out if out is not None else Path("results") / run_name(spec.name, label, seed)
+    train_and_show(spec, algo, seed, overrides, run_dir, resume=resume, force=force, label=label, quiet=quiet,
+                   profile=profile, interrupted=lambda: interrupted_error(
+                       run_dir, len(spec.tasks), stream, algo, seed, steps_per_teammate, zoo, set_, no_human_critic,
+                       threads))
+
+
+def train_and_show(spec, algo: str, seed: int, overrides: dict, run_dir: Path, *, resume: bool = False,
+                   force: bool = False, label: Optional[str] = None, quiet: bool = False, profile: bool = False,
+                   interrupted=None) -> None:
+    """Train ``algo`` on ``spec`` into ``run_dir`` (:func:`concordctl.learners.run.prepare_run` and
+    ``train``) with ``concordctl train``'s display: the run folder locked to the end, a progress bar
+    (one line per teammate without a terminal) and the summary.  On Ctrl-C ``interrupted()`` gives
+    the error to raise (what was kept, and how to resume)."""
+    from concordctl.fileio import ensure_writable_dir
+    from concordctl.learners.runfolder import lock_run
+
     ensure_writable_dir(run_dir, "--out")
     with lock_run(run_dir):  # held to the end: a second train into this folder is refused at once
         try:
-            _train_locked(spec, algo, seed, overrides, run_dir, resume, force, label, quiet, profile)
+            _train_locked(spec, algo, seed, overrides, run_dir, resume, force, label or algo, quiet, profile)
         except KeyboardInterrupt:
-            raise _interrupted(run_dir, len(spec.tasks), stream, algo, seed, steps_per_teammate, zoo, set_,
-                               no_human_critic, threads) from None
+            if interrupted is None:
+                raise
+            raise interrupted() from None
 
 
 def _train_locked(spec, algo, seed, overrides, run_dir, resume, force, label, quiet, profile) -> None:
@@ -151,7 +166,7 @@ def _warn_quick_teammates(spec) -> None:
                       highlight=False, soft_wrap=True)
 
 
-def _interrupted(run_dir: Path, n_tasks: int, stream: str, algo: str, seed: int, steps: Optional[str],
+def interrupted_error(run_dir: Path, n_tasks: int, stream: str, algo: str, seed: int, steps: Optional[str],
                  zoo: Optional[Path], set_: list[str], no_human_critic: bool, threads: Optional[int]):
     """What a Ctrl-C during training keeps (the checkpoints of the finished teammates) and the
     command that continues from the last of them."""

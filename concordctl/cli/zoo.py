@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Optional
 
@@ -15,18 +14,15 @@ from rich.table import Table
 
 from concordctl.cli import limits
 from concordctl.zoo import budget_costs
+from concordctl.zoo.build import ZOO_DIR, default_zoo
 from concordctl.errors import ConcordError
 
 app = typer.Typer(help="Teammate zoo: build, import, list, show, remove, cross-play.\n\nBuild self-play / MEP / HSP "
                        "populations, scripted teammates and BC proxies of the 2019 players, import checkpoints and "
                        "the human trials, list, show, remove, cross-play and diversity.", no_args_is_help=True)
 console = Console()
-ZOO_DIR = Path("zoo")
 
 
-def default_zoo(layout: str) -> Path:
-    """Where a layout's zoo lives unless ``--out`` / ``--zoo`` says otherwise: ``zoo/<layout>.h5``."""
-    return ZOO_DIR / f"{layout}.h5"
 
 
 def resolve_zoo(zoo: Optional[Path]) -> Path:
@@ -39,12 +35,6 @@ def resolve_zoo(zoo: Optional[Path]) -> Path:
     if not found:
         raise ConcordError(f"no zoo file in {ZOO_DIR}/; build one with `concordctl zoo build` or name one with --zoo")
     raise ConcordError(f"several zoo files in {ZOO_DIR}/ ({', '.join(str(f) for f in found)}); name one with --zoo")
-
-
-def snapshot_path(zoo: Path, stage: str) -> Path:
-    """Where a population stage of ``zoo build`` keeps its training snapshot until the stage is stored:
-    a hidden file next to the zoo (``zoo/.cramped_room.h5.mep8.resume.npz``)."""
-    return zoo.with_name(f".{zoo.name}.{stage}.resume.npz")
 
 
 def _progress():
@@ -98,184 +88,67 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     evaluation): rerun, a cut-off stage continues from it to the numbers of an uninterrupted build.
     With both --mep and --hsp and two jobs, the HSP stage trains in a second process while the MEP
     stage trains in this one (the same records as one after the other; this process writes both)."""
-    from concordctl.envs.overcooked import get_layout
-    from concordctl.envs.overcooked.layouts import by_name
-    from concordctl.fileio import ensure_writable_file
-    from concordctl.zoo.store import lock_zoo
+    from concordctl.zoo.build import BuildRequest, build_zoo
 
-    import torch
-
-    torch.set_num_threads(threads)
-    lay = by_name(get_layout(layout), layout)  # a layout file's layout: its zoo entries name it by its name
-    path = out or default_zoo(lay.name)
-    if not (bc_human or bc_from or mep or hsp or scripted):
-        raise ConcordError("nothing to build: choose --mep N (an MEP population), --hsp M (HSP biased policies), "
-                           "--bc-human (behaviour-cloned proxies of the 2019 human players) and/or --scripted "
-                           "(rule-based teammates with fixed roles) and/or --bc-from GAMES (proxies of recorded players)")
-    if hsp_candidates is not None and hsp_candidates < hsp:
-        raise ConcordError(f"--hsp-candidates {hsp_candidates} is fewer than --hsp {hsp}")
-    ensure_writable_file(path, "--out")
-    build_lock = lock_zoo(path)  # held from here to the end: a second build of this zoo is refused at once
+    req = BuildRequest(layout=layout, mep=mep, alpha=alpha, hsp=hsp, hsp_candidates=hsp_candidates, bc_human=bc_human,
+                       bc_rules=bc_rules, bc_pair_episodes=bc_pair_episodes, bc_groups=bc_groups,
+                       bc_from=tuple(bc_from), bc_group=bc_group, scripted=scripted, budget=budget, seed=seed,
+                       force=force, threads=threads, jobs=jobs, out=out)
+    display = BuildDisplay()
     try:
-        _build_stages(path, lay, mep, alpha, hsp, hsp_candidates, bc_human, scripted, budget, seed, force, threads,
-                      jobs, build_lock, bc_from=bc_from, bc_group=bc_group, bc_rules=bc_rules,
-                      bc_pair_episodes=bc_pair_episodes, bc_groups=bc_groups, all_rows=all_rows)
+        result = build_zoo(req, display)
     finally:
-        build_lock.release()
+        display.close()
+    print_build_result(result, all_rows)
 
 
-def _build_stages(path, lay, mep, alpha, hsp, hsp_candidates, bc_human, scripted, budget, seed, force, threads, jobs,
-                  build_lock, *, bc_from, bc_group, bc_rules, bc_pair_episodes, bc_groups, all_rows) -> None:
-    from concordctl.envs.overcooked.layouts import layout_names
-    from concordctl.zoo.store import Zoo, ZooWriter
+class BuildDisplay:
+    """``zoo build``'s events (:mod:`concordctl.zoo.build`) as progress bars on stderr and lines: the
+    snapshot notes and the Carroll table on stdout, the stages' timings through the bars' console."""
 
-    have = {}
-    if path.exists():
-        with Zoo(path) as z:
-            have = {i: z.summary(i)["provenance"] for i in z.ids()}
+    def __init__(self):
+        self.progress = None
+        self.tasks: dict[str, int] = {}
 
-    def missing(ids):
-        return [i for i in ids if force or not (i in have and have[i].get("budget") == budget
-                                                  and have[i].get("seed") == seed)]
+    def _bars(self):
+        if self.progress is None:
+            self.progress = _progress()
+            self.progress.start()
+        return self.progress
 
-    if bc_human or bc_from:
-        from concordctl.zoo import bc
+    def __call__(self, event) -> None:
+        from concordctl.zoo import build as b
 
-        if budget not in bc.BUDGETS:
-            raise ConcordError(f"--budget {budget!r} for --bc-human/--bc-from: allowed values are {', '.join(bc.BUDGETS)}")
-        if bc_group not in ("participant", "pair"):
-            raise ConcordError(f"--bc-group {bc_group!r}: allowed values are participant, pair")
-    if mep or hsp:
-        from concordctl.zoo import ppo
+        if isinstance(event, b.StageStarted):
+            self.tasks[event.stage] = self._bars().add_task(event.description, total=None)
+        elif isinstance(event, b.StageProgress):
+            fields = {"completed": event.done, "total": event.total, "description": event.description}
+            self._bars().update(self.tasks[event.stage], **{k: v for k, v in fields.items() if v is not None})
+        elif isinstance(event, b.StageEnded):
+            self._bars().remove_task(self.tasks.pop(event.stage))
+        elif isinstance(event, b.SnapshotFound):
+            console.print(f"{event.label}: continuing from the snapshot {event.path} if its settings match")
+        elif isinstance(event, b.StageTimed):
+            line = f"{event.label}: {event.env_steps:,} env steps, {event.env_steps_per_s:,.0f} env steps/s learning included"
+            if event.kept is not None:
+                line += f"; kept {event.kept} of {event.candidates} by event-profile diversity"
+            self._bars().console.print(line)
+        elif isinstance(event, b.CarrollProtocol):
+            console.print(carroll_table(event.layout, event.protocol))
 
-        ppo.budget_config(budget)  # a bad budget fails before any work
-    records = []
+    def close(self) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+            self.progress = None
 
-    def save(recs):
-        """Each stage lands in the zoo as soon as it is done (atomically), so an interrupted build keeps
-        the stages it finished and a rerun trains only the rest."""
-        with ZooWriter(path, held=build_lock) as w:
-            for rec in recs:
-                w.put(rec)
-        records.extend(recs)
 
-    def stage_snapshot(label: str, stage: str) -> Path:
-        """Where a population stage keeps its snapshot; says so if the stage will continue from one."""
-        snap = snapshot_path(path, stage)
-        if snap.exists():
-            console.print(f"{label}: continuing from the snapshot {snap} if its settings match")
-        return snap
-
-    def store(snap: Path, trained: tuple[list, dict]) -> dict:
-        """A finished population stage: its records stored, then its snapshot removed; returns its timing."""
-        recs, timing = trained
-        save(recs)
-        snap.unlink(missing_ok=True)
-        return timing
-
-    def population(label: str, stage: str, train) -> dict:
-        """A population stage trained here with its snapshot next to the zoo (continued from it if one
-        is there), then stored; returns the training's timing."""
-        snap = stage_snapshot(label, stage)
-        return store(snap, train(snap))
-
-    kind = "mep" if mep > 1 else "sp"
-    mep_todo = bool(mep) and bool(missing([f"{lay.name}/{kind}-{m}/{tag}" for m in range(mep)
-                                           for tag in ("init", "mid", "final")]))
-    hsp_todo = bool(hsp) and bool(missing([f"{lay.name}/hsp-{k}/{tag}" for k in range(hsp)
-                                           for tag in ("init", "mid", "final")]))
-    n_cand = hsp_candidates or 2 * hsp
-    n_jobs = jobs or min(2, os.cpu_count() or 1)
-    if lay.name not in layout_names():
-        n_jobs = 1  # a layout file's layout is known by name in this process only: HSP trains here too
-    hsp_worker = None
-
-    with _progress() as progress:
-        if scripted:
-            from concordctl.zoo import scripted as scripted_mod
-
-            ids = [f"{lay.name}/script-{r}" for r in scripted_mod.ROLES]
-            if any(i not in have or have[i].get("seed") != seed for i in ids) or force:
-                task = progress.add_task(f"scripted teammates on {lay.name}: measuring", total=None)
-                save(scripted_mod.scripted_records(lay.name, seed=seed))
-                progress.remove_task(task)
-        if hsp_todo:
-            hsp_task = progress.add_task(f"HSP: {n_cand} pairs on {lay.name} ({budget})", total=None)
-
-            def hsp_step(done, total, info=None):
-                progress.update(hsp_task, completed=done, total=total)
-
-            if mep_todo and n_jobs > 1:
-                from concordctl.zoo.jobs import StageProcess
-
-                hsp_snap = stage_snapshot("HSP", f"hsp{n_cand}")
-                hsp_worker = StageProcess("HSP", "concordctl.zoo.ppo:hsp_records",
-                                          {"layout": lay.name, "keep": hsp, "candidates": n_cand, "budget": budget,
-                                           "seed": seed, "snapshot": str(hsp_snap)}, threads, hsp_step)
-        try:
-            if mep_todo:
-                task = progress.add_task(f"{kind.upper()} population of {mep} on {lay.name} ({budget})", total=None)
-
-                def step(done, total, info):
-                    rets = [r for r in info["train_return"] if r is not None]
-                    progress.update(task, completed=done, total=total, description=(
-                        f"{kind.upper()} x{mep} on {lay.name}: train return "
-                        f"{np.mean(rets) if rets else float('nan'):.1f}"))
-                    if hsp_worker is not None:
-                        hsp_worker.poll()
-
-                timing = population(kind.upper(), f"{kind}{mep}", lambda snap: ppo.mep_records(
-                    lay.name, mep, budget, seed, alpha, progress=step, snapshot=snap))
-                progress.remove_task(task)
-                progress.console.print(f"{kind.upper()}: {timing['env_steps']:,} env steps, "
-                              f"{timing['env_steps_per_s']:,.0f} env steps/s learning included")
-            if hsp_todo:
-                if hsp_worker is not None:
-                    timing = store(hsp_snap, hsp_worker.result())
-                else:
-                    timing = population("HSP", f"hsp{n_cand}", lambda snap: ppo.hsp_records(
-                        lay.name, hsp, n_cand, budget, seed, progress=hsp_step, snapshot=snap))
-                progress.remove_task(hsp_task)
-                progress.console.print(f"HSP: {timing['env_steps']:,} env steps, "
-                              f"{timing['env_steps_per_s']:,.0f} env steps/s learning included; kept "
-                              f"{hsp} of {n_cand} by event-profile diversity")
-        finally:
-            if hsp_worker is not None:
-                hsp_worker.stop()
-        if bc_human:
-            # the proxies are written together, so the pooled one stands for the set
-            if missing([f"{lay.name}/bc-pooled/final", f"{lay.name}/h-proxy/final"]
-                       + [f"{lay.name}/bc-g{k}/final" for k in range(bc_groups)]):
-                task = progress.add_task(f"BC proxies of {lay.name} ({budget}): reading the human data", total=None)
-
-                def bc_step(name, epoch, train_loss, val_loss):
-                    progress.update(task, description=f"BC proxies of {lay.name} ({budget}): {name}, epoch "
-                                                      f"{epoch}, validation loss {val_loss:.3f}")
-
-                from concordctl.zoo.play import CARROLL_RULES
-
-                save(bc.build_bc_proxies(lay.name, budget=budget, seed=seed, progress=bc_step,
-                                         rules=CARROLL_RULES if bc_rules else None, pair_episodes=bc_pair_episodes,
-                                         groups=bc_groups))
-                proto = records[-1].stats.get("carroll_protocol")
-                if proto:
-                    console.print(carroll_table(lay.name, proto))
-                progress.remove_task(task)
-        if bc_from:  # recordings grow, so these proxies are rebuilt every time
-            from concordctl.play.clone import build_play_proxies
-            from concordctl.play.record import read_sets
-
-            task = progress.add_task(f"BC proxies of the recorded players on {lay.name} ({budget})", total=None)
-            save(build_play_proxies(read_sets(bc_from), lay.name, group=bc_group, budget=budget, seed=seed))
-            progress.remove_task(task)
-    if not records:
-        trained = ([f"{'MEP' if mep > 1 else 'self-play'} x{mep}"] if mep else []) + (
-            [f"HSP x{hsp}"] if hsp else []) + (["BC proxies"] if bc_human else [])
-        asked = (["the scripted teammates (no budget: rule-based)"] if scripted else []) + (
-            [f"{', '.join(trained)} (budget {budget}, seed {seed})"] if trained else [])
-        console.print(f"{path}: already built: {'; '.join(asked)}; --force rebuilds", soft_wrap=True)
+def print_build_result(result, all_rows: bool = False) -> None:
+    """What ``zoo build`` ends with: the table of the entries built, or what was already there."""
+    if not result.records:
+        console.print(f"{result.path}: already built: {'; '.join(result.already_built)}; --force rebuilds",
+                      soft_wrap=True)
         return
-    console.print(build_table(path, records, all_rows))
+    console.print(build_table(result.path, result.records, all_rows))
 
 
 def build_table(path: Path, records: list, all_rows: bool = False) -> Table:
@@ -672,54 +545,6 @@ def rm(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or traject
     console.print(f"{path}: removed {escape(entry_id)}")
 
 
-def _select(z, ids: Optional[str]) -> list[str]:
-    """Policy ids of the zoo: the comma-separated ``ids`` (fnmatch patterns), else every policy."""
-    import fnmatch
-
-    every = z.ids()
-    if ids:
-        picked = []
-        for pattern in ids.split(","):
-            hits = [i for i in every if fnmatch.fnmatchcase(i, pattern.strip())]
-            if not hits:
-                raise ConcordError(f"{z.path}: --ids {pattern.strip()!r} matches no policy")
-            picked += [h for h in hits if h not in picked]
-        return picked
-    if not every:
-        raise ConcordError(f"{z.path}: no policy to play")
-    return every
-
-
-def _load_members(zoo: Optional[Path], ids: Optional[str], command: str):
-    """The chosen members, their layout (one for all) and a Team that plays them."""
-    from concordctl.zoo.play import Team
-    from concordctl.zoo.store import Zoo
-
-    with Zoo(resolve_zoo(zoo)) as z:
-        chosen = _select(z, ids)
-        records = [z.policy(i) for i in chosen]
-    layouts = {r.layout for r in records}
-    if len(layouts) != 1:
-        raise ConcordError(f"{command} needs members of one layout; got {', '.join(sorted(layouts))} (use --ids)")
-    return chosen, layouts.pop(), Team.from_records(records)
-
-
-def _save_figure(path: Path, draw, size: tuple[float, float]) -> None:
-    """Draw with ``draw(ax)`` on a new matplotlib figure (no display needed) and save it as PNG, atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=size)
-    try:
-        draw(ax)
-        fig.tight_layout()
-        _write_atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
-    finally:
-        plt.close(fig)
-
-
 def _writable_zoo(path: Path) -> Path:
     """A zoo file to be written, checked before the work (its folder writable, itself no folder)."""
     from concordctl.fileio import ensure_writable_file
@@ -729,20 +554,6 @@ def _writable_zoo(path: Path) -> Path:
     if path.exists() or path.is_symlink():
         Zoo(path).close()  # a file there that is not a readable zoo is refused now, not after the work
     return path
-
-
-def _writable(folder: Path) -> Path:
-    """``--out-dir`` checked before the work: a folder that exists or can be created, writable."""
-    from concordctl.fileio import ensure_writable_dir
-
-    return ensure_writable_dir(folder, "--out-dir")
-
-
-def _write_atomic(path: Path, write) -> None:
-    """Write through a temporary file in the same folder, then rename (nothing half-written)."""
-    from concordctl.fileio import write_atomic
-
-    write_atomic(path, write)
 
 
 @app.command("crossplay")
@@ -757,57 +568,20 @@ def crossplay(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
 
     The mean sparse return of every ordered pair of members (row: chef 1's member, column: chef 2's),
     all pairs in one batch; writes a CSV and a seaborn heatmap."""
-    import csv
+    from concordctl.zoo.analysis import crossplay as run_crossplay
 
-    from concordctl.zoo.play import play
-
-    if out_dir is not None:
-        _writable(out_dir)
-    chosen, layout, team = _load_members(zoo, ids, "crossplay")
-    out = _writable(out_dir or Path("results") / "zoo" / layout)  # checked before the work
-    n = len(chosen)
-    if n * n * episodes > limits.ENVS["max"]:
-        raise ConcordError(f"crossplay: {n} members x {n} x --episodes {episodes} is {n * n * episodes:,} games in "
-                           f"one batch, more than {limits.ENVS['max']:,}; lower --episodes or choose fewer --ids")
-    first, second = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    members0 = np.repeat(first.reshape(-1), episodes)
-    members1 = np.repeat(second.reshape(-1), episodes)
-    result = play(layout, team, members0, team, members1, seed=seed)
-    returns = result.sparse_return.reshape(n, n, episodes)
-    mean, std = returns.mean(-1), returns.std(-1)
-    csv_path, png_path = out / "crossplay.csv", out / "crossplay.png"
-
-    def write_csv(tmp: Path) -> None:
-        with open(tmp, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["chef_1 \\ chef_2"] + chosen)
-            for i, name in enumerate(chosen):
-                w.writerow([name] + [f"{v:.3f}" for v in mean[i]])
-
-    def draw(ax) -> None:
-        import seaborn as sns
-
-        sns.heatmap(mean, annot=n <= 16, fmt=".0f", cmap="viridis", xticklabels=chosen, yticklabels=chosen, ax=ax,
-                    cbar_kws={"label": f"mean sparse return ({episodes} episodes)"})
-        ax.set_xlabel("chef 2")
-        ax.set_ylabel("chef 1")
-        ax.set_title(f"Cross-play on {layout}")
-
-    _write_atomic(csv_path, write_csv)
-    size = max(4.0, 0.6 * n + 2)
-    _save_figure(png_path, draw, (size + 1, size))
+    res = run_crossplay(resolve_zoo(zoo), ids, episodes, seed, out_dir, max_games=limits.ENVS["max"])
     if json_out:
-        print(json.dumps({"layout": layout, "ids": chosen, "episodes": episodes, "mean": mean.tolist(),
-                          "std": std.tolist(), "csv": str(csv_path), "png": str(png_path)}))
+        print(json.dumps(res.to_json()))
         return
-    table = Table(title=f"Cross-play on {layout}: mean sparse return over {episodes} episodes (row: chef 1)")
+    table = Table(title=f"Cross-play on {res.layout}: mean sparse return over {episodes} episodes (row: chef 1)")
     table.add_column("")
-    for j in range(n):
+    for j in range(len(res.ids)):
         table.add_column(str(j), justify="right")
-    for i, name in enumerate(chosen):
-        table.add_row(f"{i} {escape(name)}", *[f"{v:.0f}" for v in mean[i]])
+    for i, name in enumerate(res.ids):
+        table.add_row(f"{i} {escape(name)}", *[f"{v:.0f}" for v in res.mean[i]])
     console.print(table)
-    console.print(f"wrote {csv_path} and {png_path}")
+    console.print(f"wrote {res.csv} and {res.png}")
 
 
 @app.command("diversity")
@@ -822,52 +596,12 @@ def diversity(zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (
 
     Each member's per-episode action distribution in self-play, one point per episode and chef,
     coloured by member (the paper's Fig. 11); writes the coordinates as CSV and a PNG."""
-    import csv
+    from concordctl.zoo.analysis import diversity as run_diversity
 
-    from sklearn.manifold import TSNE
-
-    from concordctl.envs.overcooked.engine import ACTION_NAMES
-    from concordctl.zoo.play import play
-
-    if out_dir is not None:
-        _writable(out_dir)
-    chosen, layout, team = _load_members(zoo, ids, "diversity")
-    out = _writable(out_dir or Path("results") / "zoo" / layout)  # checked before the work
-    members = np.repeat(np.arange(len(chosen)), episodes)
-    result = play(layout, team, members, team, members, seed=seed)
-    counts = result.action_counts.reshape(-1, len(ACTION_NAMES)).astype(float)  # [episodes * 2 chefs, 6]
-    dist = counts / counts.sum(1, keepdims=True)
-    who = np.repeat(members, 2)
-    n = dist.shape[0]
-    xy = TSNE(n_components=2, perplexity=float(min(30.0, max(2.0, (n - 1) / 3))), init="pca",
-              random_state=seed).fit_transform(dist)
-    csv_path, png_path = out / "diversity.csv", out / "diversity.png"
-
-    def write_csv(tmp: Path) -> None:
-        with open(tmp, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["id", "episode", "chef", "x", "y"] + [f"p_{a}" for a in ACTION_NAMES])
-            for k in range(n):
-                w.writerow([chosen[who[k]], (k // 2) % episodes, k % 2, f"{xy[k, 0]:.4f}", f"{xy[k, 1]:.4f}"]
-                           + [f"{v:.4f}" for v in dist[k]])
-
-    def draw(ax) -> None:
-        import seaborn as sns
-
-        sns.scatterplot(x=xy[:, 0], y=xy[:, 1], hue=[chosen[i] for i in who], ax=ax, s=40)
-        ax.set_title(f"{layout}: t-SNE of per-episode action distributions")
-        ax.legend(fontsize=7, loc="best")
-
-    _write_atomic(csv_path, write_csv)
-    _save_figure(png_path, draw, (7, 5.5))
-    # how well members separate: share of points whose nearest other point belongs to the same member
-    d = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
-    np.fill_diagonal(d, np.inf)
-    same = float((who[d.argmin(1)] == who).mean())
+    res = run_diversity(resolve_zoo(zoo), ids, episodes, seed, out_dir)
     if json_out:
-        print(json.dumps({"layout": layout, "ids": chosen, "points": n, "nearest_neighbour_same_member": same,
-                          "csv": str(csv_path), "png": str(png_path)}))
+        print(json.dumps(res.to_json()))
         return
-    console.print(f"{n} points ({episodes} episodes x 2 chefs x {len(chosen)} members); nearest neighbour from "
-                  f"the same member: {same:.0%}")
-    console.print(f"wrote {csv_path} and {png_path}")
+    console.print(f"{res.points} points ({episodes} episodes x 2 chefs x {len(res.ids)} members); nearest neighbour "
+                  f"from the same member: {res.nearest_neighbour_same_member:.0%}")
+    console.print(f"wrote {res.csv} and {res.png}")
