@@ -19,11 +19,24 @@ from concordctl.zoo.build import BuildRequest, build_zoo
 @pytest.mark.parametrize("req, message", [
     (BuildRequest("cramped_room"), "nothing to build"),
     (BuildRequest("cramped_room", hsp=3, hsp_candidates=2), "--hsp-candidates 2 is fewer than --hsp 3"),
+    (BuildRequest("cramped_room", mep=2, backend="slurm"), "--backend 'slurm': allowed values are local, ray"),
+    (BuildRequest("cramped_room", mep=2, address="auto"), "--address auto: only with --backend ray"),
+    (BuildRequest("cramped_room", mep=2, backend="ray", jobs=2), "--jobs 2: only with --backend local"),
 ])
 def test_a_bad_request_is_refused_before_any_file_is_touched(tmp_path, req, message):
     out = tmp_path / "z.h5"
     with pytest.raises(ConcordError, match=message):
         build_zoo(BuildRequest(**{**req.__dict__, "out": out}))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_ray_asked_without_ray_installed_is_one_clear_error(tmp_path, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "ray" else real(name, *a))
+    with pytest.raises(ConcordError, match=r"--backend ray needs Ray: pip install 'concordctl\[cluster\]'"):
+        build_zoo(BuildRequest("cramped_room", mep=2, backend="ray", out=tmp_path / "z.h5"))
     assert list(tmp_path.iterdir()) == []
 
 

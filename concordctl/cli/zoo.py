@@ -75,8 +75,15 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
           seed: int = typer.Option(0, **limits.SEED),
           force: bool = typer.Option(False, "--force", help="Rebuild entries that already exist with the same budget and seed."),
           threads: int = typer.Option(1, **limits.THREADS, help="Torch threads (the small policies gain little from more)."),
-          jobs: int = typer.Option(0, min=0, max=2, help="Processes for the MEP and HSP stages: 2 trains both at once, "
-                                   "1 one after the other; 0 (default): 2 where the machine has 2 cores or more."),
+          jobs: int = typer.Option(0, min=0, max=2, help="--backend local: processes for the MEP and HSP stages: 2 "
+                                   "trains both at once, 1 one after the other; 0 (default): 2 where the machine has "
+                                   "2 cores or more."),
+          backend: str = typer.Option("local", "--backend", help="Where the MEP and HSP stages train: local (this "
+                                      "process, and a second one with --jobs 2) or ray (each stage a Ray task asking "
+                                      "for --threads CPUs, both at once; needs the 'cluster' extra)."),
+          address: Optional[str] = typer.Option(None, "--address", help="--backend ray: the Ray cluster, auto (the one "
+                                                "`ray start` made on this machine) or HOST:PORT (default: a Ray "
+                                                "instance started in this process)."),
           out: Optional[Path] = typer.Option(None, help="Zoo file (default zoo/<layout>.h5)."),
           all_rows: bool = typer.Option(False, "--all", help="List every entry built (init and mid checkpoints "
                                                              "too), not only the finals, grouped by kind.")):
@@ -87,13 +94,15 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
     stages also keep a snapshot of their training next to the zoo (after every checkpoint
     evaluation): rerun, a cut-off stage continues from it to the numbers of an uninterrupted build.
     With both --mep and --hsp and two jobs, the HSP stage trains in a second process while the MEP
-    stage trains in this one (the same records as one after the other; this process writes both)."""
+    stage trains in this one (the same records as one after the other; this process writes both).
+    With --backend ray each of the two stages is a Ray task instead, on the cluster at --address
+    (the same records again; this process still writes the zoo)."""
     from concordctl.zoo.build import BuildRequest, build_zoo
 
     req = BuildRequest(layout=layout, mep=mep, alpha=alpha, hsp=hsp, hsp_candidates=hsp_candidates, bc_human=bc_human,
                        bc_rules=bc_rules, bc_pair_episodes=bc_pair_episodes, bc_groups=bc_groups,
                        bc_from=tuple(bc_from), bc_group=bc_group, scripted=scripted, budget=budget, seed=seed,
-                       force=force, threads=threads, jobs=jobs, out=out)
+                       force=force, threads=threads, jobs=jobs, backend=backend, address=address, out=out)
     display = BuildDisplay()
     try:
         result = build_zoo(req, display)
@@ -135,6 +144,10 @@ class BuildDisplay:
             self._bars().console.print(line)
         elif isinstance(event, b.CarrollProtocol):
             console.print(carroll_table(event.layout, event.protocol))
+        elif isinstance(event, b.OnRay):
+            console.print(f"{' and '.join(event.stages)} as Ray tasks on {event.description}")
+        elif isinstance(event, b.Notice):
+            console.print(event.text, soft_wrap=True)
 
     def close(self) -> None:
         if self.progress is not None:

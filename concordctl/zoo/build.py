@@ -5,7 +5,8 @@ where the records go.
 a :class:`BuildResult` (the records it stored, or what was already built).  It prints nothing: what
 happens along the way reaches its ``on_event`` callback as typed events (:class:`StageStarted`,
 :class:`StageProgress`, :class:`StageEnded`, :class:`SnapshotFound`, :class:`StageTimed`,
-:class:`CarrollProtocol`), which the CLI shows as progress bars and lines.
+:class:`CarrollProtocol`, :class:`OnRay`, :class:`Notice`), which the CLI shows as progress bars
+and lines.
 
 The stages run in a fixed order: scripted teammates, the MEP (or self-play) population, the HSP
 biased policies, the BC proxies of the 2019 players, the BC proxies of recorded players.  Entries
@@ -14,14 +15,22 @@ lands in the zoo as soon as it is done, so an interrupted build keeps the stages
 MEP and HSP stages keep a training snapshot next to the zoo (:func:`snapshot_path`) and continue
 from it when rerun.
 
-The population stages train in this process, one after the other; with ``jobs`` 2 (the default on
-two cores or more) the HSP stage trains in a second process while the MEP stage trains here
-(:mod:`concordctl.zoo.jobs`).  Each trainer seeds itself, so a stage gives the same records
-wherever it trains, and this process is the zoo's only writer.
+Where the population stages train (``backend``):
+
+* ``local``: in this process, one after the other; with ``jobs`` 2 (the default on two cores or
+  more) the HSP stage trains in a second process while the MEP stage trains here
+  (:mod:`concordctl.zoo.jobs`);
+* ``ray``: each stage is a Ray task asking for one CPU per torch thread, on the cluster at
+  ``address`` (or a Ray instance started in this process), see :mod:`concordctl.zoo.ray_stages`.
+
+Either way each trainer seeds itself, so a stage gives the same records wherever it trains, and
+this process is the zoo's only writer.
 """
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +39,7 @@ from typing import Callable, Optional, Union
 from concordctl.errors import ConcordError
 
 ZOO_DIR = Path("zoo")
+BACKENDS = ("local", "ray")
 BC_GROUPINGS = ("participant", "pair")
 CHECKPOINT_TAGS = ("init", "mid", "final")
 
@@ -67,6 +77,8 @@ class BuildRequest:
     force: bool = False
     threads: int = 1
     jobs: int = 0
+    backend: str = "local"
+    address: Optional[str] = None
     out: Optional[Path] = None
 
 
@@ -127,7 +139,23 @@ class CarrollProtocol:
     protocol: dict
 
 
-BuildEvent = Union[StageStarted, StageProgress, StageEnded, SnapshotFound, StageTimed, CarrollProtocol]
+@dataclass(frozen=True)
+class OnRay:
+    """The population stages run as Ray tasks on this cluster (``description``: nodes and CPUs)."""
+
+    description: str
+    stages: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Notice:
+    """A line worth saying (e.g. why the stages train here after all)."""
+
+    text: str
+
+
+BuildEvent = Union[StageStarted, StageProgress, StageEnded, SnapshotFound, StageTimed, CarrollProtocol, OnRay,
+                   Notice]
 
 
 @dataclass(frozen=True)
@@ -151,6 +179,17 @@ def check_request(req: BuildRequest) -> None:
                            "(rule-based teammates with fixed roles) and/or --bc-from GAMES (proxies of recorded players)")
     if req.hsp_candidates is not None and req.hsp_candidates < req.hsp:
         raise ConcordError(f"--hsp-candidates {req.hsp_candidates} is fewer than --hsp {req.hsp}")
+    if req.backend not in BACKENDS:
+        raise ConcordError(f"--backend {req.backend!r}: allowed values are {', '.join(BACKENDS)}")
+    if req.backend != "ray" and req.address is not None:
+        raise ConcordError(f"--address {req.address}: only with --backend ray (the cluster its stages run on)")
+    if req.backend == "ray":
+        if req.jobs:
+            raise ConcordError(f"--jobs {req.jobs}: only with --backend local; with --backend ray each population "
+                               "stage is a Ray task")
+        if importlib.util.find_spec("ray") is None:
+            raise ConcordError("--backend ray needs Ray: pip install 'concordctl[cluster]' (or pip install "
+                               "'ray[default]')")
 
 
 def _check_stage_settings(req: BuildRequest) -> None:
@@ -270,8 +309,22 @@ class _Build:
             with Zoo(self.path) as z:
                 self.have = {i: z.summary(i)["provenance"] for i in z.ids()}
         _check_stage_settings(req)
-        self.scripted_stage()
-        self.population_stages()
+        mep, hsp = plan_populations(req, self.lay.name, self.path, self.have)
+        with contextlib.ExitStack() as ray_held:
+            runner = None
+            if (mep or hsp) and req.backend == "ray":
+                from concordctl.envs.overcooked.layouts import layout_names
+
+                if self.lay.name in layout_names():
+                    from concordctl.zoo.ray_stages import RayStages
+
+                    # connected before any work: an address that does not answer is one error at once
+                    runner = ray_held.enter_context(RayStages(req.address, req.threads))
+                else:
+                    self.emit(Notice(f"--backend ray: {self.lay.name} is a layout file's layout, known by name in "
+                                     "this process only; its MEP and HSP stages train here"))
+            self.scripted_stage()
+            self.population_stages(mep, hsp, runner)
         self.bc_stages()
         if self.records:
             return BuildResult(self.path, self.records, [])
@@ -294,9 +347,13 @@ class _Build:
             self.save(scripted_mod.scripted_records(lay.name, seed=req.seed))
             self.emit(StageEnded("scripted"))
 
-    def population_stages(self) -> None:
-        mep, hsp = plan_populations(self.req, self.lay.name, self.path, self.have)
+    def population_stages(self, mep: Optional[PopulationStage], hsp: Optional[PopulationStage], runner) -> None:
+        """The MEP and HSP stages still to train: on Ray with ``runner`` (a connected
+        :class:`~concordctl.zoo.ray_stages.RayStages`), else here (and in a second process)."""
         if mep is None and hsp is None:
+            return
+        if runner is not None:
+            self.population_on_ray(mep, hsp, runner)
             return
         from concordctl.envs.overcooked.layouts import layout_names
 
@@ -362,6 +419,30 @@ class _Build:
         finally:
             if hsp_worker is not None:
                 hsp_worker.stop()
+
+    def population_on_ray(self, mep: Optional[PopulationStage], hsp: Optional[PopulationStage], runner) -> None:
+        """Each stage a Ray task (both at once where the cluster has the CPUs), each stored as soon as it is
+        done; the result lists them in stage order."""
+        stages = [s for s in (mep, hsp) if s is not None]
+
+        def progress(stage: PopulationStage, done: int, total: int, info: Optional[dict]) -> None:
+            if stage.name == "mep":
+                self._mep_progress(stage, done, total, info)
+            else:
+                self.emit(StageProgress("hsp", done, total))
+
+        first = len(self.records)
+        self.emit(OnRay(runner.describe(), tuple(s.label for s in stages)))
+        for s in sorted(stages, key=lambda s: s.name != "hsp"):  # the bars in a local build's order
+            self.emit(StageStarted(s.name, self._describe(s)))
+        for s in stages:
+            self.stage_snapshot(s)
+        stored = {}
+        for stage, trained in runner.run(stages, progress):  # each stored as soon as it is done
+            stored[stage.name] = trained[0]
+            self._timed(stage, self.store(stage.snapshot, trained))
+        # the result lists them in stage order (MEP, then HSP), as a local build does
+        self.records[first:] = [r for s in stages for r in stored[s.name]]
 
     def bc_stages(self) -> None:
         req, lay = self.req, self.lay

@@ -1,0 +1,143 @@
+"""``zoo build --backend ray`` on a real local Ray cluster (no mocks): the MEP and HSP stages as Ray
+tasks store the records of a build in one process, a build killed on the driver continues from
+the snapshot its task sent back, and an address where no Ray answers is one error."""
+
+from __future__ import annotations
+
+import os
+import secrets
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import ray  # the `cluster` extra, which CI installs
+
+from concordctl.zoo import build as b
+from concordctl.zoo.ppo import PPOConfig
+from concordctl.zoo.store import Zoo
+
+
+def cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "concordctl.cli.main", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A real Ray cluster of 2 CPUs, its head in this process (a fresh temp dir and auth token, as
+    tests/test_sweep.py starts one); yields its address for ``--address``."""
+    tmp = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))  # short: Ray's socket paths must fit 107 bytes
+    token = tmp / "token"
+    token.write_text(secrets.token_hex(32))
+    old = os.environ.get("RAY_AUTH_TOKEN_PATH")
+    os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)  # the builds this test starts connect with it
+    ctx = ray.init(num_cpus=2, _temp_dir=str(tmp), include_dashboard=False, log_to_driver=False,
+                   logging_level="warning")
+    try:
+        yield ctx.address_info["gcs_address"]
+    finally:
+        ray.shutdown()
+        if old is None:
+            os.environ.pop("RAY_AUTH_TOKEN_PATH", None)
+        else:
+            os.environ["RAY_AUTH_TOKEN_PATH"] = old
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def same_zoo(one: Path, two: Path) -> None:
+    with Zoo(one) as a, Zoo(two) as c:
+        assert a.ids() == c.ids()
+        for i in a.ids():
+            pa, pc = a.policy(i), c.policy(i)
+            assert pa.stats == pc.stats and pa.provenance == pc.provenance, i
+            assert pa.params.keys() == pc.params.keys()
+            assert all(np.array_equal(pa.params[k], pc.params[k]) for k in pa.params), i
+
+
+BUDGET = "19200"  # 3 PPO updates a stage, a snapshot after each
+ARGS = ["zoo", "build", "--layout", "cramped_room", "--mep", "2", "--hsp", "1", "--hsp-candidates", "2",
+        "--budget", BUDGET]
+
+
+@pytest.fixture(scope="module")
+def local_zoo(tmp_path_factory) -> Path:
+    """The zoo of the build in one process (--jobs 1), to compare the Ray builds with."""
+    out = tmp_path_factory.mktemp("local") / "local.h5"
+    r = cli(*ARGS, "--jobs", "1", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_a_ray_build_stores_the_records_of_a_local_build(cluster, local_zoo, tmp_path):
+    on_ray = tmp_path / "ray.h5"
+    r = cli(*ARGS, "--backend", "ray", "--address", cluster, "--out", str(on_ray))
+    assert r.returncode == 0, r.stderr
+    assert "MEP and HSP as Ray tasks on 1 node, 2 CPUs" in r.stdout
+    said = r.stdout + r.stderr  # the stage summaries print through the progress display (stderr)
+    assert "MEP: 38,400 env steps" in said and "HSP: 38,400 env steps" in said and "kept 1 of 2" in said
+    with Zoo(on_ray) as z:
+        assert len(z.ids()) == 9  # 2 MEP members and 1 HSP policy, init / mid / final each
+    same_zoo(local_zoo, on_ray)
+    assert [p.name for p in tmp_path.iterdir()] == ["ray.h5"]  # no snapshot, no lock left
+
+
+def test_a_ray_build_killed_on_the_driver_continues_from_its_snapshot(cluster, local_zoo, tmp_path):
+    """The driver is killed once its MEP task has sent a snapshot back; the rerun (as a library call)
+    starts the task from that snapshot, not from the start, and stores the zoo of a build never
+    interrupted."""
+    out = tmp_path / "z.h5"
+    snap = tmp_path / ".z.h5.mep2.resume.npz"
+    proc = subprocess.Popen([sys.executable, "-m", "concordctl.cli.main", *ARGS, "--backend", "ray",
+                             "--address", cluster, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 180
+        while not snap.exists() and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.05)
+        assert proc.poll() is None, f"the build ended before it could be killed: {proc.stderr.read()[-2000:]}"
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        proc.stderr.close()
+    assert not out.exists() and snap.exists()
+
+    events = []
+    res = b.build_zoo(b.BuildRequest("cramped_room", mep=2, hsp=1, hsp_candidates=2, budget=BUDGET, backend="ray",
+                                     address=cluster, out=out), events.append)
+    assert b.SnapshotFound("MEP", snap) in events
+    first = next(e for e in events if isinstance(e, b.StageProgress) and e.stage == "mep")
+    update = PPOConfig.envs_per_member * PPOConfig.rollout  # env steps per member and update
+    assert first.total == 3 * update and first.done >= 2 * update  # continued after an update it had done
+    assert len(res.records) == 9 and sorted(p.name for p in tmp_path.iterdir()) == ["z.h5"]
+    same_zoo(local_zoo, out)
+
+
+def test_a_ray_address_that_does_not_answer_is_one_error(tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # free once closed: nothing listens there
+    t0 = time.time()
+    r = cli("zoo", "build", "--layout", "cramped_room", "--scripted", "--mep", "1", "--backend", "ray",
+            "--address", f"127.0.0.1:{port}", "--out", str(tmp_path / "z.h5"))
+    assert time.time() - t0 < 30
+    assert r.returncode == 2
+    lines = [line for line in r.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"error: --address 127.0.0.1:{port}: no Ray cluster answers"), \
+        r.stderr
+    assert list(tmp_path.iterdir()) == []  # refused before any stage: not even the scripted one is stored
+
+
+def test_a_ray_option_without_ray_is_one_error_naming_it(tmp_path):
+    r = cli("zoo", "build", "--layout", "cramped_room", "--mep", "1", "--address", "auto", "--out",
+            str(tmp_path / "z.h5"))
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and lines == ["error: --address auto: only with --backend ray (the cluster its stages "
+                                           "run on)"], r.stderr
+    assert list(tmp_path.iterdir()) == []
