@@ -141,3 +141,68 @@ def test_a_ray_option_without_ray_is_one_error_naming_it(tmp_path):
     assert r.returncode == 2 and lines == ["error: --address auto: only with --backend ray (the cluster its stages "
                                            "run on)"], r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def _ppid(pid: int) -> int:
+    try:
+        return int((Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[1])
+    except (OSError, IndexError, ValueError):
+        return 0
+
+
+def _task_pids(name: str) -> list[int]:
+    """Pids of this test's Ray workers (descendants of this process, whose raylet the cluster
+    fixture started) running a task of function ``name``: Ray titles them ``ray::name``."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().split(b"\0")[0].decode(errors="replace")
+        except OSError:
+            continue
+        if not cmd.startswith(f"ray::{name}"):
+            continue
+        pid = up = int(d.name)
+        while up > 1 and up != os.getpid():
+            up = _ppid(up)
+        if up == os.getpid():
+            pids.append(pid)
+    return pids
+
+
+@pytest.mark.slow
+def test_a_stage_whose_worker_is_killed_is_retried_from_its_snapshot(cluster, local_zoo, tmp_path):
+    """The workers of both stage tasks killed by pid once the MEP task's first snapshot reached the
+    driver: Ray retries the tasks, the MEP one continues from that snapshot (its first update is
+    not trained twice), and the zoo is that of a build never interrupted."""
+    import threading
+
+    out = tmp_path / "z.h5"
+    snap = tmp_path / ".z.h5.mep2.resume.npz"
+    events, failed = [], []
+
+    def build():
+        try:
+            b.build_zoo(b.BuildRequest("cramped_room", mep=2, hsp=1, hsp_candidates=2, budget=BUDGET,
+                                       backend="ray", address=cluster, out=out), events.append)
+        except BaseException as exc:  # reported below
+            failed.append(exc)
+
+    driver = threading.Thread(target=build)
+    driver.start()
+    deadline = time.time() + 180
+    while not snap.exists() and driver.is_alive() and time.time() < deadline:
+        time.sleep(0.05)
+    assert snap.exists() and driver.is_alive(), failed
+    workers = _task_pids("stage_task")
+    assert len(workers) == 2, workers  # the MEP and the HSP task
+    for pid in workers:
+        os.kill(pid, signal.SIGKILL)
+    driver.join(timeout=300)
+    assert not driver.is_alive() and not failed, failed
+    update = PPOConfig.envs_per_member * PPOConfig.rollout
+    mep_done = [e.done for e in events if isinstance(e, b.StageProgress) and e.stage == "mep"]
+    assert mep_done.count(update) == 1, mep_done  # retried from the snapshot, not from the start
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["z.h5"]
+    same_zoo(local_zoo, out)
