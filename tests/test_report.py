@@ -346,3 +346,50 @@ def test_malformed_extra_is_a_cli_error(tmp_path):
     assert r.returncode == 2
     err = r.stderr.replace("\n", "")
     assert "error:" in err and str(path) in err and "field 'extra' is list" in err
+
+
+# --- the return with each teammate after the whole stream (the paper's Fig. 5a analogue) ---
+
+def test_final_return_figure_and_its_data_are_the_matrices_last_columns(heldout_report, heldout_runs):
+    out = heldout_runs / "report"
+    png, data = out / "figures" / "final_toy.png", out / "figures" / "final_toy.csv"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = (out / "report.md").read_text()
+    assert "## Return with each teammate after the whole stream (the paper's Fig. 5a)" in md
+    assert "(figures/final_toy.png)" in md and "(figures/final_toy.csv)" in md
+    with data.open() as f:
+        got = {(r["run"], r["teammate"]): (r["held_out"], float(r["value"])) for r in csv.DictReader(f)}
+    want = {}
+    for s in SEEDS:   # read back from the matrices themselves, not from the fixture's formulas
+        for algo in ("concord", "vanilla"):
+            m = json.loads((heldout_runs / f"toy__{algo}__s{s}" / "eval" / "matrix.json").read_text())
+            want.update({(m["run"], t): ("false", row[-1]) for t, row in zip(m["teammates"], m["P"])})
+            want.update({(m["run"], t): ("true", row[-1]) for t, row in zip(m["extra"]["teammates"], m["extra"]["P"])})
+    assert got == want          # the incomplete run (and its human/bc-9) is left out
+    assert len(got) == 2 * len(SEEDS) * (len(TEAMMATES) + 2)
+
+
+def test_final_return_bars_are_the_seed_means(heldout_runs, tmp_path, monkeypatch):
+    from concordctl.report import figures
+
+    drawn = {}
+    monkeypatch.setattr(figures, "save_figure", lambda fig, path: drawn.setdefault(path.name, fig) and path)
+    build_report([str(heldout_runs / "toy__*")], out=tmp_path / "report")
+    ax = drawn["final_toy.png"].axes[0]
+    labels = [t.get_text() for t in ax.get_xticklabels()]
+    assert labels == ["1. mep-0", "2. mep-1", "3. hsp-0", "bc-0 (held-out)", "bc-1 (held-out)"]
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]   # one bar container per algorithm, in its order
+    heights = {name: [b.get_height() for b in c] for name, c in zip(legend, ax.containers, strict=True)}
+    final = {"Concord": [np.mean([concord_P(s)[i][-1] for s in SEEDS]) for i in range(3)] + [91.0, 62.0],
+             "Vanilla": [np.mean([vanilla_P(s)[i][-1] for s in SEEDS]) for i in range(3)] + [31.0, 63.0]}
+    assert set(heights) == set(final)
+    for algo, want in final.items():
+        assert np.allclose(heights[algo], want), algo
+
+
+def test_final_return_figure_without_held_out_teammates(report, runs):
+    with (runs / "report" / "figures" / "final_toy.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert {r["held_out"] for r in rows} == {"false"}
+    oracle = [float(r["value"]) for r in rows if r["algo"] == "oracle" and r["seed"] == "1"]
+    assert oracle == [111.0] * 3      # its one multi-task checkpoint

@@ -143,11 +143,49 @@ def _read_inputs(rep: Report) -> dict[Path, object]:
     return out
 
 
+FINAL_COLUMNS = ("stream", "teammate", "held_out", "algo", "seed", "run", "value")
+
+
+def final_returns(rep: Report, stream: str) -> tuple[list[str], list[str], list[dict]]:
+    """The data of the final-return figure of ``stream``: its teammates (stream order), the held-out
+    teammates that any complete run of it was evaluated with (``matrix.json`` ``extra``, in the order
+    they first appear), and one row per (algorithm, seed, teammate) with the value at the final
+    checkpoint: the last column of ``P`` and of ``extra.P`` (NaN where the run has no value)."""
+    algos = [a for a in rep.summary.algos if (stream, a) in rep.groups]
+    teammates = list(rep.groups[(stream, algos[0])][0].teammates)
+    held_out: list[str] = []
+    for a in algos:
+        for r in rep.groups[(stream, a)]:
+            held_out += [t for t in r.extra_teammates if t not in held_out]
+    rows = []
+    for a in algos:
+        for r in rep.groups[(stream, a)]:
+            values = [(t, False, float(v)) for t, v in zip(r.teammates, r.P[:, -1])]
+            if r.extra_P is not None:
+                values += [(t, True, float(v)) for t, v in zip(r.extra_teammates, r.extra_P[:, -1])]
+            rows += [{"stream": stream, "teammate": t, "held_out": h, "algo": a, "algorithm": algo_name(a),
+                      "seed": r.seed, "run": r.name, "value": v} for t, h, v in values]
+    return teammates, held_out, rows
+
+
+def _final_csv(rows: list[dict]) -> str:
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(FINAL_COLUMNS)
+    for r in rows:
+        w.writerow([r["stream"], r["teammate"], str(r["held_out"]).lower(), r["algo"], r["seed"], r["run"],
+                    "" if not np.isfinite(r["value"]) else repr(r["value"])])
+    return buf.getvalue()
+
+
 def _write_figures(rep: Report, inputs: dict[Path, object]) -> None:
     from concordctl.report import figures
 
     fig_dir = rep.out / "figures"
-    heat, bars, curves, tsne = [], [], [], []
+    heat, bars, curves, tsne, final = [], [], [], [], []
     for stream in rep.summary.streams:
         algos = [a for a in rep.summary.algos if (stream, a) in rep.groups]
         slug = _slug(stream)
@@ -167,6 +205,11 @@ def _write_figures(rep: Report, inputs: dict[Path, object]) -> None:
             rep.notes.append(f"{stream}: one teammate, nothing that can be forgotten: no forgetting bar chart.")
         else:
             rep.notes.append(f"{stream}: no square P matrix, no forgetting bar chart.")
+
+        teammates, held_out, rows = final_returns(rep, stream)
+        final.append(figures.final_return_bars(stream, rows, teammates, held_out, [algo_name(a) for a in algos],
+                                               metric, fig_dir / f"final_{slug}.png"))
+        final.append(write_text(fig_dir / f"final_{slug}.csv", _final_csv(rows)))
 
         curve_panels, no_curves = [], []
         for a in algos:
@@ -200,7 +243,7 @@ def _write_figures(rep: Report, inputs: dict[Path, object]) -> None:
                 rep.notes.append(f"{r.name}: too few embeddings for a t-SNE.")
             else:
                 tsne.append(path)
-    rep.files.update({"heatmaps": heat, "forgetting": bars, "curves": curves, "tsne": tsne})
+    rep.files.update({"heatmaps": heat, "forgetting": bars, "final": final, "curves": curves, "tsne": tsne})
 
 
 def _rel(rep: Report, path: Path) -> str:
@@ -273,6 +316,16 @@ def _markdown(rep: Report) -> str:
                   "Per teammate, the highest test score from the checkpoint after its task on, minus the final "
                   "one (`max_{t≥i} P_i(t) - P_i(N)`); mean over seeds, error bar: std.", ""]
         lines += [f"![forgetting]({_rel(rep, p)})" for p in rep.files.get("forgetting", [])] + [""]
+        lines += ["## Return with each teammate after the whole stream (the paper's Fig. 5a)", "",
+                  "Per teammate, the score at the final checkpoint (`P_i(N)`, the last column of each P matrix, "
+                  "after training on the whole stream; Oracle's one multi-task checkpoint), one bar per algorithm: "
+                  "mean over seeds, error bar: std. Teammates from outside the stream (`eval matrix --extra`, e.g. "
+                  "the held-out human proxy of `eval.extra: human`) follow on a grey band, marked held-out. The "
+                  "paper draws this for its human partners; it is drawn for every stream. The values, every seed's, "
+                  "are in the CSV beside each figure.", ""]
+        for p in rep.files.get("final", []):
+            lines += [f"![return with each teammate]({_rel(rep, p)})" if p.suffix == ".png" else
+                      f"Data: [{p.name}]({_rel(rep, p)}).", ""]
         lines += ["## Learning curves", "", "`train_return` against `total_steps` from `curves.jsonl`, one line per "
                   "seed and task, coloured by task (Oracle: task 0, all teammates).", ""]
         lines += [f"![learning curves]({_rel(rep, p)})" for p in rep.files.get("curves", [])] + [""]

@@ -1,6 +1,6 @@
 """The report's figures (seaborn / matplotlib on the Agg backend, no display needed): P-matrix
 heatmaps (the paper's Fig. 12-15), the t-SNE of learned and recognised embeddings (Fig. 3), learning
-curves and the forgetting bars (Fig. 4b)."""
+curves, the forgetting bars (Fig. 4b) and the return with each teammate after the whole stream (Fig. 5a)."""
 
 from __future__ import annotations
 
@@ -167,3 +167,45 @@ def forgetting_bars(stream: str, bars: Sequence[tuple[str, np.ndarray]], metric:
     ax.set_xlabel("teammate (the last, trained on at the end, cannot be forgotten: not shown)", fontsize=9)
     ax.set_title(f"{stream}: forgetting per teammate (mean over seeds, error bar: std)", fontsize=10)
     return save_figure(fig, path)
+
+
+def final_return_bars(stream: str, rows: Sequence[dict], teammates: Sequence[str], held_out: Sequence[str],
+                      algos: Sequence[str], metric: str, path: Path) -> Path:
+    """The return with each teammate after the whole stream (the paper's Fig. 5a, there on human
+    partners): per teammate a group of bars, one per algorithm, the mean over seeds of its value at the
+    final checkpoint with the std as error bar.  ``rows`` are ``{"teammate", "algorithm", "seed",
+    "value"}``; ``teammates`` are the stream's, in stream order, and ``held_out`` those from outside
+    the stream (``eval matrix --extra``), drawn after them on a grey band and marked ``(held-out)``."""
+    import pandas as pd
+    import seaborn as sns
+
+    names = teammate_labels(teammates)
+    for t in held_out:  # the full id where the short name is taken
+        short = default_label_of(t)
+        names.append(f"{short if all(not x.endswith('. ' + short) for x in names) else t} (held-out)")
+    by_id = dict(zip(list(teammates) + list(held_out), names))
+    frame = pd.DataFrame([{"teammate": by_id[r["teammate"]], "algorithm": r["algorithm"], "value": r["value"]}
+                          for r in rows if np.isfinite(r["value"])], columns=["teammate", "algorithm", "value"])
+    n = len(names)
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.45 * n * len(algos) + 3.0), 4.5))
+    if held_out:
+        ax.axvspan(len(teammates) - 0.5, n - 0.5, color="0.92", zorder=0)
+    sns.barplot(data=frame, x="teammate", y="value", hue="algorithm", order=names, hue_order=list(algos),
+                errorbar="sd", ax=ax)
+    sns.move_legend(ax, "center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, title="algorithm", title_fontsize=8)
+    long = n > 6 or max(len(x) for x in names) > 14
+    ax.set_xticks(range(n))
+    ax.set_xticklabels(names, rotation=30 if long else 0, ha="right" if long else "center", fontsize=8)
+    ax.set_xlim(-0.5, n - 0.5)
+    ax.set_ylabel(f"{metric.replace('_', ' ')} after the whole stream", fontsize=10)
+    ax.set_xlabel("teammate (stream order" + ("; grey: held-out, not in the stream)" if held_out else ")"), fontsize=9)
+    ax.set_title(f"{stream}: return with each teammate at the final checkpoint (mean over seeds, error bar: std)",
+                 fontsize=10)
+    return save_figure(fig, path)
+
+
+def default_label_of(teammate: str) -> str:
+    """The short name of a zoo id (``h-proxy`` for ``cramped_room/h-proxy/final``)."""
+    from concordctl.streams.spec import default_label
+
+    return "+".join(default_label(x) for x in teammate.split("+"))
