@@ -16,3 +16,9 @@ teammates:
   - {id: cramped_room/bc-g3/final, label: humans-3}
 steps_per_teammate: 1M
 eval: {test_episodes: 32, recognition_episodes: 2, extra: [human]}
+# The quick start's learner settings (stream_specs/quickstart.yaml explains each one): tuned for
+# budgets of minutes on a CPU, and what the runs in docs/results.md used.
+learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, lr_embedding: 1.0e-3,
+          updates_per_batch: 2,
+          lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true, reg_step: separate, recognition_probe: random,
+          entropy_form: uniform, oracle_actor: per_teammate, oracle_critic: per_teammate}
