@@ -31,7 +31,8 @@ def vanilla_P(s: int) -> list:
 
 
 def write_run(root: Path, algo: str, seed: int, P: list | None, complete: bool = True, state_complete: bool = True,
-              embeddings: bool = False, stream: str = "toy", extra: dict[str, float] | None = None) -> Path:
+              embeddings: bool = False, stream: str = "toy", extra: dict[str, float] | None = None,
+              recognition_episodes: int = 2) -> Path:
     """A run folder; ``extra`` maps held-out teammate ids to their final-checkpoint value (earlier
     checkpoints get 10 less per checkpoint)."""
     run = root / f"{stream}__{algo}__s{seed}"
@@ -63,11 +64,15 @@ def write_run(root: Path, algo: str, seed: int, P: list | None, complete: bool =
                                "episodes": [[[v - 1, v + 1] for v in row] for row in rows]}
         (run / "eval" / "matrix.json").write_text(json.dumps(matrix))
     if embeddings:
+        # as `eval matrix` writes it: every player recognised (the held-out rows after the stream's
+        # teammates), a learned embedding for the stream's teammates only
         rng = np.random.default_rng(seed)
         learned = rng.normal(size=(n, 4)) * 3
-        predicted = [{"teammate": i, "checkpoint": n, "episode": e, "z": (learned[i] + 0.1 * rng.normal(size=4)).tolist()}
-                     for i in range(n) for e in range(2)]
-        (run / "eval" / "embeddings.json").write_text(json.dumps({"teammates": TEAMMATES, "learned": learned.tolist(),
+        players = TEAMMATES + list(extra or {})
+        centres = np.concatenate([learned, rng.normal(size=(len(players) - n, 4)) * 3])
+        predicted = [{"teammate": i, "checkpoint": n, "episode": e, "z": (centres[i] + 0.1 * rng.normal(size=4)).tolist()}
+                     for i in range(len(players)) for e in range(recognition_episodes)]
+        (run / "eval" / "embeddings.json").write_text(json.dumps({"teammates": players, "learned": learned.tolist(),
                                                                   "predicted": predicted}))
     return run
 
@@ -212,6 +217,25 @@ def test_malformed_matrix_names_file_and_field(tmp_path):
 
 
 # --- generalisation to held-out teammates (matrix.json 'extra') ---
+
+
+def test_tsne_of_a_run_with_held_out_rows(tmp_path):
+    """A Concord run evaluated with eval.extra recognises the held-out teammates too: its
+    embeddings.json names them after the stream's teammates, with predictions but no learned
+    embedding. The report reads it and draws the t-SNE; a learned list longer than the teammates
+    is still an error naming the field."""
+    for s in SEEDS:
+        write_run(tmp_path, "concord", s, concord_P(s), embeddings=True, extra={"human/h-proxy": 50.0 + s},
+                  recognition_episodes=3)
+    rep = build_report([str(tmp_path / "toy__*")], out=tmp_path / "report")
+    assert [p.name for p in rep.files["tsne"]] == ["tsne_toy_concord.png"]
+    path = tmp_path / "toy__concord__s0" / "eval" / "embeddings.json"
+    data = json.loads(path.read_text())
+    assert len(data["teammates"]) == len(data["learned"]) + 1
+    data["learned"] += data["learned"][:2]
+    path.write_text(json.dumps(data))
+    with pytest.raises(ConcordError, match=r"embeddings\.json: field 'learned' must hold 1 to 4 lists"):
+        build_report([str(tmp_path / "toy__*")], out=tmp_path / "report2")
 
 BC0, BC1, SP9 = "human/bc-0", "human/bc-1", "toy/sp-9/final"
 

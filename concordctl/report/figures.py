@@ -102,6 +102,9 @@ def tsne_embeddings(title: str, teammates: list[str], learned: np.ndarray, predi
         if len(pts):
             ax.scatter(pts[:, 0], pts[:, 1], s=22, color=colours[i], alpha=0.8, edgecolor="white", linewidth=0.4,
                        zorder=3)
+        if i >= k:  # a held-out teammate (eval.extra): recognised, never learned, so no star
+            ax.scatter([], [], s=22, color=colours[i], label=f"{i + 1}: {name} (held out)")
+            continue
         ax.scatter(xy[i, 0], xy[i, 1], s=220, marker="*", color=colours[i], edgecolor="black", linewidth=0.8,
                    alpha=0.6, zorder=2, label=f"{i + 1}: {name}")
         ax.annotate(str(i + 1), xy[i], textcoords="offset points", xytext=(6, 6), fontsize=8)

@@ -260,7 +260,8 @@ def read_curves(path: Path) -> list[dict]:
 
 
 def read_embeddings(path: Path) -> dict:
-    """``eval/embeddings.json`` as ``{"teammates", "learned" [N, d], "predicted" [M, d], "predicted_teammate" [M]}``;
+    """``eval/embeddings.json`` as ``{"teammates", "learned" [N, d], "predicted" [M, d], "predicted_teammate" [M]}``
+    (``N`` the stream's teammates, the first of ``teammates``; the others are held-out rows);
     ConcordError naming the file and field when malformed."""
     data = read_json(path)
 
@@ -273,9 +274,12 @@ def read_embeddings(path: Path) -> dict:
     if not isinstance(teammates, list) or not all(isinstance(t, str) for t in teammates):
         raise bad("teammates", "is missing or not a list of strings")
     learned = data.get("learned")
-    if (not isinstance(learned, list) or len(learned) != len(teammates)
+    # one learned embedding per stream teammate, which come first; the teammates after them are the
+    # held-out rows of ``eval.extra`` (recognised, so in ``predicted``, but never learned)
+    if (not isinstance(learned, list) or not 1 <= len(learned) <= len(teammates)
             or not all(isinstance(z, list) and z and all(_number(v) for v in z) for z in learned)):
-        raise bad("learned", f"must hold {len(teammates)} lists of numbers (one embedding per teammate)")
+        raise bad("learned", f"must hold 1 to {len(teammates)} lists of numbers (one embedding per stream "
+                  "teammate, the first teammates)")
     dim = len(learned[0]) if learned else 0
     if any(len(z) != dim for z in learned):
         raise bad("learned", "has embeddings of different lengths")
@@ -293,5 +297,5 @@ def read_embeddings(path: Path) -> dict:
             raise bad(f"predicted[{k}].z", f"must be {dim} numbers")
         zs.append(z)
         who.append(tm)
-    return {"teammates": teammates, "learned": np.asarray(learned, dtype=float).reshape(len(teammates), dim),
+    return {"teammates": teammates, "learned": np.asarray(learned, dtype=float).reshape(len(learned), dim),
             "predicted": np.asarray(zs, dtype=float).reshape(len(zs), dim), "predicted_teammate": np.asarray(who, int)}
