@@ -31,7 +31,8 @@ def vanilla_P(s: int) -> list:
 
 
 def write_run(root: Path, algo: str, seed: int, P: list | None, complete: bool = True, state_complete: bool = True,
-              embeddings: bool = False, stream: str = "toy", extra: dict[str, float] | None = None) -> Path:
+              embeddings: bool = False, stream: str = "toy", extra: dict[str, float] | None = None,
+              recognition_episodes: int = 2) -> Path:
     """A run folder; ``extra`` maps held-out teammate ids to their final-checkpoint value (earlier
     checkpoints get 10 less per checkpoint)."""
     run = root / f"{stream}__{algo}__s{seed}"
@@ -63,11 +64,15 @@ def write_run(root: Path, algo: str, seed: int, P: list | None, complete: bool =
                                "episodes": [[[v - 1, v + 1] for v in row] for row in rows]}
         (run / "eval" / "matrix.json").write_text(json.dumps(matrix))
     if embeddings:
+        # as `eval matrix` writes it: every player recognised (the held-out rows after the stream's
+        # teammates), a learned embedding for the stream's teammates only
         rng = np.random.default_rng(seed)
         learned = rng.normal(size=(n, 4)) * 3
-        predicted = [{"teammate": i, "checkpoint": n, "episode": e, "z": (learned[i] + 0.1 * rng.normal(size=4)).tolist()}
-                     for i in range(n) for e in range(2)]
-        (run / "eval" / "embeddings.json").write_text(json.dumps({"teammates": TEAMMATES, "learned": learned.tolist(),
+        players = TEAMMATES + list(extra or {})
+        centres = np.concatenate([learned, rng.normal(size=(len(players) - n, 4)) * 3])
+        predicted = [{"teammate": i, "checkpoint": n, "episode": e, "z": (centres[i] + 0.1 * rng.normal(size=4)).tolist()}
+                     for i in range(len(players)) for e in range(recognition_episodes)]
+        (run / "eval" / "embeddings.json").write_text(json.dumps({"teammates": players, "learned": learned.tolist(),
                                                                   "predicted": predicted}))
     return run
 
@@ -212,6 +217,25 @@ def test_malformed_matrix_names_file_and_field(tmp_path):
 
 
 # --- generalisation to held-out teammates (matrix.json 'extra') ---
+
+
+def test_tsne_of_a_run_with_held_out_rows(tmp_path):
+    """A Concord run evaluated with eval.extra recognises the held-out teammates too: its
+    embeddings.json names them after the stream's teammates, with predictions but no learned
+    embedding. The report reads it and draws the t-SNE; a learned list longer than the teammates
+    is still an error naming the field."""
+    for s in SEEDS:
+        write_run(tmp_path, "concord", s, concord_P(s), embeddings=True, extra={"human/h-proxy": 50.0 + s},
+                  recognition_episodes=3)
+    rep = build_report([str(tmp_path / "toy__*")], out=tmp_path / "report")
+    assert [p.name for p in rep.files["tsne"]] == ["tsne_toy_concord.png"]
+    path = tmp_path / "toy__concord__s0" / "eval" / "embeddings.json"
+    data = json.loads(path.read_text())
+    assert len(data["teammates"]) == len(data["learned"]) + 1
+    data["learned"] += data["learned"][:2]
+    path.write_text(json.dumps(data))
+    with pytest.raises(ConcordError, match=r"embeddings\.json: field 'learned' must hold 1 to 4 lists"):
+        build_report([str(tmp_path / "toy__*")], out=tmp_path / "report2")
 
 BC0, BC1, SP9 = "human/bc-0", "human/bc-1", "toy/sp-9/final"
 
@@ -368,3 +392,50 @@ def test_every_registered_learner_gets_a_column_with_no_edit_to_the_report(tmp_p
     assert set(rows) == set(LEARNERS) and rows["agem"]["seeds"] == "0;1;2"
     table3 = (tmp_path / "report" / "table3.md").read_text()
     assert all(f"| {algo_name(a)} |" in table3 for a in LEARNERS)
+
+
+# --- the return with each teammate after the whole stream (the paper's Fig. 5a analogue) ---
+
+def test_final_return_figure_and_its_data_are_the_matrices_last_columns(heldout_report, heldout_runs):
+    out = heldout_runs / "report"
+    png, data = out / "figures" / "final_toy.png", out / "figures" / "final_toy.csv"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = (out / "report.md").read_text()
+    assert "## Return with each teammate after the whole stream (the paper's Fig. 5a)" in md
+    assert "(figures/final_toy.png)" in md and "(figures/final_toy.csv)" in md
+    with data.open() as f:
+        got = {(r["run"], r["teammate"]): (r["held_out"], float(r["value"])) for r in csv.DictReader(f)}
+    want = {}
+    for s in SEEDS:   # read back from the matrices themselves, not from the fixture's formulas
+        for algo in ("concord", "vanilla"):
+            m = json.loads((heldout_runs / f"toy__{algo}__s{s}" / "eval" / "matrix.json").read_text())
+            want.update({(m["run"], t): ("false", row[-1]) for t, row in zip(m["teammates"], m["P"])})
+            want.update({(m["run"], t): ("true", row[-1]) for t, row in zip(m["extra"]["teammates"], m["extra"]["P"])})
+    assert got == want          # the incomplete run (and its human/bc-9) is left out
+    assert len(got) == 2 * len(SEEDS) * (len(TEAMMATES) + 2)
+
+
+def test_final_return_bars_are_the_seed_means(heldout_runs, tmp_path, monkeypatch):
+    from concordctl.report import figures
+
+    drawn = {}
+    monkeypatch.setattr(figures, "save_figure", lambda fig, path: drawn.setdefault(path.name, fig) and path)
+    build_report([str(heldout_runs / "toy__*")], out=tmp_path / "report")
+    ax = drawn["final_toy.png"].axes[0]
+    labels = [t.get_text() for t in ax.get_xticklabels()]
+    assert labels == ["1. mep-0", "2. mep-1", "3. hsp-0", "bc-0 (held-out)", "bc-1 (held-out)"]
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]   # one bar container per algorithm, in its order
+    heights = {name: [b.get_height() for b in c] for name, c in zip(legend, ax.containers, strict=True)}
+    final = {"Concord": [np.mean([concord_P(s)[i][-1] for s in SEEDS]) for i in range(3)] + [91.0, 62.0],
+             "Vanilla": [np.mean([vanilla_P(s)[i][-1] for s in SEEDS]) for i in range(3)] + [31.0, 63.0]}
+    assert set(heights) == set(final)
+    for algo, want in final.items():
+        assert np.allclose(heights[algo], want), algo
+
+
+def test_final_return_figure_without_held_out_teammates(report, runs):
+    with (runs / "report" / "figures" / "final_toy.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert {r["held_out"] for r in rows} == {"false"}
+    oracle = [float(r["value"]) for r in rows if r["algo"] == "oracle" and r["seed"] == "1"]
+    assert oracle == [111.0] * 3      # its one multi-task checkpoint
