@@ -57,7 +57,7 @@ class RunPlan:
 
 def plan_runs(spec, algos: list[str], seeds: int, force: bool, results: Path = Path("results")) -> list[RunPlan]:
     """What training does for every learner of ``algos`` and seed 0 .. ``seeds`` - 1 on ``spec``."""
-    from concordctl.learners.run import config_differences, read_json, run_config, run_name
+    from concordctl.runs.run import config_differences, read_json, run_config, run_name
 
     plans = []
     for algo in algos:
@@ -84,7 +84,7 @@ def plan_runs(spec, algos: list[str], seeds: int, force: bool, results: Path = P
 def needs_evaluation(run: Path, trained_now: bool) -> bool:
     """Whether ``run``'s matrix has to be computed: trained now, or no complete matrix at least as
     new as its state."""
-    from concordctl.learners.run import read_json
+    from concordctl.runs.run import read_json
 
     m = run / "eval" / "matrix.json"
     if trained_now or not m.exists() or m.stat().st_mtime < (run / "state.json").stat().st_mtime:

@@ -95,8 +95,8 @@ def reference_step(layout: str, state_dict: dict, action_pair, horizon: int = 40
 def fixed_policy(name: str, logits):
     """A zoo record ``cramped_room/<name>/final`` of a policy with fixed action logits (a scripted
     teammate for tiny learner runs)."""
-    from concordctl.zoo.policies import CategoricalPolicy, to_arrays
-    from concordctl.zoo.store import PolicyRecord
+    from concordctl.teammates.policies import CategoricalPolicy, to_arrays
+    from concordctl.teammates.store import PolicyRecord
 
     net = CategoricalPolicy(logits=logits)
     return PolicyRecord(id=f"cramped_room/{name}/final", architecture=net.architecture(), encoding="lossless",

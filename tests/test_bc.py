@@ -21,7 +21,7 @@ from concordctl.envs.overcooked import OvercookedVecEnv
 from concordctl.envs.overcooked import human_data as hd
 from concordctl.errors import ConcordError
 from concordctl.zoo import bc
-from concordctl.zoo.policies import MLPPolicy, to_arrays
+from concordctl.teammates.policies import MLPPolicy, to_arrays
 
 LAYOUT = "coordination_ring"
 
@@ -303,7 +303,7 @@ def test_zoo_show_prints_the_protocol_beside_carrolls_numbers(quick_records, tmp
     from typer.testing import CliRunner
 
     from concordctl.cli.main import app
-    from concordctl.zoo.store import ZooWriter
+    from concordctl.teammates.store import ZooWriter
 
     path = tmp_path / "z.h5"
     with ZooWriter(path) as w:
@@ -326,7 +326,7 @@ def _tiny_record(train_data, name: str, rows: slice, rules) -> "bc.PolicyRecord"
 
 
 def test_pair_returns_at_a_tiny_budget(train_data):
-    from concordctl.zoo.play import CARROLL_RULES
+    from concordctl.teammates.play import CARROLL_RULES
 
     a = _tiny_record(train_data, "a", slice(0, 1000), CARROLL_RULES)
     b = _tiny_record(train_data, "b", slice(1000, 2000), CARROLL_RULES)

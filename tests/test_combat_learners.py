@@ -21,11 +21,11 @@ from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
 from concordctl.learners.config import LearnerConfig
 from concordctl.learners.core import EpisodeBuffer, mixed_probs, td_lambda_targets, tree_backup_targets
 from concordctl.learners.nets import actor_step
-from concordctl.learners.run import env_info
+from concordctl.learners.teamenv import env_info
 from concordctl.streams import load_stream
 from concordctl.zoo.combat_teams import choose_levels, team_win_rate
-from concordctl.zoo.policies import RecurrentActorPolicy
-from concordctl.zoo.store import Zoo
+from concordctl.teammates.policies import RecurrentActorPolicy
+from concordctl.teammates.store import Zoo
 
 TINY = {"batch_episodes": 4, "minibatches": 2, "actor_minibatches": 2, "recogniser_train_episodes": 3,
         "recogniser_val_episodes": 1, "recogniser_epochs": 3, "clear_replay_episodes": 4, "ewc_batches": 2,
@@ -172,8 +172,8 @@ def test_rollout_pads_after_every_battle_ended_and_learning_ignores_the_padding(
 
 
 def test_combat_team_refuses_the_wrong_teammates(tmp_path):
-    from concordctl.zoo.policies import CategoricalPolicy, to_arrays
-    from concordctl.zoo.store import PolicyRecord
+    from concordctl.teammates.policies import CategoricalPolicy, to_arrays
+    from concordctl.teammates.store import PolicyRecord
 
     net = _random_team("3m")
     rec = PolicyRecord(id="3m/x/poor", architecture=net.architecture(), encoding="smac", params=to_arrays(net),

@@ -9,7 +9,7 @@ import torch
 
 from concordctl.compact import compact, nonzero_columns, sparse_linear
 from concordctl.learners.nets import DecomposedCritic, Recogniser, TaskCritics, actor_sequence, init_actor_params
-from concordctl.zoo.policies import MLPPolicy
+from concordctl.teammates.policies import MLPPolicy
 from concordctl.zoo.ppo import ValueHead
 
 

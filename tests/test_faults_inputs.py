@@ -57,7 +57,7 @@ def tiny_zoo(tmp_path_factory) -> Path:
     """A zoo of two scripted teammates and a tiny stream spec over it (as tests/test_learners.py)."""
     from test_learners import TINY_LEARNER, _policy
 
-    from concordctl.zoo.store import ZooWriter
+    from concordctl.teammates.store import ZooWriter
 
     d = tmp_path_factory.mktemp("zoo")
     with ZooWriter(d / "cramped_room.h5") as w:
@@ -154,7 +154,7 @@ def test_every_text_reader_goes_through_the_one_helper():
         for n, line in enumerate(f.read_text().splitlines(), 1):
             if re.search(r"(?<!fileio)\.read_text\((?!errors=)|yaml\.(safe_)?load\(|json\.load\(", line):
                 offenders.append(f"{f.relative_to(root)}:{n}: {line.strip()}")
-    allowed = {"zoo/store.py"}  # its lock file holds a pid (the zoo store's own reader, issue #19 C-F)
+    allowed = {"teammates/store.py"}  # its lock file holds a pid (the zoo store's own reader, issue #19 C-F)
     assert [o for o in offenders if o.split(":")[0] not in allowed] == []
 
 

@@ -24,11 +24,11 @@ import pytest
 from concordctl.errors import ConcordError
 from concordctl.evaluation.matrix import evaluate_run
 from concordctl.fileio import ensure_writable_dir, write_atomic, write_text
-from concordctl.learners.run import prepare_run, train
+from concordctl.runs.run import prepare_run, train
 from concordctl.locks import LockHeld, acquire
 from concordctl.streams import load_stream
-from concordctl.zoo.policies import MAX_PARAMS, CategoricalPolicy, MLPPolicy, build, load_arrays, to_arrays
-from concordctl.zoo.store import PolicyRecord, TrajectorySet, Zoo, ZooError, ZooWriter, _digest
+from concordctl.teammates.policies import MAX_PARAMS, CategoricalPolicy, MLPPolicy, build, load_arrays, to_arrays
+from concordctl.teammates.store import PolicyRecord, TrajectorySet, Zoo, ZooError, ZooWriter, _digest
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = "cramped_room"

@@ -1,7 +1,7 @@
 """``concordctl zoo import --format hsp-ractor``: HSP actor checkpoints as zoo policies.
 
 The test's network is written here from the published architecture, independently of
-``concordctl.zoo.policies``, in HSP's module layout (``R_Actor.base.cnn`` a Sequential,
+``concordctl.teammates.policies``, in HSP's module layout (``R_Actor.base.cnn`` a Sequential,
 ``R_Actor.act.action_out.linear`` the categorical head) and fed the way HSP feeds it (the env
 wrapper multiplies the encoding by 255, the network divides by 255).  What is checked: the imported
 policy's action probabilities equal the original's on engine states of an old-format (20-channel)
@@ -30,9 +30,9 @@ from torch import nn
 from concordctl.cli.main import main as cli_main
 from concordctl.envs.overcooked import OvercookedVecEnv, get_layout
 from concordctl.zoo.hsp_import import stderr
-from concordctl.zoo.play import Team, play, self_play
-from concordctl.zoo.policies import MLPPolicy, to_arrays
-from concordctl.zoo.store import PolicyRecord, Zoo, ZooWriter
+from concordctl.teammates.play import Team, play, self_play
+from concordctl.teammates.policies import MLPPolicy, to_arrays
+from concordctl.teammates.store import PolicyRecord, Zoo, ZooWriter
 
 OLD, NEW = "coordination_ring", "many_orders"  # random1 (onions, 20 channels); many_orders (tomatoes, 26)
 CHANNELS = {OLD: 20, NEW: 26}

@@ -22,9 +22,9 @@ from concordctl.cli.main import app
 from concordctl.errors import ConcordError
 from concordctl.streams import EvalSpec, StreamError, from_dict, load_stream, to_dict
 from concordctl.streams.spec import extra_teammates
-from concordctl.zoo.play import CARROLL_RULES
-from concordctl.zoo.policies import CategoricalPolicy, to_arrays
-from concordctl.zoo.store import PolicyRecord, ZooWriter
+from concordctl.teammates.play import CARROLL_RULES
+from concordctl.teammates.policies import CategoricalPolicy, to_arrays
+from concordctl.teammates.store import PolicyRecord, ZooWriter
 
 from conftest import TINY_LEARNER  # noqa: E402  (the learners' settings for tiny test runs)
 

@@ -18,10 +18,10 @@ from concordctl.learners.registry import LEARNERS
 from concordctl.learners.registry import LearnerConfig, settings_read_by
 from concordctl.learners.core import EpisodeBuffer, StepContext, td_lambda_targets, tree_backup_targets
 from concordctl.learners.nets import DecomposedCritic, HyperActor, actor_sequence, actor_step
-from concordctl.learners.run import prepare_run, train
+from concordctl.runs.run import prepare_run, train
 from concordctl.streams import load_stream
-from concordctl.zoo.policies import CategoricalPolicy, to_arrays
-from concordctl.zoo.store import PolicyRecord, ZooWriter
+from concordctl.teammates.policies import CategoricalPolicy, to_arrays
+from concordctl.teammates.store import PolicyRecord, ZooWriter
 
 ALGOS = ["vanilla", "ewc", "clear", "oracle", "concord", "concord-id", "l2", "mas", "agem"]
 from conftest import TINY_LEARNER  # noqa: E402  (the learners' settings for tiny test runs)
@@ -295,7 +295,7 @@ def test_oracle_per_teammate_actor_learns_only_from_its_teammates_episodes(tiny)
 
     # one learning step on a batch played only with teammates 0 and 2 of the tiny stream's env
     spec = load_stream(str(tiny / "tiny.yaml"))
-    from concordctl.learners.run import env_info, load_team, make_env
+    from concordctl.runs.run import env_info, load_team, make_env
 
     team = load_team(spec)
     env = make_env(spec, team, 4, 0)
@@ -340,7 +340,7 @@ def test_oracle_critic_per_teammate_values_each_teammates_states_with_its_own_cr
 def test_oracle_heads_share_a_trunk_and_give_each_teammate_an_output_layer(tiny):
     """``oracle_actor: heads``: one fc1 + GRU trunk, an output layer per teammate; a batch played
     only with teammate 0 moves the trunk and head 0, not head 1."""
-    from concordctl.learners.run import env_info, load_team, make_env
+    from concordctl.runs.run import env_info, load_team, make_env
 
     spec = load_stream(str(tiny / "tiny.yaml"))
     env = make_env(spec, load_team(spec), 4, 0)
@@ -431,7 +431,7 @@ def test_recognition_probe_random_makes_the_recognisers_episodes_independent_of_
     """``recognition_probe: random``: the episodes stored for the recogniser (and the recognition
     episodes at test) are played with uniformly random actions, so two agents that act differently
     store the same episodes; with the actor probe they do not."""
-    from concordctl.learners.run import env_info, load_team, make_env
+    from concordctl.runs.run import env_info, load_team, make_env
 
     spec = load_stream(tiny / "tiny.yaml")
     team = load_team(spec)
@@ -453,7 +453,7 @@ def test_recognition_probe_random_makes_the_recognisers_episodes_independent_of_
 
 def test_buffer_stores_codes_compactly(tiny):
     spec = load_stream(tiny / "tiny.yaml")
-    from concordctl.learners.run import load_team, make_env
+    from concordctl.runs.run import load_team, make_env
 
     env = make_env(spec, load_team(spec), 2, 0)
     buf = EpisodeBuffer(10, 20, env.record_shape, env.code_dtype, 1, 1)
@@ -601,7 +601,7 @@ def test_existing_run_needs_resume_or_force_and_resume_needs_the_same_config(tin
 def test_config_differences_count_only_what_the_learner_reads(tiny):
     """Two run records differ for training in the stream (its learner block aside), algo, seed and
     the settings the learner reads; a setting an older record lacks counts as its default."""
-    from concordctl.learners.run import config_differences, run_config
+    from concordctl.runs.run import config_differences, run_config
 
     spec = load_stream(str(tiny / "tiny.yaml"))
     new = run_config(spec, "vanilla", 0, {"threads": 1, "entropy_form": "uniform"})
@@ -626,7 +626,7 @@ def test_every_registered_learner_is_tested():
 
 def test_imported_hsp_actor_is_a_stream_teammate(tmp_path):
     """An HSP CNN actor (20-channel encoding) plays as a stream's teammate in training and evaluation."""
-    from concordctl.zoo.policies import HSPCNNPolicy
+    from concordctl.teammates.policies import HSPCNNPolicy
 
     torch.manual_seed(0)
     net = HSPCNNPolicy(obs_shape=(5, 4, 20), conv_channels=(4, 4, 4), hidden=8, layer_n=1)
@@ -686,7 +686,7 @@ def test_lr_embedding_gives_the_embeddings_their_own_rate():
 
 # ------------------------------------------------------------------ L2, MAS, A-GEM
 def _tiny_learner(tiny, algo: str, **overrides):
-    from concordctl.learners.run import env_info, load_team, make_env
+    from concordctl.runs.run import env_info, load_team, make_env
 
     spec = load_stream(tiny / "tiny.yaml")
     team = load_team(spec)

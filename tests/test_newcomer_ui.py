@@ -30,8 +30,8 @@ def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
 
 def _record(entry_id: str, kind: str, layout: str, checkpoint: str | None, budget: str | None = None,
             stats: dict | None = None):
-    from concordctl.zoo.policies import UniformPolicy, to_arrays
-    from concordctl.zoo.store import PolicyRecord
+    from concordctl.teammates.policies import UniformPolicy, to_arrays
+    from concordctl.teammates.store import PolicyRecord
 
     net = UniformPolicy()
     prov = {"kind": kind, "layout": layout}
@@ -44,7 +44,7 @@ def _record(entry_id: str, kind: str, layout: str, checkpoint: str | None, budge
 
 def _ring_zoo(path: Path, budget: str) -> Path:
     """coordination_ring's 8 MEP and 4 HSP finals, recorded as built with ``budget``."""
-    from concordctl.zoo.store import ZooWriter
+    from concordctl.teammates.store import ZooWriter
 
     with ZooWriter(path) as w:
         for m in range(8):

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from concordctl.play.record import read_sets, replay_set
+from concordctl.zoo.game_records import read_sets, replay_set
 
 LAYOUT = "cramped_room"
 HORIZON = 40
@@ -38,8 +38,8 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    from concordctl.zoo.scripted import scripted_records
-    from concordctl.zoo.store import ZooWriter
+    from concordctl.teammates.scripted import scripted_records
+    from concordctl.teammates.store import ZooWriter
 
     root = tmp_path_factory.mktemp("play")
     zoo = root / "zoo.h5"

@@ -17,8 +17,8 @@ from concordctl.cli.main import app
 from concordctl.errors import ConcordError
 from concordctl.play.agents import RunAgent, load_run_partner
 from concordctl.play.game import Game, Seat
-from concordctl.play.record import read_sets, replay_set
-from concordctl.zoo.store import ZooWriter
+from concordctl.zoo.game_records import read_sets, replay_set
+from concordctl.teammates.store import ZooWriter
 
 from conftest import TINY_LEARNER  # noqa: E402  (the learners' settings for tiny test runs)
 HORIZON = 20
@@ -145,8 +145,8 @@ def _play_humans(out: Path, people: tuple[str, str], seed: int, index: int) -> G
 
 
 def test_zoo_build_bc_from_recorded_games_and_a_stream_takes_the_proxies(runs, tmp_path):
-    from concordctl.learners.run import load_team
-    from concordctl.play.clone import play_samples
+    from concordctl.runs.run import load_team
+    from concordctl.zoo.game_proxies import play_samples
     from concordctl.streams import load_stream
 
     games = tmp_path / "games"
@@ -164,7 +164,7 @@ def test_zoo_build_bc_from_recorded_games_and_a_stream_takes_the_proxies(runs, t
         r = CliRunner().invoke(app, ["zoo", "build", "--layout", "cramped_room", "--bc-from", str(games),
                                      "--bc-group", group, "--out", str(zoo)])
         assert r.exit_code == 0, r.output
-    from concordctl.zoo.store import Zoo
+    from concordctl.teammates.store import Zoo
 
     with Zoo(zoo) as z:
         ids = z.ids()

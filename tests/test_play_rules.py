@@ -1,4 +1,4 @@
-"""Play-time rules of zoo members (``concordctl.zoo.play.PlayRules``): Carroll et al. 2019's
+"""Play-time rules of zoo members (``concordctl.teammates.play.PlayRules``): Carroll et al. 2019's
 "no waits" and "unblock if stuck", recorded in a policy's provenance (``play``).
 
 What is checked: a chef that does not move takes a move after exactly ``unstuck_after`` steps
@@ -19,9 +19,9 @@ from concordctl.envs.overcooked import OvercookedVecEnv
 from concordctl.envs.overcooked.engine import NORTH, STAY
 from concordctl.errors import ConcordError
 from concordctl.learners.teamenv import OvercookedTeamEnv
-from concordctl.zoo.play import CARROLL_RULES, PlayRules, Stillness, Team, play, rules_of
-from concordctl.zoo.policies import CategoricalPolicy, to_arrays
-from concordctl.zoo.store import PolicyRecord, Zoo, ZooWriter
+from concordctl.teammates.play import CARROLL_RULES, PlayRules, Stillness, Team, play, rules_of
+from concordctl.teammates.policies import CategoricalPolicy, to_arrays
+from concordctl.teammates.store import PolicyRecord, Zoo, ZooWriter
 
 LAYOUT = "cramped_room"  # chef 1 starts at (3, 1) facing north, with a counter north of it
 

@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 
 from concordctl.cli.main import app
 from concordctl.errors import ConcordError
-from concordctl.play.record import read_sets, replay_set
+from concordctl.zoo.game_records import read_sets, replay_set
 from concordctl.play.study import latin_square, load_study
 from test_play import _browser, _free_port, _phase, _press, _wait
 
@@ -52,8 +52,8 @@ def test_a_bad_study_file_names_the_field(tmp_path):
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
-    from concordctl.zoo.policies import CategoricalPolicy, to_arrays
-    from concordctl.zoo.store import PolicyRecord, ZooWriter
+    from concordctl.teammates.policies import CategoricalPolicy, to_arrays
+    from concordctl.teammates.store import PolicyRecord, ZooWriter
 
     root = tmp_path_factory.mktemp("study")
     with ZooWriter(root / "zoo.h5") as w:  # three fixed action distributions stand for three methods

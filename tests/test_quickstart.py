@@ -49,9 +49,9 @@ def recorded(tmp_path, monkeypatch):
 
     monkeypatch.setattr(concordctl.streams, "load_stream",
                         lambda *a, **k: SimpleNamespace(name="quickstart", steps_per_teammate=10, tasks=[1, 2]))
-    import concordctl.learners.run
+    import concordctl.runs.run
 
-    monkeypatch.setattr(concordctl.learners.run, "run_config", lambda spec, algo, seed, overrides: _config(algo, seed))
+    monkeypatch.setattr(concordctl.runs.run, "run_config", lambda spec, algo, seed, overrides: _config(algo, seed))
     return calls
 
 
@@ -126,8 +126,8 @@ def test_runs_made_with_other_settings_are_trained_again(recorded, tmp_path):
 def _tiny_stream(tmp_path):
     import yaml
 
-    from concordctl.zoo.policies import CategoricalPolicy, to_arrays
-    from concordctl.zoo.store import PolicyRecord, ZooWriter
+    from concordctl.teammates.policies import CategoricalPolicy, to_arrays
+    from concordctl.teammates.store import PolicyRecord, ZooWriter
 
     with ZooWriter(tmp_path / "z.h5") as w:
         for name, logits in (("mover", [2.0, 2.0, 2.0, 2.0, -2.0, 0.0]), ("sitter", [-2.0, -2.0, -2.0, -2.0, 3.0, 1.0])):

@@ -14,9 +14,9 @@ from typer.testing import CliRunner
 
 from concordctl.cli.main import app
 from concordctl.evaluation import matrix
-from concordctl.learners.run import budget_note, planned_task_steps, prepare_run, train
+from concordctl.runs.run import budget_note, planned_task_steps, prepare_run, train
 from concordctl.streams import load_stream
-from concordctl.zoo.store import ZooWriter
+from concordctl.teammates.store import ZooWriter
 
 from conftest import TINY_LEARNER as LEARNER  # noqa: E402  (the learners' settings for tiny test runs)
 
@@ -107,7 +107,7 @@ def test_groups_of_one_actor_play_as_the_actor_itself(stream):
     """A rollout whose envs are split among groups that hold the same actor is the plain rollout."""
     from concordctl.learners.vanilla import Vanilla
     from concordctl.learners.config import LearnerConfig
-    from concordctl.learners.run import env_info, load_team, make_env
+    from concordctl.runs.run import env_info, load_team, make_env
 
     spec = load_stream(stream)
     team = load_team(spec)

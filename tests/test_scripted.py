@@ -1,4 +1,4 @@
-"""Scripted role teammates (concordctl.zoo.scripted): plans checked against the engine's own state
+"""Scripted role teammates (concordctl.teammates.scripted): plans checked against the engine's own state
 dicts, pairs that deliver, records in the zoo, refusals."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import torch
 from concordctl.envs.overcooked import OvercookedVecEnv
 from concordctl.envs.overcooked.engine import DIRECTIONS, EVENT_NAMES
 from concordctl.errors import ConcordError
-from concordctl.zoo import policies
-from concordctl.zoo.play import Team, play
-from concordctl.zoo.scripted import INTERACT, ROLES, STAY, ScriptedPolicy, plan, scripted_records
-from concordctl.zoo.store import Zoo, ZooWriter
+from concordctl.teammates import policies
+from concordctl.teammates.play import Team, play
+from concordctl.teammates.scripted import INTERACT, ROLES, STAY, ScriptedPolicy, plan, scripted_records
+from concordctl.teammates.store import Zoo, ZooWriter
 
 LAYOUT = "cramped_room"
 EV = {n: i for i, n in enumerate(EVENT_NAMES)}
@@ -150,7 +150,7 @@ def test_needs_the_lossless_encoding():
 
 
 def test_directions_match_the_engine():
-    from concordctl.zoo import scripted
+    from concordctl.teammates import scripted
 
     assert scripted._DIRS == DIRECTIONS
 

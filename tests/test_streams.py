@@ -35,7 +35,7 @@ from concordctl.streams import (
     resolve,
     to_dict,
 )
-from concordctl.zoo.store import TrajectorySet
+from concordctl.teammates.store import TrajectorySet
 
 LAYOUT = "coordination_ring"
 BUILTINS = ("coord_ring", "asymmetric_advantages", "many_orders", "open_asymmetric_advantages", "quickstart",
@@ -49,8 +49,8 @@ BUILTINS = ("coord_ring", "asymmetric_advantages", "many_orders", "open_asymmetr
 def _record(entry_id: str, kind: str, layout: str, checkpoint: str | None, logits=None):
     import torch
 
-    from concordctl.zoo.policies import CategoricalPolicy, UniformPolicy, to_arrays
-    from concordctl.zoo.store import PolicyRecord
+    from concordctl.teammates.policies import CategoricalPolicy, UniformPolicy, to_arrays
+    from concordctl.teammates.store import PolicyRecord
 
     net = UniformPolicy() if logits is None else CategoricalPolicy(logits=torch.tensor(logits))
     prov = {"kind": kind, "layout": layout}
@@ -60,7 +60,7 @@ def _record(entry_id: str, kind: str, layout: str, checkpoint: str | None, logit
 
 
 def _write_zoo(path: Path, records, trajectories=()) -> Path:
-    from concordctl.zoo.store import ZooWriter
+    from concordctl.teammates.store import ZooWriter
 
     with ZooWriter(path) as w:
         for r in records:

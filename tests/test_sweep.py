@@ -24,10 +24,10 @@ from typer.testing import CliRunner
 
 from concordctl.cli.main import app
 from concordctl.evaluation.matrix import evaluate_run
-from concordctl.learners.run import prepare_run, train
+from concordctl.runs.run import prepare_run, train
 from concordctl.streams import load_stream
-from concordctl.zoo.policies import CategoricalPolicy, to_arrays
-from concordctl.zoo.store import PolicyRecord, ZooWriter
+from concordctl.teammates.policies import CategoricalPolicy, to_arrays
+from concordctl.teammates.store import PolicyRecord, ZooWriter
 
 LEARNER = {"batch_episodes": 4, "minibatches": 2, "critic_hidden": 32, "buffer_episodes": 16, "rollout_batches": 1,
            "ewc_batches": 2}
@@ -236,7 +236,7 @@ def test_an_interrupted_sweep_finishes_only_what_was_missing(tiny, cluster, tmp_
 
 def _broken_run(tiny: Path, results: Path) -> Path:
     """tiny__vanilla__s0 with a first teammate whose weights file is not an npz file."""
-    from concordctl.learners.run import run_config
+    from concordctl.runs.run import run_config
 
     broken = results / "tiny__vanilla__s0"
     (broken / "checkpoints" / "task-01").mkdir(parents=True)

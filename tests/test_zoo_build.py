@@ -15,7 +15,7 @@ import torch
 
 from concordctl.errors import ConcordError
 from concordctl.zoo import ppo
-from concordctl.zoo.store import Zoo
+from concordctl.teammates.store import Zoo
 
 
 def cli(*args, cwd=None, timeout=600):
@@ -78,7 +78,7 @@ def test_mep_bonus_pushes_members_apart():
 def test_mep_bonus_of_a_rollout_is_minus_log_the_population_mean_probability():
     """The bonus computed after the rollout, in chunks, equals the formula of FACTS 2 applied to
     each sample on its own: -log of the mean over the members of the taken action's probability."""
-    from concordctl.zoo.policies import MLPPolicy
+    from concordctl.teammates.policies import MLPPolicy
 
     torch.manual_seed(0)
     actors = [MLPPolicy((5, 4, 26)) for _ in range(3)]
@@ -174,8 +174,8 @@ def test_import_human_then_list_show_rm(tmp_path):
 
 
 def _uniform_zoo(path, layouts=("cramped_room",), per_layout=3):
-    from concordctl.zoo.policies import UniformPolicy
-    from concordctl.zoo.store import PolicyRecord, ZooWriter
+    from concordctl.teammates.policies import UniformPolicy
+    from concordctl.teammates.store import PolicyRecord, ZooWriter
 
     with ZooWriter(path) as w:
         for lay in layouts:
@@ -208,8 +208,8 @@ def test_crossplay_writes_matrix_and_heatmap(tmp_path):
 
 
 def test_diversity_separates_members_that_play_differently(tmp_path):
-    from concordctl.zoo.policies import CategoricalPolicy, to_arrays
-    from concordctl.zoo.store import PolicyRecord, ZooWriter
+    from concordctl.teammates.policies import CategoricalPolicy, to_arrays
+    from concordctl.teammates.store import PolicyRecord, ZooWriter
 
     zoo = tmp_path / "z.h5"
     with ZooWriter(zoo) as w:
@@ -257,7 +257,7 @@ def test_hsp_biased_policy_follows_its_hidden_reward():
     """Two pairs, one biased policy paid +10 and one -10 per onion taken from a dispenser: after a
     short training the first takes clearly more onions (same seed for both)."""
     from concordctl.envs.overcooked.engine import HSP_EVENT_NAMES
-    from concordctl.zoo.play import Team, play
+    from concordctl.teammates.play import Team, play
 
     cfg = ppo.budget_config("40000", alpha=0.0)
     actors, _, _ = ppo.train_population("cramped_room", 0, cfg, seed=0, hidden_rewards=[

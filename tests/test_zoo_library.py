@@ -66,7 +66,7 @@ def test_build_zoo_stores_the_scripted_stage_then_finds_it_built(tmp_path):
     assert [r.id for r in res.records] == [f"cramped_room/script-{r}" for r in ("onion", "dish", "all")]
     assert events == [b.StageStarted("scripted", "scripted teammates on cramped_room: measuring"),
                       b.StageEnded("scripted")]
-    from concordctl.zoo.store import Zoo
+    from concordctl.teammates.store import Zoo
 
     with Zoo(out) as z:
         assert z.ids() == sorted(r.id for r in res.records)
@@ -78,8 +78,8 @@ def test_build_zoo_stores_the_scripted_stage_then_finds_it_built(tmp_path):
 
 # ------------------------------------------------------------------------------- crossplay, diversity
 def _zoo(path: Path, favourites=(0, 2, 4), layout="cramped_room") -> list[str]:
-    from concordctl.zoo.policies import CategoricalPolicy, to_arrays
-    from concordctl.zoo.store import PolicyRecord, ZooWriter
+    from concordctl.teammates.policies import CategoricalPolicy, to_arrays
+    from concordctl.teammates.store import PolicyRecord, ZooWriter
 
     ids = []
     with ZooWriter(path) as w:
@@ -95,7 +95,7 @@ def _zoo(path: Path, favourites=(0, 2, 4), layout="cramped_room") -> list[str]:
 
 def test_crossplay_returns_are_the_pairs_games_and_repeat_for_a_seed(tmp_path):
     from concordctl.zoo import analysis
-    from concordctl.zoo.play import play
+    from concordctl.teammates.play import play
 
     ids = _zoo(tmp_path / "z.h5")
     chosen, layout, team = analysis.load_members(tmp_path / "z.h5", None, "crossplay")
@@ -155,13 +155,13 @@ def test_diversity_points_separate_players_that_differ(tmp_path):
 def test_the_quick_start_plan_reuses_resumes_and_retrains(tmp_path, monkeypatch):
     from types import SimpleNamespace
 
-    import concordctl.learners.run
+    import concordctl.runs.run
     from concordctl.quickstart import needs_evaluation, plan_runs, train_args
 
     def config(algo, seed, **learner):
         return {"stream": {"name": "quickstart"}, "algo": algo, "seed": seed, "learner": {"threads": 1, **learner}}
 
-    monkeypatch.setattr(concordctl.learners.run, "run_config", lambda spec, algo, seed, overrides: config(algo, seed))
+    monkeypatch.setattr(concordctl.runs.run, "run_config", lambda spec, algo, seed, overrides: config(algo, seed))
     spec = SimpleNamespace(name="quickstart")
     res = tmp_path / "results"
     done, half, other = (res / f"quickstart__{a}__s0" for a in ("concord", "vanilla", "ewc"))

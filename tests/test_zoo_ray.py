@@ -21,7 +21,7 @@ import ray  # the `cluster` extra, which CI installs
 
 from concordctl.zoo import build as b
 from concordctl.zoo.ppo import PPOConfig
-from concordctl.zoo.store import Zoo
+from concordctl.teammates.store import Zoo
 
 
 def cli(*args, timeout=600):

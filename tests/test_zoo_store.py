@@ -1,5 +1,5 @@
-"""The HDF5 zoo (``concordctl.zoo.store``), its architectures (``concordctl.zoo.policies``) and
-batched play of zoo members (``concordctl.zoo.play``).
+"""The HDF5 zoo (``concordctl.teammates.store``), its architectures (``concordctl.teammates.policies``) and
+batched play of zoo members (``concordctl.teammates.play``).
 
 What is checked: every policy kind with both registered architectures survives a file unchanged
 (records, arrays, network outputs); trajectory sets with numbers and text survive; the layout of
@@ -28,11 +28,11 @@ import torch
 
 from concordctl.envs.overcooked.engine import ACTION_NAMES, EVENT_NAMES, HSP_EVENT_NAMES
 from concordctl.errors import ConcordError
-from concordctl.zoo import policies
-from concordctl.zoo.scripted import ScriptedPolicy
-from concordctl.zoo.play import PlayResult, Team, play
-from concordctl.zoo.policies import MLPPolicy, UniformPolicy, build, load_arrays, to_arrays
-from concordctl.zoo.store import (
+from concordctl.teammates import policies
+from concordctl.teammates.scripted import ScriptedPolicy
+from concordctl.teammates.play import PlayResult, Team, play
+from concordctl.teammates.policies import MLPPolicy, UniformPolicy, build, load_arrays, to_arrays
+from concordctl.teammates.store import (
     ENCODINGS,
     FORMAT,
     KINDS,
@@ -711,8 +711,8 @@ def test_a_second_writer_is_refused_while_the_first_holds_the_lock(zoo_copy):
 
 CHILD = textwrap.dedent("""
     import os, signal, sys
-    from concordctl.zoo.policies import UniformPolicy, to_arrays
-    from concordctl.zoo.store import PolicyRecord, ZooWriter
+    from concordctl.teammates.policies import UniformPolicy, to_arrays
+    from concordctl.teammates.store import PolicyRecord, ZooWriter
 
     net = UniformPolicy()
     with ZooWriter(sys.argv[1]) as w:

@@ -20,7 +20,7 @@ _STUDY = re.compile(r"^[A-Za-z0-9_.+-]+$")
 
 def _partners(layout: str, horizon: int, zoo: Optional[Path], partner_ids: list[str], runs: list[Path]):
     from concordctl.play.agents import load_run_partner, load_zoo_partner
-    from concordctl.zoo.store import Zoo
+    from concordctl.teammates.store import Zoo
 
     partners = []
     if partner_ids and zoo is None:

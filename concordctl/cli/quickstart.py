@@ -54,7 +54,7 @@ def _train_parallel(jobs: list[tuple[Path, list[str]]], workers: int, total_step
 
     from concordctl.errors import ConcordError
 
-    from concordctl.learners.run import fmt_seconds
+    from concordctl.runs.run import fmt_seconds
 
     logs = Path("results") / ".logs"
     logs.mkdir(parents=True, exist_ok=True)
@@ -140,7 +140,7 @@ def _train_step(plan) -> None:
     """``train --stream quickstart --algo A --seed S --threads 1`` (with --force / --resume as planned),
     in this process."""
     from concordctl.cli import train as train_cli
-    from concordctl.learners.run import run_name
+    from concordctl.runs.run import run_name
     from concordctl.streams import load_stream
 
     spec = load_stream(QUICK_STREAM)
@@ -203,7 +203,7 @@ def quickstart(algos: list[str] = typer.Option(["concord", "vanilla"], "--algo",
     else:
         import time
 
-        from concordctl.learners.run import fmt_seconds
+        from concordctl.runs.run import fmt_seconds
 
         t0 = time.perf_counter()
         for i, plan in enumerate(todo):

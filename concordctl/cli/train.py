@@ -44,7 +44,7 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
     find_stream(stream)  # a missing spec file fails at once, before torch is imported
     from concordctl.learners.budget import steps_option
     from concordctl.learners.config import parse_set
-    from concordctl.learners.run import run_name
+    from concordctl.runs.run import run_name
     from concordctl.streams import load_stream
 
     steps = None if steps_per_teammate is None else steps_option(steps_per_teammate, "--steps-per-teammate")
@@ -71,12 +71,12 @@ def train(stream: str = typer.Option(..., "--stream", help="A stream spec file, 
 def train_and_show(spec, algo: str, seed: int, overrides: dict, run_dir: Path, *, resume: bool = False,
                    force: bool = False, label: Optional[str] = None, quiet: bool = False, profile: bool = False,
                    interrupted=None) -> None:
-    """Train ``algo`` on ``spec`` into ``run_dir`` (:func:`concordctl.learners.run.prepare_run` and
+    """Train ``algo`` on ``spec`` into ``run_dir`` (:func:`concordctl.runs.run.prepare_run` and
     ``train``) with ``concordctl train``'s display: the run folder locked to the end, a progress bar
     (one line per teammate without a terminal) and the summary.  On Ctrl-C ``interrupted()`` gives
     the error to raise (what was kept, and how to resume)."""
     from concordctl.fileio import ensure_writable_dir
-    from concordctl.learners.runfolder import lock_run
+    from concordctl.runs.runfolder import lock_run
 
     ensure_writable_dir(run_dir, "--out")
     with lock_run(run_dir):  # held to the end: a second train into this folder is refused at once
@@ -89,7 +89,7 @@ def train_and_show(spec, algo: str, seed: int, overrides: dict, run_dir: Path, *
 
 
 def _train_locked(spec, algo, seed, overrides, run_dir, resume, force, label, quiet, profile) -> None:
-    from concordctl.learners.run import budget_note, prepare_run, train as run_train
+    from concordctl.runs.run import budget_note, prepare_run, train as run_train
 
     run_dir, config = prepare_run(spec, algo, seed, overrides, run_dir, resume, force, label)
     console.print(f"[bold]{label}[/] on stream [bold]{spec.name}[/] ({len(spec.tasks)} teammates, "
@@ -138,7 +138,7 @@ def _profile_table(state: dict) -> None:
 
 def _plain_line(r: dict, rows: list[dict]) -> None:
     """Without a terminal: one line per finished teammate on stdout (a log file fills as it goes)."""
-    from concordctl.learners.run import fmt_seconds
+    from concordctl.runs.run import fmt_seconds
 
     if "event" not in r:
         rows.append(r)
@@ -152,7 +152,7 @@ def _warn_quick_teammates(spec) -> None:
     """Say so when the stream's teammates come from a quick-budget (test-only) zoo build and the
     stream does not ask for one (its ``zoo_budget``)."""
     from concordctl.streams.spec import _build_hint
-    from concordctl.zoo.store import Zoo
+    from concordctl.teammates.store import Zoo
 
     if spec.env.family != "overcooked" or spec.zoo_budget == "quick":
         return
@@ -173,7 +173,7 @@ def interrupted_error(run_dir: Path, n_tasks: int, stream: str, algo: str, seed:
     import shlex
 
     from concordctl.errors import ConcordError, Interrupted
-    from concordctl.learners.run import finished_tasks
+    from concordctl.runs.run import finished_tasks
 
     try:
         done = finished_tasks(run_dir)
@@ -192,7 +192,7 @@ def interrupted_error(run_dir: Path, n_tasks: int, stream: str, algo: str, seed:
 def _with_progress(run_dir, config, rows, run_train):
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn
 
-    from concordctl.learners.run import fmt_seconds
+    from concordctl.runs.run import fmt_seconds
 
     with Progress(TextColumn("{task.description}"), BarColumn(bar_width=20), TaskProgressColumn(),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console, transient=False) as bar:

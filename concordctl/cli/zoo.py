@@ -292,7 +292,7 @@ def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m
     from concordctl.learners.budget import steps_option
     from concordctl.fileio import ensure_writable_file
     from concordctl.zoo import combat_teams
-    from concordctl.zoo.store import lock_zoo
+    from concordctl.teammates.store import lock_zoo
 
     m = get_map(map_name)
     n_steps = combat_teams.DEFAULT_STEPS[m.name] if steps == "default" else steps_option(steps, "--steps")
@@ -309,7 +309,7 @@ def build_combat(map_name: str = typer.Option(..., "--map", help="Combat map: 3m
 def _build_combat_team(path, m, n_steps, seed, every, eval_episodes, final_episodes, force, threads,
                        build_lock) -> None:
     from concordctl.zoo import combat_teams
-    from concordctl.zoo.store import Zoo, ZooWriter
+    from concordctl.teammates.store import Zoo, ZooWriter
 
     ids = [f"{m.name}/dop-{seed}/{lvl}" for lvl in combat_teams.LEVELS]
     if path.exists() and not force:
@@ -364,7 +364,7 @@ def import_policies(files: list[Path] = typer.Argument(..., metavar="FILE...", h
     Checkpoints are read with ``torch.load(weights_only=True)``: plain state dicts only."""
     from concordctl.envs.overcooked import get_layout
     from concordctl.zoo.hsp_import import check_format, entry_ids, import_records, sha256_file
-    from concordctl.zoo.store import Zoo, ZooWriter
+    from concordctl.teammates.store import Zoo, ZooWriter
 
     import torch
 
@@ -423,7 +423,7 @@ def import_human(layout: str = typer.Option(..., help="One of the five layouts o
     (``human/<layout>/<split>``: the recorded states as JSON, joint actions, rewards, workers, games)."""
     from concordctl.envs.overcooked import get_layout
     from concordctl.envs.overcooked import human_data as hd
-    from concordctl.zoo.store import TrajectorySet, ZooWriter
+    from concordctl.teammates.store import TrajectorySet, ZooWriter
 
     lay = get_layout(layout)
     if split not in ("train", "test", "both"):
@@ -465,7 +465,7 @@ def _source_fields(prov: dict, stats: dict) -> dict:
 
 
 def _list_rows(path: Path) -> list[dict]:
-    from concordctl.zoo.store import Zoo
+    from concordctl.teammates.store import Zoo
 
     rows = []
     with Zoo(path) as z:
@@ -520,7 +520,7 @@ def show(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or traje
     """Show one entry of the zoo.
 
     Its architecture, encoding, provenance and statistics (or a trajectory set's arrays)."""
-    from concordctl.zoo.store import Zoo
+    from concordctl.teammates.store import Zoo
 
     path = resolve_zoo(zoo)
     with Zoo(path) as z:
@@ -550,7 +550,7 @@ def show(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or traje
 def rm(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or trajectory-set id."),
        zoo: Optional[Path] = typer.Option(None, "--zoo", help="Zoo file (default: the only zoo/*.h5).")):
     """Remove one entry from the zoo."""
-    from concordctl.zoo.store import ZooWriter
+    from concordctl.teammates.store import ZooWriter
 
     path = resolve_zoo(zoo)
     with ZooWriter(path) as w:
@@ -561,7 +561,7 @@ def rm(entry_id: str = typer.Argument(..., metavar="ID", help="Policy or traject
 def _writable_zoo(path: Path) -> Path:
     """A zoo file to be written, checked before the work (its folder writable, itself no folder)."""
     from concordctl.fileio import ensure_writable_file
-    from concordctl.zoo.store import Zoo
+    from concordctl.teammates.store import Zoo
 
     ensure_writable_file(path, "--zoo")
     if path.exists() or path.is_symlink():

@@ -28,12 +28,12 @@ from concordctl.errors import ConcordError
 from concordctl.evaluation.metrics import all_metrics
 from concordctl.fileio import write_text
 from concordctl.learners.core import Probe, TestPolicy
-from concordctl.learners.runfolder import read_config, read_state
-from concordctl.learners.run import (build_learner, checkpoint_dir, env_info, load_checkpoint, make_env, read_json,
+from concordctl.runs.runfolder import read_config, read_state
+from concordctl.runs.run import (build_learner, checkpoint_dir, env_info, load_checkpoint, make_env, read_json,
                                      write_json)
 from concordctl.streams import from_dict
-from concordctl.zoo.play import Team
-from concordctl.zoo.store import Zoo
+from concordctl.teammates.play import Team
+from concordctl.teammates.store import Zoo
 
 FORMAT = "concordctl-eval-matrix"
 

@@ -23,7 +23,7 @@ import torch
 from concordctl.envs.combat import CombatVecEnv
 from concordctl.envs.combat.maps import get_map
 from concordctl.errors import ConcordError
-from concordctl.zoo.store import PolicyRecord
+from concordctl.teammates.store import PolicyRecord
 
 
 @dataclass

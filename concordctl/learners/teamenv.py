@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from concordctl.envs.overcooked import OvercookedVecEnv
-from concordctl.zoo.play import Stillness, Team
+from concordctl.teammates.play import Stillness, Team
 
 
 class OvercookedTeamEnv:
@@ -117,3 +117,10 @@ class OvercookedTeamEnv:
         _, sparse, done, info = self.env.step(joint)
         shaped = info["shaped_reward_by_agent"][:, self.ai_seat]
         return tm[:, None], sparse, shaped, done, info
+
+
+def env_info(env) -> dict:
+    """The shapes a learner is built for: observation, state and action sizes, and how many AI agents
+    and teammates play."""
+    return {"obs_dim": env.obs_dim, "state_dim": env.state_dim, "n_ai": env.n_ai, "n_teammates": env.n_teammates,
+            "n_actions": env.n_actions}

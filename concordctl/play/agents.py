@@ -3,7 +3,7 @@
 Both act on the live engine env of one game (``OvercookedVecEnv`` with one env), one step at a time.
 
 * :class:`ZooAgent`: a zoo policy reads its own encoding of its chef's view and samples from its
-  softmax, as in ``zoo.play.Team.act``.
+  softmax, as in ``teammates.play.Team.act``.
 * :class:`RunAgent`: the actor of a run's checkpoint, as ``eval matrix`` plays it. Vanilla, EWC and
   CLEAR use their one actor; Oracle gets what it gets for a teammate outside its stream (the mean
   one-hot, or its per-teammate actors in turn by game); Concord (and Concord (ID), which cannot be
@@ -62,7 +62,7 @@ class Partner:
 
 
 def load_zoo_partner(zoo_path: Path, entry_id: str, layout: str) -> Partner:
-    from concordctl.zoo.store import Zoo
+    from concordctl.teammates.store import Zoo
 
     with Zoo(zoo_path) as zoo:
         rec = zoo.policy(entry_id)
@@ -77,10 +77,10 @@ class _RunModel:
     in the learner: each game keeps its own hidden state and previous action)."""
 
     def __init__(self, run_dir: Path, checkpoint: int | None, horizon: int):
-        from concordctl.learners.run import build_learner, env_info, finished_tasks, load_checkpoint, read_json
+        from concordctl.runs.run import build_learner, env_info, finished_tasks, load_checkpoint, read_json
         from concordctl.learners.teamenv import OvercookedTeamEnv
         from concordctl.streams import from_dict
-        from concordctl.zoo.play import Team
+        from concordctl.teammates.play import Team
 
         self.run_dir = Path(run_dir)
         if not (self.run_dir / "config.json").is_file():

@@ -52,9 +52,9 @@ def main(argv=None) -> None:
     ap.add_argument("--horizon", type=int, default=120)
     ap.add_argument("--layout", default="cramped_room")
     args = ap.parse_args(argv)
-    from concordctl.play.record import read_sets
-    from concordctl.zoo.scripted import scripted_records
-    from concordctl.zoo.store import ZooWriter
+    from concordctl.zoo.game_records import read_sets
+    from concordctl.teammates.scripted import scripted_records
+    from concordctl.teammates.store import ZooWriter
 
     root = Path(tempfile.mkdtemp(prefix="concordctl-play-bench-"))
     with ZooWriter(root / "zoo.h5") as w:

@@ -191,7 +191,7 @@ class Game:
             self.on_end(self)
 
     def _write(self, complete: bool) -> Path:
-        from concordctl.play.record import build_set, write_game
+        from concordctl.zoo.game_records import build_set, write_game
 
         lates = np.asarray(self.lates or [0.0])
         ts = build_set(set_id=f"play/{self.study}/{self.layout}/{self.id}", layout=self.layout, horizon=self.horizon,

@@ -65,7 +65,7 @@ class PlayServer:
         folder = self.record_dir / self.study
         if not folder.is_dir():
             return
-        from concordctl.zoo.store import Zoo
+        from concordctl.teammates.store import Zoo
 
         for f in sorted(folder.glob("*.h5")):
             try:

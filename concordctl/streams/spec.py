@@ -35,7 +35,7 @@ BUILTIN_DIR = Path(concordctl.__file__).resolve().parents[1] / "stream_specs"
 LOCAL_DIR = Path("stream_specs")  # relative to the current working directory
 
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
-_ID = re.compile(r"^[A-Za-z0-9_.+-]+(/[A-Za-z0-9_.+-]+)*$")  # as concordctl.zoo.store.check_id
+_ID = re.compile(r"^[A-Za-z0-9_.+-]+(/[A-Za-z0-9_.+-]+)*$")  # as concordctl.teammates.store.check_id
 _TOP_KEYS = ("name", "description", "env", "zoo", "teammates", "steps_per_teammate", "eval", "learner", "zoo_budget")
 ZOO_BUDGETS = ("quick", "default", "paper")  # `zoo build --budget` names a spec's zoo_budget may take
 _ENV_KEYS = ("family", "layout", "horizon", "layout_file")
@@ -355,7 +355,7 @@ def _str_choices(ctx: _Ctx, v: Any, where: str, allowed: tuple[str, ...]) -> tup
 
 
 def _selector(ctx: _Ctx, raw: Any, where: str) -> Selector:
-    from concordctl.zoo.store import CHECKPOINTS, KINDS
+    from concordctl.teammates.store import CHECKPOINTS, KINDS
 
     sel = _mapping(ctx, raw, where, _SELECT_KEYS, "a mapping with kind, checkpoint, match and/or count")
     kind = _str_choices(ctx, sel["kind"], f"{where}.kind", KINDS) if sel.get("kind") is not None else None
@@ -636,7 +636,7 @@ def _layout_of(prov: dict[str, Any], family: str) -> str:
 
 def resolve(spec: StreamSpec, zoo_override: Path | str | None = None) -> StreamSpec:
     """Open the zoo, expand selectors (zoo order: ``Zoo.ids()``) and check every teammate."""
-    from concordctl.zoo.store import Zoo, ZooError
+    from concordctl.teammates.store import Zoo, ZooError
 
     source = str(spec.path) if spec.path is not None else f"stream {spec.name}"
     ctx = _Ctx(source)

@@ -24,6 +24,7 @@ import traceback
 from pathlib import Path
 from typing import Callable, Optional
 
+from concordctl.cluster import connect, first_line
 from concordctl.errors import ConcordError
 
 Events = Callable[[str, dict], None]
@@ -32,11 +33,6 @@ RETRIES = 3  # a worker that dies (killed, out of memory, node lost) is retried 
 
 class Interrupted(Exception):
     """Ctrl-C on the driver; the workers are stopped, what they had finished is kept."""
-
-
-def first_line(text: str) -> str:
-    lines = [l.strip() for l in str(text).strip().splitlines() if l.strip()]
-    return lines[0] if lines else "(no message)"
 
 
 def log_path(root: Path, sweep: str, name: str) -> Path:
@@ -260,67 +256,6 @@ def _ray_entry(job: dict, zoo, sink, storage, sweep: str) -> dict:
         log = _await(sink.log.remote(name, f"{name} on {socket.gethostname()} (pid {os.getpid()})\n{text}"))
         raise ConcordError(f"{first_line(str(exc)) if isinstance(exc, ConcordError) else first_line(f'{type(exc).__name__}: {exc}')}"
                            f" [log: {log}]") from None
-
-
-def _split_address(address: str) -> tuple[str, int]:
-    host, _, port = address.rpartition(":")
-    if host.startswith("ray://"):
-        host = host[len("ray://"):]
-    if not host or not port.isdigit():
-        raise ConcordError(f"--address {address!r}: write auto, or HOST:PORT (e.g. 10.0.0.1:6379)")
-    return host, int(port)
-
-
-def _answers_grpc(target: str, timeout_s: float) -> bool:
-    """Whether a gRPC (HTTP/2) server answers at ``target``: a Ray head's GCS does at once; a port
-    held by anything else (or by a process that accepts and says nothing) does not, and
-    ``ray.init`` would wait there for minutes."""
-    import grpc
-
-    channel = grpc.insecure_channel(target)
-    try:
-        grpc.channel_ready_future(channel).result(timeout=timeout_s)
-        return True
-    except grpc.FutureTimeoutError:
-        return False
-    finally:
-        channel.close()
-
-
-def connect(address: Optional[str], timeout_s: float = 5.0) -> None:
-    """``ray.init``: a new in-process cluster without an address, else the cluster at ``address``
-    (``auto``: the one this machine's ``ray start`` made).  An address that does not answer gives
-    one error within twice ``timeout_s``: a TCP connection is tried first, then a gRPC handshake
-    (a port that answers TCP but is not Ray's)."""
-    try:
-        import ray
-    except ImportError:
-        raise ConcordError("--backend ray needs Ray: pip install 'concordctl[cluster]' (or pip install 'ray[default]')") \
-            from None
-    if address not in (None, "auto"):
-        host, port = _split_address(address)
-        try:
-            socket.create_connection((host, port), timeout=timeout_s).close()
-        except OSError as exc:
-            raise ConcordError(f"--address {address}: no Ray cluster answers there ({exc.strerror or exc}); start "
-                               "one with `ray start --head` on that machine, or check the host and port") from None
-        if not _answers_grpc(f"{host}:{port}", timeout_s):
-            raise ConcordError(f"--address {address}: something listens there but it is not a Ray cluster (no gRPC "
-                               f"answer within {timeout_s:g} s); give the head's GCS port (`ray start --head "
-                               "--port 6379` listens on 6379), or check the host and port") from None
-    if ray.is_initialized():
-        return
-    kwargs = dict(log_to_driver=False, logging_level="warning", configure_logging=True)
-    if address is None:
-        try:
-            ray.init(include_dashboard=False, **kwargs)
-        except Exception as exc:
-            raise ConcordError(f"--backend ray: could not start a local Ray instance ({first_line(str(exc))})") from None
-        return
-    try:
-        ray.init(address=address, **kwargs)
-    except Exception as exc:
-        raise ConcordError(f"--address {address}: could not connect to Ray ({first_line(str(exc))})") from None
 
 
 class RayBackend:

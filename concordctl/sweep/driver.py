@@ -26,7 +26,7 @@ def status_path(root: Path, sweep: str) -> Path:
 def prepare(jobs: list[Job], force: bool) -> list[RunState]:
     """Write each run's config.json (a run already there must have the same configuration, as
     ``train --resume`` asks) and say which runs are finished and evaluated."""
-    from concordctl.learners.run import RUN_FORMAT, config_differences, read_json
+    from concordctl.runs.run import RUN_FORMAT, config_differences, read_json
 
     states = []
     for job in jobs:

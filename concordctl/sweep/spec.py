@@ -54,7 +54,7 @@ class Job:
     label: str
     seed: int
     run_dir: Path
-    config: dict         # what config.json holds (learners.run.run_config)
+    config: dict         # what config.json holds (runs.run.run_config)
     zoo: Path            # the zoo file the run's teammates come from
     teammates: int
     steps_per_teammate: int
@@ -262,7 +262,7 @@ def load_sweep(path: Optional[Path], streams: list[str] = (), algos: list[str] =
 def expand(sweep: SweepSpec, results: Optional[Path] = None) -> list[Job]:
     """Every run of the grid, streams outermost, then learners, then seeds.  Each stream is loaded and
     resolved against its zoo here (on the driver), so the workers get teammate ids, not selectors."""
-    from concordctl.learners.run import run_config, run_name
+    from concordctl.runs.run import run_config, run_name
     from concordctl.streams import load_stream
 
     root = Path(results) if results is not None else sweep.results

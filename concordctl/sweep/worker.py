@@ -13,7 +13,7 @@ Two ways, one per kind of backend:
   A worker that dies loses at most the teammate it was on: the retried task asks the sink again
   and resumes from the last teammate the sink received.
 
-The learner itself is :func:`concordctl.learners.run.train` and the matrix
+The learner itself is :func:`concordctl.runs.run.train` and the matrix
 :func:`concordctl.evaluation.matrix.evaluate_run`, called as they are; the worker only watches the
 run folder between teammates (``train``'s ``task_done`` progress event, sent once the checkpoint
 and ``state.json`` are on disk).
@@ -113,7 +113,7 @@ def _train_and_evaluate(run_dir: Path, config: dict, report: Callable[[dict], No
                         on_teammate: Callable[[dict], None]) -> dict:
     """Train (continuing from the folder's last teammate), then evaluate unless already done."""
     from concordctl.evaluation.matrix import evaluate_run
-    from concordctl.learners.run import train
+    from concordctl.runs.run import train
 
     last = [0.0]
 

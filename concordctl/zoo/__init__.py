@@ -1,2 +1,3 @@
-"""The teammate zoo: the HDF5 store, policy architectures, batched play, and the builders
-(behaviour cloning of the 2019 human players, PPO self-play and MEP populations)."""
+"""The zoo's builders: behaviour cloning of the 2019 human players, PPO self-play and MEP
+populations, HSP biased partners, imported checkpoints and combat teams, and the build planner
+(``zoo build``).  What they build is read at play time through :mod:`concordctl.teammates`."""

@@ -8,7 +8,7 @@
 
 The ``crossplay`` / ``diversity`` functions read the members from a zoo file, check the output
 folder before the work, and write every file atomically; the ``*_returns`` / ``*_points`` ones
-compute from a :class:`~concordctl.zoo.play.Team` and write nothing.
+compute from a :class:`~concordctl.teammates.play.Team` and write nothing.
 """
 
 from __future__ import annotations
@@ -42,8 +42,8 @@ def select_ids(z, ids: Optional[str]) -> list[str]:
 
 def load_members(zoo: Path, ids: Optional[str], command: str):
     """The chosen members of ``zoo``, their layout (one for all) and a Team that plays them."""
-    from concordctl.zoo.play import Team
-    from concordctl.zoo.store import Zoo
+    from concordctl.teammates.play import Team
+    from concordctl.teammates.store import Zoo
 
     with Zoo(zoo) as z:
         chosen = select_ids(z, ids)
@@ -106,7 +106,7 @@ class Crossplay:
 def crossplay_returns(layout: str, team, n: int, episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Mean and standard deviation of the sparse return of every ordered pair of the ``n`` members of
     ``team`` over ``episodes`` games each, all in one batch: ``[n, n]`` arrays."""
-    from concordctl.zoo.play import play
+    from concordctl.teammates.play import play
 
     first, second = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     members0 = np.repeat(first.reshape(-1), episodes)
@@ -194,7 +194,7 @@ def diversity_points(layout: str, team, ids: list[str], episodes: int, seed: int
     from sklearn.manifold import TSNE
 
     from concordctl.envs.overcooked.engine import ACTION_NAMES
-    from concordctl.zoo.play import play
+    from concordctl.teammates.play import play
 
     members = np.repeat(np.arange(len(ids)), episodes)
     result = play(layout, team, members, team, members, seed=seed)

@@ -40,9 +40,9 @@ from concordctl.envs.overcooked import OvercookedVecEnv
 from concordctl.envs.overcooked import human_data as hd
 from concordctl.errors import ConcordError
 from concordctl.envs.overcooked.engine import STAY
-from concordctl.zoo.play import CARROLL_RULES, PlayRules
-from concordctl.zoo.policies import N_ACTIONS, MLPPolicy, to_arrays
-from concordctl.zoo.store import PolicyRecord
+from concordctl.teammates.play import CARROLL_RULES, PlayRules
+from concordctl.teammates.policies import N_ACTIONS, MLPPolicy, to_arrays
+from concordctl.teammates.store import PolicyRecord
 
 __all__ = [
     "BUDGETS",
@@ -445,7 +445,7 @@ def pair_returns(layout: str, bc_train: PolicyRecord, h_proxy: PolicyRecord, epi
     """Carroll's pairing: the train-split BC with the held-out-split BC, ``episodes`` games in each
     seat order (and the h-proxy with itself), each member with the play rules of its record;
     sampled actions, one batch per pairing. Deterministic for a seed."""
-    from concordctl.zoo.play import Team, play
+    from concordctl.teammates.play import Team, play
 
     if int(episodes) < 1:
         raise ConcordError(f"pair returns need at least one episode, got {episodes}")
@@ -518,7 +518,7 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
     _check_layout(layout)
     budget_name, cfg = _budget(budget)
     rules = rules or PlayRules()
-    from concordctl.zoo.play import Team, self_play
+    from concordctl.teammates.play import Team, self_play
 
     train_games = hd.load_games("train", layout)
     test_games = hd.load_games("test", layout)

@@ -249,7 +249,7 @@ def build_zoo(req: BuildRequest, on_event: Callable[[BuildEvent], None] = lambda
     Bad requests raise :class:`ConcordError` before any work; the zoo is locked for the whole build
     (a second build of the same file is refused at once)."""
     from concordctl.fileio import ensure_writable_file
-    from concordctl.zoo.store import lock_zoo
+    from concordctl.teammates.store import lock_zoo
 
     import torch
 
@@ -281,7 +281,7 @@ class _Build:
     def save(self, recs) -> None:
         """Each stage lands in the zoo as soon as it is done (atomically), so an interrupted build keeps
         the stages it finished and a rerun trains only the rest."""
-        from concordctl.zoo.store import ZooWriter
+        from concordctl.teammates.store import ZooWriter
 
         with ZooWriter(self.path, held=self.lock) as w:
             for rec in recs:
@@ -302,7 +302,7 @@ class _Build:
         return timing
 
     def run(self) -> BuildResult:
-        from concordctl.zoo.store import Zoo
+        from concordctl.teammates.store import Zoo
 
         req = self.req
         if self.path.exists():
@@ -339,7 +339,7 @@ class _Build:
         req, lay = self.req, self.lay
         if not req.scripted:
             return
-        from concordctl.zoo import scripted as scripted_mod
+        from concordctl.teammates import scripted as scripted_mod
 
         ids = [f"{lay.name}/script-{r}" for r in scripted_mod.ROLES]
         if any(i not in self.have or self.have[i].get("seed") != req.seed for i in ids) or req.force:
@@ -458,7 +458,7 @@ class _Build:
                     self.emit(StageProgress("bc", description=f"BC proxies of {lay.name} ({req.budget}): {name}, "
                                                               f"epoch {epoch}, validation loss {val_loss:.3f}"))
 
-                from concordctl.zoo.play import CARROLL_RULES
+                from concordctl.teammates.play import CARROLL_RULES
 
                 self.save(bc.build_bc_proxies(lay.name, budget=req.budget, seed=req.seed, progress=bc_step,
                                               rules=CARROLL_RULES if req.bc_rules else None,
@@ -468,8 +468,8 @@ class _Build:
                     self.emit(CarrollProtocol(lay.name, proto))
                 self.emit(StageEnded("bc"))
         if req.bc_from:  # recordings grow, so these proxies are rebuilt every time
-            from concordctl.play.clone import build_play_proxies
-            from concordctl.play.record import read_sets
+            from concordctl.zoo.game_proxies import build_play_proxies
+            from concordctl.zoo.game_records import read_sets
 
             self.emit(StageStarted("bc-from", f"BC proxies of the recorded players on {lay.name} ({req.budget})"))
             self.save(build_play_proxies(read_sets(list(req.bc_from)), lay.name, group=req.bc_group,

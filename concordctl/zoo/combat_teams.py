@@ -27,9 +27,9 @@ from concordctl.learners.vanilla import Vanilla
 from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
 from concordctl.learners.config import LearnerConfig
 from concordctl.learners.core import EpisodeBuffer, epsilon_at
-from concordctl.learners.run import env_info
-from concordctl.zoo.policies import RecurrentActorPolicy
-from concordctl.zoo.store import PolicyRecord
+from concordctl.learners.teamenv import env_info
+from concordctl.teammates.policies import RecurrentActorPolicy
+from concordctl.teammates.store import PolicyRecord
 
 LEVELS = ("poor", "medium", "expert")
 # DOP on these maps: the paper's Table 1 with the learning-speed settings of the quick start (the

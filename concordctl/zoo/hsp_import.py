@@ -4,7 +4,7 @@ A checkpoint is what HSP saves with ``torch.save(actor.state_dict(), "actor.pt")
 non-recurrent CNN ``R_Actor``: a plain dict from state-dict name to tensor.  It is read with
 ``torch.load(..., weights_only=True)``, which unpickles tensors and containers only; anything else
 (a pickled module, an optimiser, arbitrary objects) is refused.  Every key and shape is checked
-against :class:`concordctl.zoo.policies.HSPCNNPolicy` for the layout's size and encoding, and the
+against :class:`concordctl.teammates.policies.HSPCNNPolicy` for the layout's size and encoding, and the
 arrays are copied under their own names (the class uses HSP's module layout).
 
 The encoding comes from the layout: HSP's 20-channel old-format encoding (``lossless20``) for
@@ -22,7 +22,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from concordctl.errors import ConcordError
-from concordctl.zoo.store import ZooError, check_id
+from concordctl.teammates.store import ZooError, check_id
 
 FORMATS = ("hsp-ractor",)
 _CHANNELS = {"lossless": 26, "lossless20": 20}
@@ -107,7 +107,7 @@ def check_state_dict(arrays: dict[str, np.ndarray], obs_shape: tuple[int, int, i
     """Refuse a state dict that does not fit HSP's CNN actor on this observation shape, naming the
     first missing key, wrong shape (in HSP's order) or unexpected key (``also``: another encoding
     the layout allows, suggested when the channels fit it)."""
-    from concordctl.zoo.policies import HSPCNNPolicy
+    from concordctl.teammates.policies import HSPCNNPolicy
 
     W, H, C = obs_shape
     expected = {k: tuple(v.shape) for k, v in HSPCNNPolicy(obs_shape).state_dict().items()}
@@ -157,9 +157,9 @@ def import_records(layout: str, files: Sequence[str | Path], name: str | None = 
     ``sparse_return.stderr``, the standard error of the mean, null for one episode).
     Ids as :func:`entry_ids` gives them, unless ``ids`` names them."""
     from concordctl.envs.overcooked import get_layout
-    from concordctl.zoo.play import Team, self_play
-    from concordctl.zoo.policies import HSPCNNPolicy, load_arrays
-    from concordctl.zoo.store import PolicyRecord
+    from concordctl.teammates.play import Team, self_play
+    from concordctl.teammates.policies import HSPCNNPolicy, load_arrays
+    from concordctl.teammates.store import PolicyRecord
 
     check_format(fmt)
     lay = get_layout(layout)

@@ -26,7 +26,7 @@ from torch import nn
 
 from concordctl.compact import nonzero_columns
 from concordctl.envs.overcooked import OvercookedVecEnv
-from concordctl.zoo.policies import MLPPolicy, to_arrays
+from concordctl.teammates.policies import MLPPolicy, to_arrays
 
 
 @dataclass
@@ -229,7 +229,7 @@ def _train(layout, members, cfg, seed, progress, hidden_rewards=None, snapshot=N
     t_rollout = t_learn = t_eval = 0.0
 
     def evaluate(member: int) -> tuple[float, float]:
-        from concordctl.zoo.play import Team, self_play
+        from concordctl.teammates.play import Team, self_play
 
         res = self_play(layout, Team([actors[member]], ["lossless"]), 0, episodes=cfg.eval_episodes,
                         horizon=cfg.horizon, seed=int(rng.integers(2**31)))
@@ -499,9 +499,9 @@ def _checkpoint_records(layout: str, actor: MLPPolicy, res: MemberResult, cfg: P
                         provenance: dict, eval_seed: int, extra_stats: dict | None = None) -> list:
     """The zoo records of one trained policy: its init / mid / final checkpoints (``entry/<tag>``),
     each with 16 sampled self-play episodes, its training evaluation and the training curve."""
-    from concordctl.zoo.play import Team, self_play
-    from concordctl.zoo.policies import load_arrays
-    from concordctl.zoo.store import PolicyRecord
+    from concordctl.teammates.play import Team, self_play
+    from concordctl.teammates.policies import load_arrays
+    from concordctl.teammates.store import PolicyRecord
 
     records = []
     for tag, cp in pick_checkpoints(res.checkpoints).items():
@@ -574,7 +574,7 @@ def hsp_records(layout: str, keep: int, candidates: int | None = None, budget: s
     its seed, keep the ``keep`` biased policies whose event profiles (with their partner) are most
     diverse, and return their zoo records (init / mid / final)."""
     from concordctl.envs.overcooked.engine import HSP_EVENT_NAMES, HSP_OLD_EVENT_NAMES
-    from concordctl.zoo.play import Team, play
+    from concordctl.teammates.play import Team, play
 
     candidates = candidates or 2 * keep
     rng = np.random.default_rng(seed)

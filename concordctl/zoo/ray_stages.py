@@ -116,7 +116,7 @@ class RayStages:
         except ImportError:
             raise ConcordError("--backend ray needs Ray: pip install 'concordctl[cluster]' (or pip install "
                                "'ray[default]')") from None
-        from concordctl.sweep.backends import connect
+        from concordctl.cluster import connect
 
         self.started = not ray.is_initialized()
         connect(self.address)
@@ -144,7 +144,7 @@ class RayStages:
         import ray
 
         from concordctl.fileio import write_atomic
-        from concordctl.sweep.backends import first_line
+        from concordctl.cluster import first_line
 
         by_name = {s.name: s for s in stages}
         finished: set[str] = set()

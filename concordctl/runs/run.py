@@ -24,13 +24,13 @@ from concordctl.errors import ConcordError
 from concordctl import fileio
 from concordctl.fileio import write_json, write_text
 from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
-from concordctl.learners import runfolder
+from concordctl.runs import runfolder
 from concordctl.learners.registry import LEARNERS, LearnerConfig, settings_read_by
 from concordctl.learners.core import EpisodeBuffer, Learner, epsilon_at
-from concordctl.learners.teamenv import OvercookedTeamEnv
+from concordctl.learners.teamenv import OvercookedTeamEnv, env_info
 from concordctl.streams import StreamSpec, from_dict, to_dict
-from concordctl.zoo.play import Team
-from concordctl.zoo.store import Zoo
+from concordctl.teammates.play import Team
+from concordctl.teammates.store import Zoo
 
 RUN_FORMAT = "concordctl-run"
 
@@ -69,11 +69,6 @@ def make_env(spec: StreamSpec, team, num_envs: int, seed: int):
     if spec.env.family != "overcooked":
         raise ConcordError(f"stream {spec.name!r}: the {spec.env.family!r} family has no learner environment")
     return OvercookedTeamEnv(spec.env.layout, num_envs, spec.env.horizon, team, seed=seed)
-
-
-def env_info(env) -> dict:
-    return {"obs_dim": env.obs_dim, "state_dim": env.state_dim, "n_ai": env.n_ai, "n_teammates": env.n_teammates,
-            "n_actions": env.n_actions}
 
 
 def checkpoint_dir(run_dir: Path, task: int) -> Path:

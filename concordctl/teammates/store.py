@@ -11,7 +11,7 @@ Format (schema version 1, see ``docs/zoo-format.md``)::
 where ``<key>`` is the id with ``/`` written as ``|`` (one flat group per entry).
 
 Ids are readable paths such as ``coordination_ring/mep-3/final``.  Reading runs no code from the
-file: architectures come from :data:`concordctl.zoo.policies.ARCHITECTURES`, and each entry's
+file: architectures come from :data:`concordctl.teammates.policies.ARCHITECTURES`, and each entry's
 sha256 (over its arrays and records) is checked, so a corrupt or tampered entry is refused.
 Writing goes to a temporary copy that replaces the file only when the writer finishes, under a
 lock file that refuses a second writer.
@@ -113,15 +113,15 @@ class PolicyRecord:
             raise ZooError(f"{where}: provenance needs the 'layout' it plays")
         if self.checkpoint is not None and self.checkpoint not in CHECKPOINTS:
             raise ZooError(f"{where}: checkpoint {self.checkpoint!r} is not one of {', '.join(CHECKPOINTS)}")
-        from concordctl.zoo.play import PlayRules
-        from concordctl.zoo.policies import build, load_arrays
+        from concordctl.teammates.play import PlayRules
+        from concordctl.teammates.policies import build, load_arrays
 
         PlayRules.from_dict(self.provenance.get("play"), where)  # play-time rules, if any, are well formed
         load_arrays(build(self.architecture, where), self.params, where)
 
     def network(self):
         """The policy network, built from the registry and filled with the stored weights."""
-        from concordctl.zoo.policies import build, load_arrays
+        from concordctl.teammates.policies import build, load_arrays
 
         where = f"policy {self.id}"
         return load_arrays(build(self.architecture, where), self.params, where).eval()
@@ -386,7 +386,7 @@ class Zoo:
         """The datasets in ``params/`` against what the architecture record allows (names, shapes;
         the record's own size is bounded), from their declared shapes alone, so a small file that
         declares a huge dataset is refused before anything is allocated."""
-        from concordctl.zoo.policies import expected_arrays
+        from concordctl.teammates.policies import expected_arrays
 
         try:
             expected = expected_arrays(architecture, f"policy {g.attrs['id']}")

@@ -327,4 +327,4 @@ def load_arrays(net: nn.Module, arrays: dict[str, np.ndarray], where: str = "pol
 
 
 # rule-based teammates register their class too (imported last: it builds on this module)
-from concordctl.zoo import scripted as _scripted  # noqa: E402,F401
+from concordctl.teammates import scripted as _scripted  # noqa: E402,F401

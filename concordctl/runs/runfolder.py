@@ -77,7 +77,7 @@ def _count(path: Path, data: dict, key: str, required: bool = True, hi: int | No
 
 def read_config(run_dir: Path) -> dict:
     """``config.json`` of a run folder, checked for the fields training and evaluation read."""
-    from concordctl.learners.run import RUN_FORMAT
+    from concordctl.runs.run import RUN_FORMAT
 
     path = check_run_dir(run_dir) / "config.json"
     cfg = _object(path, read_json_file(path))

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from concordctl.errors import ConcordError
-from concordctl.zoo.policies import N_ACTIONS, PolicyNet, _require, register
+from concordctl.teammates.policies import N_ACTIONS, PolicyNet, _require, register
 
 ROLES = ("onion", "dish", "all")
 STAY, INTERACT = 4, 5
@@ -225,8 +225,8 @@ def scripted_records(layout: str, roles: tuple[str, ...] = ROLES, p_plan: float 
                      seed: int = 0) -> list:
     """Zoo records of one scripted teammate per role (ids ``<layout>/script-<role>``), with measured
     statistics: self-play, and the sparse return with every other role as partner."""
-    from concordctl.zoo.play import Team, play, self_play
-    from concordctl.zoo.store import PolicyRecord
+    from concordctl.teammates.play import Team, play, self_play
+    from concordctl.teammates.store import PolicyRecord
 
     nets = [ScriptedPolicy(r, p_plan) for r in roles]
     team = Team(nets, ["lossless"] * len(nets))

@@ -11,7 +11,7 @@ the game was played to its end (``complete``). No IP address, name or browser de
 
 Each game is its own small zoo file ``<out>/<study>/<game id>.h5`` holding one set
 ``play/<study>/<layout>/<game id>``: games end at the same time without waiting on each other, and
-every file reads with :class:`concordctl.zoo.store.Zoo` (``zoo list --zoo FILE``, ``zoo build
+every file reads with :class:`concordctl.teammates.store.Zoo` (``zoo list --zoo FILE``, ``zoo build
 --bc-from``).
 """
 
@@ -25,7 +25,7 @@ import numpy as np
 
 from concordctl.errors import ConcordError
 from concordctl.fileio import write_atomic
-from concordctl.zoo.store import TrajectorySet, Zoo, ZooWriter
+from concordctl.teammates.store import TrajectorySet, Zoo, ZooWriter
 
 __all__ = ["build_set", "write_game", "read_sets", "replay_set", "RECORD_KIND"]
 

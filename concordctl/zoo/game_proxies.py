@@ -27,7 +27,7 @@ import numpy as np
 from concordctl.envs.overcooked import OvercookedVecEnv
 from concordctl.errors import ConcordError
 from concordctl.zoo import bc
-from concordctl.zoo.store import PolicyRecord, TrajectorySet
+from concordctl.teammates.store import PolicyRecord, TrajectorySet
 
 __all__ = ["GROUPS", "play_samples", "build_play_proxies"]
 
@@ -82,8 +82,8 @@ def build_play_proxies(sets: Sequence[TrajectorySet], layout: str, group: str = 
     if group not in GROUPS:
         raise ConcordError(f"--bc-group {group!r}: allowed values are {', '.join(GROUPS)}")
     budget_name, cfg = bc._budget(budget)
-    from concordctl.zoo.play import Team, self_play
-    from concordctl.zoo.store import check_id
+    from concordctl.teammates.play import Team, self_play
+    from concordctl.teammates.store import check_id
 
     data = play_samples(sets, layout)
     chunks = data["game"] * (int(data["timestep"].max()) // cfg["chunk"] + 1) + data["timestep"] // cfg["chunk"]

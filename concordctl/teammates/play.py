@@ -25,8 +25,8 @@ import torch
 from concordctl.envs.overcooked import OvercookedVecEnv
 from concordctl.envs.overcooked.engine import ACTION_NAMES, EVENT_NAMES, HSP_EVENT_NAMES, STAY
 from concordctl.errors import ConcordError
-from concordctl.zoo.policies import PolicyNet
-from concordctl.zoo.store import PolicyRecord
+from concordctl.teammates.policies import PolicyNet
+from concordctl.teammates.store import PolicyRecord
 
 N_MOVES = 4  # north, south, east, west: the first four actions
 
