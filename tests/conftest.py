@@ -3,7 +3,11 @@ step of the reference package (the PyPI ``overcooked``) from such a state."""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
+import pytest
 import torch
 
 # The policies in these tests are small MLPs: one torch thread is as fast as two, and on a loaded
@@ -102,3 +106,31 @@ def fixed_policy(name: str, logits):
     return PolicyRecord(id=f"cramped_room/{name}/final", architecture=net.architecture(), encoding="lossless",
                         params=to_arrays(net), provenance={"kind": "scripted", "layout": "cramped_room",
                                                            "checkpoint": "final"})
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A real Ray cluster of 2 CPUs, its head in this process (a fresh temp dir and auth token), for
+    the tests of `sweep --backend ray` and `zoo build --backend ray`; yields its address for
+    ``--address``.  One per test module."""
+    import secrets
+    import shutil
+    import tempfile
+
+    ray = pytest.importorskip("ray")
+    tmp = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))  # short: Ray's socket paths must fit 107 bytes
+    token = tmp / "token"
+    token.write_text(secrets.token_hex(32))
+    old = os.environ.get("RAY_AUTH_TOKEN_PATH")
+    os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)  # the commands the tests start connect with it
+    ctx = ray.init(num_cpus=2, _temp_dir=str(tmp), include_dashboard=False, log_to_driver=False,
+                   logging_level="warning")
+    try:
+        yield ctx.address_info["gcs_address"]
+    finally:
+        ray.shutdown()
+        if old is None:
+            os.environ.pop("RAY_AUTH_TOKEN_PATH", None)
+        else:
+            os.environ["RAY_AUTH_TOKEN_PATH"] = old
+        shutil.rmtree(tmp, ignore_errors=True)

@@ -6,19 +6,15 @@ from __future__ import annotations
 
 import json
 import os
-import secrets
-import shutil
 import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-import ray
 import yaml
 from typer.testing import CliRunner
 
@@ -52,28 +48,6 @@ def tiny(tmp_path_factory) -> Path:
                 "learner": LEARNER}
         (d / f"{name}.yaml").write_text(yaml.safe_dump(spec))
     return d
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    """A real Ray cluster of 2 CPUs, its head in this process (with a fresh temp dir and auth
-    token); yields its address for ``--address``."""
-    tmp = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))  # short: Ray's socket paths must fit 107 bytes
-    token = tmp / "token"
-    token.write_text(secrets.token_hex(32))
-    old = os.environ.get("RAY_AUTH_TOKEN_PATH")
-    os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)  # the sweeps this test starts connect with it
-    ctx = ray.init(num_cpus=2, _temp_dir=str(tmp), include_dashboard=False, log_to_driver=False,
-                   logging_level="warning")
-    try:
-        yield ctx.address_info["gcs_address"]
-    finally:
-        ray.shutdown()
-        if old is None:
-            os.environ.pop("RAY_AUTH_TOKEN_PATH", None)
-        else:
-            os.environ["RAY_AUTH_TOKEN_PATH"] = old
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _npz(path: Path) -> dict:
@@ -234,10 +208,12 @@ def test_an_interrupted_sweep_finishes_only_what_was_missing(tiny, cluster, tmp_
     assert code == 0 and out["counts"] == {"reused": 2}
 
 
-def _broken_run(tiny: Path, results: Path) -> Path:
-    """tiny__vanilla__s0 with a first teammate whose weights file is not an npz file."""
+def test_a_failing_run_is_reported_with_its_log_and_the_others_finish(tiny, cluster, tmp_path):
+    """A run whose first teammate's weights file is not an npz file fails with one line and its
+    log's path; the other run of the sweep finishes."""
     from concordctl.runs.run import run_config
 
+    results = tmp_path / "results"
     broken = results / "tiny__vanilla__s0"
     (broken / "checkpoints" / "task-01").mkdir(parents=True)
     config = run_config(load_stream(tiny / "tiny.yaml"), "vanilla", 0, {"threads": 1})

@@ -5,19 +5,15 @@ the snapshot its task sent back, and an address where no Ray answers is one erro
 from __future__ import annotations
 
 import os
-import secrets
-import shutil
 import signal
 import socket
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-import ray  # the `cluster` extra, which CI installs
 
 from concordctl.zoo import build as b
 from concordctl.zoo.ppo import PPOConfig
@@ -27,28 +23,6 @@ from concordctl.teammates.store import Zoo
 def cli(*args, timeout=600):
     return subprocess.run([sys.executable, "-m", "concordctl.cli.main", *args], capture_output=True, text=True,
                           timeout=timeout)
-
-
-@pytest.fixture(scope="module")
-def cluster():
-    """A real Ray cluster of 2 CPUs, its head in this process (a fresh temp dir and auth token, as
-    tests/test_sweep.py starts one); yields its address for ``--address``."""
-    tmp = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))  # short: Ray's socket paths must fit 107 bytes
-    token = tmp / "token"
-    token.write_text(secrets.token_hex(32))
-    old = os.environ.get("RAY_AUTH_TOKEN_PATH")
-    os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)  # the builds this test starts connect with it
-    ctx = ray.init(num_cpus=2, _temp_dir=str(tmp), include_dashboard=False, log_to_driver=False,
-                   logging_level="warning")
-    try:
-        yield ctx.address_info["gcs_address"]
-    finally:
-        ray.shutdown()
-        if old is None:
-            os.environ.pop("RAY_AUTH_TOKEN_PATH", None)
-        else:
-            os.environ["RAY_AUTH_TOKEN_PATH"] = old
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def same_zoo(one: Path, two: Path) -> None:
