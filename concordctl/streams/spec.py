@@ -23,12 +23,13 @@ from pathlib import Path
 from typing import Any
 
 import concordctl
+from concordctl.envs.combat.maps import map_names
 from concordctl.errors import ConcordError
 
 FAMILIES = ("overcooked", "combat")
 # the simulator's maps; 2s1z (sec. 4.2: 2 stalkers, 1 zealot) and 2z1s (App. C.1: 2 zealots, 1
 # stalker) are two maps there, since the paper spells the mixed map both ways
-COMBAT_MAPS = ("3m", "4m", "2s1z", "2z1s")
+COMBAT_MAPS = tuple(map_names())  # the combat simulator's own list (concordctl.envs.combat.maps)
 DEFAULT_HORIZON = {"overcooked": 400}  # combat maps: no default, the spec must say (FACTS 5: 3m 60)
 SPEC_SUFFIXES = (".yaml", ".yml")
 BUILTIN_DIR = Path(concordctl.__file__).resolve().parents[1] / "stream_specs"
