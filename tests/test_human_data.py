@@ -116,20 +116,24 @@ def test_refuses_malicious_pickles(tmp_path):
     df = pd.DataFrame(
         {
             "int": [1, 2],
-            "str": ["x", "y"],
+            "str": pd.Series(["x", "y"], dtype=object),
             "when": pd.to_datetime(["2019-05-14", "2019-05-15"]).tz_localize("UTC"),
-            "cat": pd.Categorical(["u", "v"]),
+            "cat": pd.Categorical(pd.Index(["u", "v"], dtype=object)),
             "nullable": pd.array([1, None], dtype="Int64"),
             "delta": pd.to_timedelta([1, 2], unit="s"),
             "period": pd.period_range("2019-01", periods=2, freq="M"),
             "missing": [pd.NA, pd.NaT],
             "f32": np.array([1.5, np.nan], dtype=np.float32),
-            "string": pd.array(["p", None], dtype="string"),
+            # strings as object and python-backed arrays throughout: with pyarrow installed (the
+            # cluster extra) pandas 3 backs inferred strings by pyarrow arrays, which no pickle of
+            # the 2019 data holds and the loader rightly refuses
+            "string": pd.array(["p", None], dtype=pd.StringDtype("python")),
             "objects": [np.int64(3), {"x": (1, 2)}],
             "sparse": pd.arrays.SparseArray([0, 1]),
         },
-        index=pd.MultiIndex.from_tuples([(1, "a"), (2, "b")]),
+        index=pd.MultiIndex.from_arrays([[1, 2], pd.Index(["a", "b"], dtype=object)]),
     )
+    df.columns = pd.Index(list(df.columns), dtype=object)
     for protocol in (2, 4, 5):
         pd.testing.assert_frame_equal(hd.safe_load_pickle(pickle.dumps(df, protocol=protocol)), df)
         arr = np.arange(6.0).reshape(2, 3)
