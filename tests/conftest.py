@@ -108,11 +108,12 @@ def fixed_policy(name: str, logits):
                                                            "checkpoint": "final"})
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def cluster():
     """A real Ray cluster of 2 CPUs, its head in this process (a fresh temp dir and auth token), for
     the tests of `sweep --backend ray` and `zoo build --backend ray`; yields its address for
-    ``--address``.  One per test module."""
+    ``--address``.  One for the whole session: Ray keeps the first auth token a process reads, so a
+    second cluster in the same pytest process would refuse it (InvalidAuthToken)."""
     import secrets
     import shutil
     import tempfile

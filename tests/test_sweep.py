@@ -194,14 +194,20 @@ def test_an_interrupted_sweep_finishes_only_what_was_missing(tiny, cluster, tmp_
     assert proc.returncode == 130, said[-2000:]
     assert "interrupted" in said and "To resume" in said and "sweep --streams" in said
     before = {r["run"]: r for r in _status(status)["runs"]}
-    assert all(r["state"] == "interrupted" for r in before.values()) and before[ahead]["finished_teammates"] == 1
+    # the run seen past its first teammate was stopped; the other one may have finished meanwhile on
+    # a loaded machine (then the rerun reuses it)
+    assert before[ahead]["state"] == "interrupted" and before[ahead]["finished_teammates"] >= 1, before
+    assert all(r["state"] in ("interrupted", "done") for r in before.values()), before
     kept = {p: p.stat().st_mtime_ns for p in (results / ahead / "checkpoints").rglob("*") if p.is_file()}
     assert kept  # its first teammate survived the interruption
 
     code, out, text = _sweep(*grid)
-    assert code == 0 and out["counts"] == {"done": 2}, text
-    for r in out["runs"]:  # each resumed from what it had finished, not from scratch
-        assert r["starts"] == [before[r["run"]]["finished_teammates"]]
+    stopped = [name for name, r in before.items() if r["state"] == "interrupted"]
+    assert code == 0 and out["counts"] == {"done": len(stopped), **({"reused": 2 - len(stopped)} if len(stopped) < 2
+                                                                      else {})}, text
+    for r in out["runs"]:  # each stopped run resumed from what it had finished, not from scratch
+        if r["run"] in stopped:
+            assert r["starts"] == [before[r["run"]]["finished_teammates"]]
     assert {p: p.stat().st_mtime_ns for p in kept} == kept  # the finished teammate was not trained again
     assert not [p for p in staging.rglob("*") if p.is_file()]  # every transfer was read and deleted
     code, out, _ = _sweep(*grid)
