@@ -1,8 +1,10 @@
 # The paper's Coord. Ring stream at a budget this 2-core machine runs in an evening: the same 12
 # teammates as coord_ring.yaml (the 8 MEP finals, then the 4 HSP finals, in zoo order), 1M env steps
 # each instead of 5M, with the quick start's learner settings (quickstart.yaml explains each; the
-# paper's Table 1 rates learn too slowly for 1M steps). One run is 12M env steps: about 20 minutes
-# on one thread, so two learners side by side take about 40 minutes.
+# paper's Table 1 rates learn too slowly for 1M steps), except that every batch is learned from
+# four times (updates_per_batch 4, not 2): on the first teammate alone that took P from 101.7 to
+# 120.6 (3 seeds, docs/learners.md). One run is 12M env steps: about an hour on one thread of a
+# 2-core AMD EPYC with two passes (2026-12-21, beside other work), about a third more with four.
 # Oracle keeps one actor, told the teammate by a one-hot, but has a critic per teammate. An actor
 # per teammate (as in the quick start) makes each batch twelve small actor updates instead of one:
 # half the env steps per second here (measured side by side with other runs: 2.4k against 4.8k).
@@ -21,6 +23,6 @@ teammates:
   - select: {kind: hsp, checkpoint: final, count: 4}
 steps_per_teammate: 1M
 eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
-learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, updates_per_batch: 2,
+learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, updates_per_batch: 4,
           lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true, reg_step: separate, recognition_probe: random,
           entropy_form: uniform, oracle_critic: per_teammate}
