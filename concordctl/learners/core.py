@@ -169,6 +169,18 @@ def uniform_cross_entropy(logits: torch.Tensor, avail: torch.Tensor | None, mask
     return masked_mean(-(logp * a).sum(-1) / a.sum(-1).clamp_min(1.0), mask)
 
 
+def weighted_drift(params, star: dict[str, torch.Tensor],
+                   importance: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
+    """``sum_i w_i (theta_i - theta*_i)^2`` over ``params`` (``(name, parameter)`` pairs), with the
+    weights ``importance`` (EWC's Fisher information, MAS's Omega) or 1 (L2): the penalty of the
+    continual strategies that hold the actor near its earlier weights."""
+    loss = torch.zeros(())
+    for name, p in params:
+        drift = (p - star[name]) ** 2
+        loss = loss + (drift if importance is None else importance[name] * drift).sum()
+    return loss
+
+
 def masked_mean(x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
     """Mean of ``x``; with ``mask`` (0/1, broadcast to ``x``) the mean over the entries it keeps."""
     if mask is None:

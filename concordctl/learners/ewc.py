@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from concordctl.learners.config import NONNEG, UNIT, CoreConfig, setting, size
-from concordctl.learners.core import EpisodeBuffer, Learner, StepContext
+from concordctl.learners.core import EpisodeBuffer, Learner, StepContext, weighted_drift
 
 
 @dataclass
@@ -36,10 +36,7 @@ class OnlineEWC(Learner):
     def extra_loss(self, ctx: StepContext) -> torch.Tensor | None:
         if not self.fisher:
             return None
-        loss = torch.zeros(())
-        for name, p in self.actor.named_parameters():
-            loss = loss + (self.fisher[name] * (p - self.star[name]) ** 2).sum()
-        return 0.5 * self.cfg.ewc_lambda * loss
+        return 0.5 * self.cfg.ewc_lambda * weighted_drift(self.actor.named_parameters(), self.star, self.fisher)
 
     def after_task(self, task: int, buffer: EpisodeBuffer, env_factory) -> dict:
         env = env_factory(self.cfg.batch_episodes)

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from concordctl.learners.config import NONNEG, CoreConfig, setting
-from concordctl.learners.core import EpisodeBuffer, Learner, StepContext
+from concordctl.learners.core import EpisodeBuffer, Learner, StepContext, weighted_drift
 
 
 @dataclass
@@ -34,10 +34,7 @@ class L2(Learner):
     def extra_loss(self, ctx: StepContext) -> torch.Tensor | None:
         if not self.star:
             return None
-        loss = torch.zeros(())
-        for name, p in self.actor.named_parameters():
-            loss = loss + ((p - self.star[name]) ** 2).sum()
-        return 0.5 * self.cfg.l2_lambda * loss
+        return 0.5 * self.cfg.l2_lambda * weighted_drift(self.actor.named_parameters(), self.star)
 
     def after_task(self, task: int, buffer: EpisodeBuffer, env_factory) -> dict:
         self.star = {n: p.detach().clone() for n, p in self.actor.named_parameters()}

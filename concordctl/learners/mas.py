@@ -10,7 +10,7 @@ import torch
 
 from concordctl.compact import compact
 from concordctl.learners.config import NONNEG, CoreConfig, setting, size
-from concordctl.learners.core import EpisodeBuffer, Learner, StepContext, masked_mean
+from concordctl.learners.core import EpisodeBuffer, Learner, StepContext, masked_mean, weighted_drift
 from concordctl.learners.nets import actor_sequence
 
 
@@ -42,10 +42,7 @@ class MAS(Learner):
     def extra_loss(self, ctx: StepContext) -> torch.Tensor | None:
         if not self.omega:
             return None
-        loss = torch.zeros(())
-        for name, p in self.actor.named_parameters():
-            loss = loss + (self.omega[name] * (p - self.star[name]) ** 2).sum()
-        return self.cfg.mas_lambda * loss
+        return self.cfg.mas_lambda * weighted_drift(self.actor.named_parameters(), self.star, self.omega)
 
     def output_norm(self, env, b, task: int) -> torch.Tensor:
         """The mean over the steps ``b``'s episodes ran (and the AI agents) of ``||logits||_2^2``."""
