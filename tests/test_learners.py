@@ -684,6 +684,51 @@ def test_lr_embedding_gives_the_embeddings_their_own_rate():
     assert "lr_embedding" in settings_read_by("concord", {}) and "lr_embedding" not in settings_read_by("vanilla", {})
 
 
+
+def test_hyper_step_actor_moves_the_generated_actor_as_a_plain_actors_rmsprop():
+    """``hyper_step: actor``: with the hidden layers and embeddings held (rates 0), three steps move
+    the current teammate's generated actor exactly as RMSprop moves a plain actor with the same
+    loss; the output layers' rate is lr_actor and anneals; the regulariser gets its own Adam even
+    with reg_step joint (the step reads the current teammate's gradient alone)."""
+    info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+    c = Concord(LearnerConfig(critic_hidden=8, hyper_step="actor", lr_actor=1e-3, lr_anneal=True), info,
+                n_tasks=3, seed=0)
+    c.before_task(1)
+    assert isinstance(c.opt_extra, torch.optim.Adam)
+    assert c.opt_actor.param_groups[-1]["lr"] == pytest.approx(1e-3)
+    c.anneal(0.5)
+    assert [g["lr"] for g in c.opt_actor.param_groups] == pytest.approx([5e-4, 5e-4, 5e-4])
+    c.anneal(1.0)
+    for g in c.opt_actor.param_groups[:2]:
+        g["lr"] = 0.0
+    start = {k: v.detach().clone() for k, v in c.actor_params(1).items()}
+    other = {k: v.detach().clone() for k, v in c.actor_params(0).items()}
+    plain = {k: torch.nn.Parameter(v.clone()) for k, v in start.items()}
+    rms = torch.optim.RMSprop(list(plain.values()), lr=1e-3, alpha=0.99, eps=1e-5)
+    gen = torch.Generator().manual_seed(3)
+    target = {k: torch.randn(v.shape, generator=gen) for k, v in start.items()}
+    for _ in range(3):
+        c.opt_actor.zero_grad()
+        p = c.actor_params(1)
+        sum(((p[k] - target[k]) ** 2).sum() for k in p).backward()
+        c.opt_actor.step()
+        rms.zero_grad()
+        sum(((plain[k] - target[k]) ** 2).sum() for k in plain).backward()
+        rms.step()
+    moved = c.actor_params(1)
+    for k in start:
+        assert not torch.equal(moved[k].detach(), start[k])
+        assert torch.allclose(moved[k].detach(), plain[k].detach(), atol=1e-6), k
+    # an earlier teammate's actor moves too (the output layers are shared), by less
+    drift = sum(float((c.actor_params(0)[k].detach() - other[k]).norm() ** 2) for k in other)
+    step = sum(float((moved[k].detach() - start[k]).norm() ** 2) for k in start)
+    assert 0 < drift < step
+    with pytest.raises(Exception, match="'hyper_step' must be adam or actor, got 'sgd'"):
+        LearnerConfig.from_overrides({"hyper_step": "sgd"}, "test")
+    default = Concord(LearnerConfig(critic_hidden=8), info, n_tasks=3, seed=0)
+    default.before_task(1)
+    assert isinstance(default.opt_actor, torch.optim.Adam) and default.opt_extra is None  # the paper's
+
 # ------------------------------------------------------------------ L2, MAS, A-GEM
 def _tiny_learner(tiny, algo: str, **overrides):
     from concordctl.runs.run import env_info, load_team, make_env

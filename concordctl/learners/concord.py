@@ -28,6 +28,10 @@ class ConcordConfig(CoreConfig):
     # (N(0, 1)) or previous (the last one's,
     embedding_init_noise: float = setting(0.5, NONNEG)  # plus this much noise), so that its actor starts as the
     # last one
+    hyper_step: str = setting("adam", choices=("adam", "actor"))  # adam: one Adam over the hyper-network (the
+    # paper); actor: its output layers take the step that moves the current teammate's generated actor as a
+    # plain actor's RMSprop at lr_actor would (the hidden layers and embeddings keep Adam; the regulariser
+    # then takes its own step, as with reg_step separate; docs/learners.md)
     reg_sample: int = setting(4, size(10_000))  # earlier teammates in each step's estimate of the regulariser's sum
     reg_step: str = setting("joint", choices=("joint", "separate"))  # joint: one Adam step on actor loss +
     # regulariser (the paper); separate: the actor loss's Adam step, then the regulariser's own Adam step
@@ -79,15 +83,20 @@ class Concord(Learner):
         holder.register_parameter("z", self.embeddings)
         return {"hyper": self.hyper, "embeddings": holder, "recogniser": self.recogniser, "critic": self.critic}
 
-    def make_actor_optimizer(self) -> torch.optim.Optimizer:
-        lr_z = self.cfg.lr_embedding or self.cfg.lr_hyper
+    def make_actor_optimizer(self) -> torch.optim.Optimizer | "GeneratedStep":
+        cfg = self.cfg
+        lr_z = cfg.lr_embedding or cfg.lr_hyper
+        if cfg.hyper_step == "actor":
+            return GeneratedStep(self.hyper, self.embeddings, lambda: self.task, cfg.lr_hyper, lr_z, cfg.lr_actor,
+                                 cfg.rms_alpha, cfg.rms_eps)
         return torch.optim.Adam([{"params": list(self.hyper.parameters())}, {"params": [self.embeddings], "lr": lr_z}],
-                                lr=self.cfg.lr_hyper)
+                                lr=cfg.lr_hyper)
 
     def make_extra_optimizer(self) -> torch.optim.Optimizer | None:
         # reg_step separate: the regulariser has its own Adam, so its gradients, large next to a
-        # new teammate's actor gradients, do not fill the actor's Adam statistics
-        if self.cfg.reg_step != "separate":
+        # new teammate's actor gradients, do not fill the actor's Adam statistics (hyper_step actor
+        # needs it too: its step reads the current teammate's gradient alone)
+        if self.cfg.reg_step != "separate" and self.cfg.hyper_step != "actor":
             return None
         return torch.optim.Adam(self.hyper.parameters(), lr=self.cfg.lr_hyper)
 
@@ -299,6 +308,51 @@ class Concord(Learner):
             if done.all():
                 break
         return info.get("episode", {})
+
+
+class GeneratedStep:
+    """The hyper-network's step with ``hyper_step: actor``: its hidden layers and the embeddings take
+    Adam steps (at ``lr_hidden`` and ``lr_z``), and each output layer, ``w = W h + b`` with ``h`` the
+    current teammate's hidden features, takes the step that moves the generated weights ``w`` by the
+    step a plain actor's RMSprop (``lr_out``, ``alpha``, ``eps``) takes with their gradient ``g``:
+    ``d = -lr g / (sqrt(v) + eps)``, ``W += d h^T / (1 + h.h)``, ``b += d / (1 + h.h)`` (the
+    smallest change of ``(W, b)`` that moves ``w`` by ``d``).
+
+    The actor loss reads only the current teammate's generated weights, so ``b``'s gradient is
+    ``g`` and ``W``'s is ``g h^T``.  Rates sit in ``param_groups`` (Adam's two, then the output
+    layers'), so annealing treats them like any optimiser's."""
+
+    def __init__(self, hyper: HyperActor, embeddings: torch.Tensor, task, lr_hidden: float, lr_z: float,
+                 lr_out: float, alpha: float, eps: float):
+        self.hyper, self.embeddings, self.task = hyper, embeddings, task
+        self.outs = [hyper.mlps[g][-1] for g in hyper.GROUPS]
+        hidden = [p for g in hyper.GROUPS for layer in hyper.mlps[g][:-1] for p in layer.parameters()]
+        self.adam = torch.optim.Adam([{"params": hidden}, {"params": [embeddings], "lr": lr_z}], lr=lr_hidden)
+        self.out_group = {"params": [p for o in self.outs for p in (o.weight, o.bias)], "lr": lr_out}
+        self.param_groups = [*self.adam.param_groups, self.out_group]
+        self.alpha, self.eps = alpha, eps
+        self.square_avg = [torch.zeros_like(o.bias) for o in self.outs]
+
+    def zero_grad(self) -> None:
+        self.adam.zero_grad()
+        for p in self.out_group["params"]:
+            p.grad = None
+
+    @torch.no_grad()
+    def step(self) -> None:
+        z = self.embeddings[self.task()]
+        feats = [self.hyper.mlps[g][:-1](z) for g in self.hyper.GROUPS]  # before the hidden layers move
+        lr = self.out_group["lr"]
+        for out, h, v in zip(self.outs, feats, self.square_avg):
+            g = out.bias.grad
+            if g is None:
+                continue
+            v.mul_(self.alpha).addcmul_(g, g, value=1 - self.alpha)
+            d = -lr * g / (v.sqrt() + self.eps)
+            scale = 1.0 / (1.0 + float(h @ h))
+            out.weight.add_(torch.outer(d, h), alpha=scale)
+            out.bias.add_(d, alpha=scale)
+        self.adam.step()
 
 
 class ConcordID(Concord):
