@@ -16,7 +16,7 @@ PACKAGE = Path(concordctl.__file__).parent
 
 # lowest first; a module's floor is its subpackage's (or, at the top level, its own name's)
 FLOORS = [
-    {"__init__", "errors", "fileio", "locks", "compact", "cluster"},
+    {"__init__", "errors", "fileio", "locks", "compact", "cluster", "threads"},
     {"envs"},
     {"teammates"},
     {"learners"},

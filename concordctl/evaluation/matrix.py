@@ -34,6 +34,7 @@ from concordctl.runs.run import (build_learner, checkpoint_dir, env_info, load_c
 from concordctl.streams import from_dict
 from concordctl.teammates.play import Team
 from concordctl.teammates.store import Zoo
+from concordctl.threads import torch_threads
 
 FORMAT = "concordctl-eval-matrix"
 
@@ -88,12 +89,8 @@ def evaluate_run(run_dir: Path, episodes: int | None = None, recognition_episode
     if not 0 <= eps <= 1:
         raise ConcordError(f"--epsilon must be from 0 to 1, got {eps}")
     extra_ids, skipped = _with_spec_extras(spec, list(extra_ids))
-    threads_before = torch.get_num_threads()
-    torch.set_num_threads(max(1, int(config["learner"].get("threads", 1))))
-    try:
+    with torch_threads(max(1, int(config["learner"].get("threads", 1)))):
         return _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress, eps, skipped)
-    finally:
-        torch.set_num_threads(threads_before)
 
 
 def _with_spec_extras(spec, extra_ids: list[str]) -> tuple[list[str], list[str]]:

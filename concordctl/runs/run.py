@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-import torch
 
 from concordctl.errors import ConcordError
 from concordctl import fileio
@@ -31,6 +30,7 @@ from concordctl.learners.teamenv import OvercookedTeamEnv, env_info
 from concordctl.streams import StreamSpec, from_dict, to_dict
 from concordctl.teammates.play import Team
 from concordctl.teammates.store import Zoo
+from concordctl.threads import torch_threads
 
 RUN_FORMAT = "concordctl-run"
 
@@ -249,12 +249,8 @@ def train(run_dir: Path, config: dict, progress: ProgressFn | None = None,
     spec = from_dict(config["stream"])
     seed = int(config["seed"])
     cfg = LearnerConfig.from_overrides(config["learner"], f"{run_dir / 'config.json'}: field 'learner'").resolved()
-    threads_before = torch.get_num_threads()
-    torch.set_num_threads(cfg.threads)
-    try:
+    with torch_threads(cfg.threads):
         return _train(run_dir, config, spec, seed, cfg, progress, stop_after)
-    finally:
-        torch.set_num_threads(threads_before)
 
 
 def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: LearnerConfig,

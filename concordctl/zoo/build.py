@@ -251,20 +251,18 @@ def build_zoo(req: BuildRequest, on_event: Callable[[BuildEvent], None] = lambda
     from concordctl.fileio import ensure_writable_file
     from concordctl.teammates.store import lock_zoo
 
-    import torch
+    from concordctl.threads import torch_threads
 
     lay = resolve_layout(req.layout)  # an unknown layout first, as the command always said
     check_request(req)
     path = req.out or default_zoo(lay.name)
     ensure_writable_file(path, "--out")
-    threads = torch.get_num_threads()
-    torch.set_num_threads(req.threads)
-    build_lock = lock_zoo(path)  # held from here to the end: a second build of this zoo is refused at once
-    try:
-        return _Build(req, lay, Path(path), build_lock, on_event).run()
-    finally:
-        build_lock.release()
-        torch.set_num_threads(threads)
+    with torch_threads(req.threads):
+        build_lock = lock_zoo(path)  # held from here to the end: a second build of this zoo is refused at once
+        try:
+            return _Build(req, lay, Path(path), build_lock, on_event).run()
+        finally:
+            build_lock.release()
 
 
 class _Build:

@@ -25,6 +25,7 @@ import torch
 from concordctl.envs.combat.maps import get_map
 from concordctl.learners.vanilla import Vanilla
 from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
+from concordctl.threads import torch_threads
 from concordctl.learners.config import LearnerConfig
 from concordctl.learners.core import EpisodeBuffer, epsilon_at
 from concordctl.learners.teamenv import env_info
@@ -95,9 +96,7 @@ def train_team(map_name: str, steps: int, seed: int = 0, eval_every: int = 50_00
     (``history``: steps, win rate, actor arrays), the learner configuration and timing."""
     m = get_map(map_name)
     cfg = LearnerConfig.from_overrides({**TEAM_LEARNER, **(overrides or {})}, "team learner").resolved()
-    threads_before = torch.get_num_threads()
-    torch.set_num_threads(cfg.threads)
-    try:
+    with torch_threads(cfg.threads):
         B, T = cfg.batch_episodes * cfg.rollout_batches, m.episode_limit
         units = list(range(m.n_allies))
         env = CombatTeamEnv(m.name, B, T, None, seed=seed, ai_units=units)
@@ -129,8 +128,6 @@ def train_team(map_name: str, steps: int, seed: int = 0, eval_every: int = 50_00
                 progress(min(n, steps), steps, {"train_win_rate": float(np.mean(ep["win_rate"])),
                                                 "eval_win_rate": history[-1]["win_rate"]})
         seconds = time.perf_counter() - t0
-    finally:
-        torch.set_num_threads(threads_before)
     return {"history": history, "config": cfg.to_dict(), "env_steps": n, "seconds": seconds}
 
 

@@ -27,6 +27,7 @@ from torch import nn
 from concordctl.compact import nonzero_columns
 from concordctl.envs.overcooked import OvercookedVecEnv
 from concordctl.teammates.policies import MLPPolicy, to_arrays
+from concordctl.threads import torch_threads
 
 
 @dataclass
@@ -127,12 +128,8 @@ def train_population(layout: str, members: int, config: PPOConfig, seed: int = 0
     removes the file once it has stored the results.
     """
     cfg = config
-    threads = torch.get_num_threads()
-    torch.set_num_threads(cfg.threads)
-    try:
+    with torch_threads(cfg.threads):
         return _train(layout, members, cfg, seed, progress, hidden_rewards, snapshot)
-    finally:
-        torch.set_num_threads(threads)
 
 
 SNAPSHOT_VERSION = 1
