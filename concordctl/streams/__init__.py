@@ -9,7 +9,6 @@
 
 from concordctl.streams.spec import (
     BUILTIN_DIR,
-    COMBAT_MAPS,
     FAMILIES,
     EnvSpec,
     EvalSpec,
@@ -28,7 +27,7 @@ from concordctl.streams.spec import (
 )
 
 __all__ = [
-    "BUILTIN_DIR", "COMBAT_MAPS", "FAMILIES", "EnvSpec", "EvalSpec", "Selector", "StreamError", "StreamSpec",
+    "BUILTIN_DIR", "FAMILIES", "EnvSpec", "EvalSpec", "Selector", "StreamError", "StreamSpec",
     "TaskSpec", "default_label", "find_stream", "from_dict", "list_streams", "load_stream", "parse_budget",
     "resolve", "to_dict",
 ]

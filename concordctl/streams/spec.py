@@ -23,14 +23,13 @@ from pathlib import Path
 from typing import Any
 
 import concordctl
-from concordctl.envs.combat.maps import map_names
 from concordctl.errors import ConcordError
+from concordctl.zoo import families
+from concordctl.zoo.families import EnvFamily, EnvFieldError, UnknownFamily, get_family
 
-FAMILIES = ("overcooked", "combat")
-# the simulator's maps; 2s1z (sec. 4.2: 2 stalkers, 1 zealot) and 2z1s (App. C.1: 2 zealots, 1
-# stalker) are two maps there, since the paper spells the mixed map both ways
-COMBAT_MAPS = tuple(map_names())  # the combat simulator's own list (concordctl.envs.combat.maps)
-DEFAULT_HORIZON = {"overcooked": 400}  # combat maps: no default, the spec must say (FACTS 5: 3m 60)
+# the env families' names; what each one allows (layouts or maps, default horizon, teammates per
+# task) is its entry in concordctl.zoo.families
+FAMILIES = tuple(families.FAMILIES)
 SPEC_SUFFIXES = (".yaml", ".yml")
 BUILTIN_DIR = Path(concordctl.__file__).resolve().parents[1] / "stream_specs"
 LOCAL_DIR = Path("stream_specs")  # relative to the current working directory
@@ -41,11 +40,9 @@ _TOP_KEYS = ("name", "description", "env", "zoo", "teammates", "steps_per_teamma
 ZOO_BUDGETS = ("quick", "default", "paper")  # `zoo build --budget` names a spec's zoo_budget may take
 _ENV_KEYS = ("family", "layout", "horizon", "layout_file")
 _EVAL_KEYS = ("test_episodes", "recognition_episodes", "epsilon", "extra")
-#: ``eval.extra: human``: the layout's held-out human proxy, as ``zoo build --bc-human`` names it
+#: ``eval.extra: human``: the layout's held-out human proxy, as ``zoo build --bc-human`` names it;
+#: on the layouts of its family's ``human_layouts`` (the 2019 human data) the default
 HUMAN_EXTRA = "human"
-#: the layouts of the 2019 human data, on which ``eval.extra`` defaults to ``[human]``
-HUMAN_LAYOUTS = ("cramped_room", "asymmetric_advantages", "coordination_ring", "forced_coordination",
-                 "counter_circuit")
 _TASK_KEYS = ("id", "ids", "label", "select")
 _SELECT_KEYS = ("kind", "checkpoint", "match", "count")
 
@@ -276,55 +273,32 @@ def _env(ctx: _Ctx, raw: Any) -> EnvSpec:
     if raw is None:
         raise ctx.error("env", "missing; e.g. env: {family: overcooked, layout: coordination_ring, horizon: 400}")
     env = _mapping(ctx, raw, "env", _ENV_KEYS, "a mapping with family, layout and horizon")
-    family = env.get("family", "overcooked")
-    if family not in FAMILIES:
-        raise ctx.error("env.family", f"{family!r} is not a known family; allowed: {', '.join(FAMILIES)}")
+    name = env.get("family", "overcooked")
+    try:
+        fam = get_family(name)
+    except UnknownFamily as exc:
+        raise ctx.error("env.family", str(exc)) from None
     if "layout" not in env or env["layout"] is None:
-        raise ctx.error("env.layout", "missing; "
-                        + ("name an Overcooked layout (see `concordctl env list`)" if family == "overcooked"
-                           else f"name a combat map: {', '.join(COMBAT_MAPS)}"))
+        raise ctx.error("env.layout", "missing; " + fam.layout_missing())
     layout = env["layout"]
     if not isinstance(layout, str) or not layout:
         raise ctx.error("env.layout", f"expected a layout name, got {_type_name(layout)} ({layout!r})")
     layout_file = env.get("layout_file")
-    if layout_file is not None and (family != "overcooked" or not isinstance(layout_file, str) or not layout_file):
-        raise ctx.error("env.layout_file", "expected the path of an Overcooked layout file"
-                        if family == "overcooked" else "only Overcooked layouts come from files")
-    if family == "overcooked":
-        if layout_file is None and _is_layout_file(layout):
-            layout, layout_file = _overcooked_layout(ctx, layout, "env.layout"), layout
-        elif layout_file is not None:
-            name = _overcooked_layout(ctx, layout_file, "env.layout_file")
-            if name != layout:
-                raise ctx.error("env.layout_file", f"{layout_file} holds the layout {name!r}, not {layout!r}")
-        else:
-            layout = _overcooked_layout(ctx, layout, "env.layout")
-    else:
-        if layout not in COMBAT_MAPS:
-            raise ctx.error("env.layout", f"unknown combat map {env['layout']!r}; allowed: {', '.join(COMBAT_MAPS)}")
+    if layout_file is not None and not fam.layout_files:
+        with_files = " and ".join(f.title for f in families.FAMILIES.values() if f.layout_files)
+        raise ctx.error("env.layout_file", f"only {with_files} layouts come from files")
+    try:
+        layout, layout_file = fam.check_layout(layout, layout_file)
+    except EnvFieldError as exc:
+        raise ctx.error(exc.field, exc.message) from None
     if "horizon" in env:
         horizon = _positive_int(ctx, env["horizon"], "env.horizon")
-    elif family in DEFAULT_HORIZON:
-        horizon = DEFAULT_HORIZON[family]
+    elif fam.default_horizon is not None:
+        horizon = fam.default_horizon
     else:
-        raise ctx.error("env.horizon", f"missing; the {family} family has no default episode limit "
-                        "(give a positive integer, e.g. 60 for 3m)")
-    return EnvSpec(family=family, layout=layout, horizon=horizon, layout_file=layout_file)
-
-
-def _is_layout_file(name: str) -> bool:
-    return Path(name).suffix in (".yaml", ".yml", ".layout") or "/" in name or "\\" in name
-
-
-def _overcooked_layout(ctx: _Ctx, name: str, where: str) -> str:
-    """The canonical name of a built-in layout or alias, or of the layout in a layout file (relative
-    paths are relative to the working directory, as the zoo's)."""
-    from concordctl.envs.overcooked.layouts import LayoutError, by_name, get_layout, load_layout_file
-
-    try:
-        return (by_name(load_layout_file(name), name) if _is_layout_file(name) else get_layout(name)).name
-    except LayoutError as exc:
-        raise ctx.error(where, str(exc)) from None
+        raise ctx.error("env.horizon", f"missing; the {fam.name} family has no default episode limit "
+                        f"(give a positive integer, e.g. {fam.horizon_example})")
+    return EnvSpec(family=fam.name, layout=layout, horizon=horizon, layout_file=layout_file)
 
 
 def _zoo_id(ctx: _Ctx, v: Any, where: str) -> str:
@@ -376,9 +350,19 @@ def default_label(entry_id: str) -> str:
     return parts[1] if len(parts) in (2, 3) else entry_id
 
 
-def _task(ctx: _Ctx, raw: Any, where: str, family: str) -> TaskSpec | Selector:
+def _task_size(ctx: _Ctx, fam: EnvFamily, env: EnvSpec, ids: tuple[str, ...], where: str) -> None:
+    """Refuse a task of the wrong number of teammates for the family and layout."""
+    wrong = fam.task_error(env.layout, ids)
+    if wrong:
+        raise ctx.error(where + wrong[0], wrong[1])
+
+
+def _task(ctx: _Ctx, raw: Any, where: str, env: EnvSpec) -> TaskSpec | Selector:
+    fam = get_family(env.family)
     if isinstance(raw, str):
-        return TaskSpec(label="", ids=(_zoo_id(ctx, raw, where),))
+        ids = (_zoo_id(ctx, raw, where),)
+        _task_size(ctx, fam, env, ids, where)
+        return TaskSpec(label="", ids=ids)
     if not isinstance(raw, dict):
         raise ctx.error(where, f"expected a zoo id or a mapping with id, ids or select, got {_type_name(raw)} ({raw!r})")
     entry = _mapping(ctx, raw, where, _TASK_KEYS, "a mapping")
@@ -401,10 +385,9 @@ def _task(ctx: _Ctx, raw: Any, where: str, family: str) -> TaskSpec | Selector:
             raise ctx.error(f"{where}.ids", f"expected a non-empty list of zoo ids, got {got}")
         ids = tuple(_zoo_id(ctx, x, f"{where}.ids[{i}]") for i, x in enumerate(raw_ids))
         for i, x in enumerate(ids):
-            if x in ids[:i] and family != "combat":  # combat: one policy may hold several units (P&P)
+            if x in ids[:i] and not fam.combinations:  # a combination may hold one policy twice (P&P)
                 raise ctx.error(f"{where}.ids[{i}]", f"duplicate teammate {x!r} in one task")
-        if family == "overcooked" and len(ids) != 1:
-            raise ctx.error(f"{where}.ids", f"an Overcooked task has exactly one teammate (two chefs), got {len(ids)}")
+    _task_size(ctx, fam, env, ids, where)
     label = _label(ctx, entry["label"], f"{where}.label") if entry.get("label") is not None else ""
     return TaskSpec(label=label, ids=ids)
 
@@ -454,16 +437,16 @@ def _bound_text(ctx: _Ctx, v: Any, where: str) -> None:
 
 
 def _finish_labels(ctx: _Ctx, tasks: list[TaskSpec | Selector], wheres: list[str],
-                   family: str = "overcooked") -> tuple[TaskSpec | Selector, ...]:
+                   fam: EnvFamily) -> tuple[TaskSpec | Selector, ...]:
     """Fill default labels (short ones, the full id where short ones would collide) and check that
-    the labels and the ids are unique across the stream (combat: the tuples of ids, since one
-    policy may play in several combinations, P&P and P&E)."""
+    the labels and the ids are unique across the stream (a family of ``combinations``, combat: the
+    tuples of ids, since one policy may play in several combinations, P&P and P&E)."""
     concrete = [(t, w) for t, w in zip(tasks, wheres) if isinstance(t, TaskSpec)]
     seen_ids: dict[str, str] = {}
     for t, w in concrete:
-        for x in (["+".join(t.ids)] if family == "combat" else t.ids):
+        for x in (["+".join(t.ids)] if fam.combinations else t.ids):
             if x in seen_ids:
-                what = "combination of teammates" if family == "combat" else "teammate"
+                what = "combination of teammates" if fam.combinations else "teammate"
                 raise ctx.error(w, f"duplicate {what} {x!r}: already {seen_ids[x]} (each appears once "
                                 "in a stream; a selector's `match` can leave one out)")
             seen_ids[x] = f"in {w}"
@@ -544,16 +527,8 @@ def _parse(data: Any, source: str, path: Path | None, default_name: str | None,
     if not raw_tasks:
         raise ctx.error(tasks_field, "the stream has zero tasks; list at least one teammate")
     wheres = [f"{tasks_field}[{i}]" for i in range(len(raw_tasks))]
-    tasks = [_task(ctx, t, w, env.family) for t, w in zip(raw_tasks, wheres)]
-    if env.family == "combat":
-        from concordctl.envs.combat.maps import get_map
-
-        units = get_map(env.layout).teammate_units
-        for t, w in zip(tasks, wheres):
-            if isinstance(t, TaskSpec) and len(t.ids) != len(units):
-                raise ctx.error(w, f"{len(t.ids)} teammate(s), but map {env.layout} has {len(units)} teammate "
-                                f"unit(s) (ally {', '.join(map(str, units))}); give one zoo id per unit")
-    return StreamSpec(name=name, path=path, env=env, zoo=zoo, tasks=_finish_labels(ctx, tasks, wheres, env.family),
+    tasks = [_task(ctx, t, w, env) for t, w in zip(raw_tasks, wheres)]
+    return StreamSpec(name=name, path=path, env=env, zoo=zoo, tasks=_finish_labels(ctx, tasks, wheres, get_family(env.family)),
                       steps_per_teammate=steps, eval=ev_spec, learner=learner, description=description.strip(),
                       zoo_budget=zoo_budget)
 
@@ -577,62 +552,8 @@ def read_yaml(path: Path) -> Any:
 
 def _build_hint(spec: StreamSpec) -> str:
     """The exact command that builds the teammates the spec asks for, with its expected time
-    ("build it with `...` (about 34 min on ...)")."""
-    from concordctl.zoo import budget_costs
-
-    if spec.env.family == "combat":
-        return f"build it with `concordctl zoo build-combat --map {spec.env.layout}`"
-    mep = hsp = 0
-    by_id = {"mep": 0, "hsp": 0}  # members that explicit ids need (mep-7: 8)
-    sp_ok = scripted = bc = False
-    for t in spec.tasks:
-        if isinstance(t, Selector) and t.kind:
-            n = t.count or 1
-            if "mep" in t.kind or "sp" in t.kind:
-                mep += n
-                sp_ok = sp_ok or "sp" in t.kind
-            elif "hsp" in t.kind:
-                hsp += n
-            scripted = scripted or "scripted" in t.kind
-            bc = bc or "bc" in t.kind
-        elif isinstance(t, TaskSpec):  # ids as zoo build names them: <layout>/<member>/<checkpoint>
-            for x in t.ids:
-                member = default_label(x)
-                scripted = scripted or member.startswith("script-")
-                bc = bc or member.startswith("bc-")
-                m = re.fullmatch(r"(mep|hsp|sp)-(\d+)", member)
-                if m:
-                    kind = "hsp" if m.group(1) == "hsp" else "mep"
-                    by_id[kind] = max(by_id[kind], int(m.group(2)) + 1)
-                    sp_ok = sp_ok or m.group(1) == "sp"
-    mep, hsp = max(mep, by_id["mep"]), max(hsp, by_id["hsp"])
-    if mep == 1 and not sp_ok:
-        mep = 2  # `--mep 1` stores a self-play member (kind sp), not kind mep
-    budget = spec.zoo_budget or "default"
-    opts = (f" --mep {mep}" if mep else "") + (f" --hsp {hsp}" if hsp else "")
-    if opts:
-        opts += f" --budget {budget}"
-    opts += (" --scripted" if scripted else "") + (" --bc-human" if bc else "")
-    cmd = f"build it with `concordctl zoo build --layout {spec.env.layout_file or spec.env.layout}{opts or ' ...'}`"
-    if mep or hsp:
-        seconds = budget_costs.build_seconds(mep, hsp, budget)
-        cmd += f" ({budget_costs.duration(seconds)} on {budget_costs.MEASURED_ON})"
-    elif scripted:
-        cmd += " (seconds)"
-    return cmd
-
-
-def _layout_of(prov: dict[str, Any], family: str) -> str:
-    lay = str(prov.get("layout", ""))
-    if family == "overcooked" and lay:
-        try:
-            from concordctl.envs.overcooked.layouts import get_layout
-
-            if "/" not in lay and Path(lay).suffix not in (".yaml", ".yml", ".layout"):
-                return get_layout(lay).name
-        except ConcordError:
-            pass
-    return lay
+    ("build it with `...` (about 34 min on ...)"): its family's (:meth:`EnvFamily.build_hint`)."""
+    return get_family(spec.env.family).build_hint(spec)
 
 
 def resolve(spec: StreamSpec, zoo_override: Path | str | None = None) -> StreamSpec:
@@ -659,6 +580,7 @@ def resolve(spec: StreamSpec, zoo_override: Path | str | None = None) -> StreamS
     except ZooError as exc:
         raise ctx.error(zoo_field, f"{exc}{given}") from None
     layout = spec.env.layout
+    fam = get_family(spec.env.family)
 
     def check(entry_id: str, where: str) -> None:
         if entry_id in traj and entry_id not in prov:
@@ -669,7 +591,7 @@ def resolve(spec: StreamSpec, zoo_override: Path | str | None = None) -> StreamS
             raise ctx.error(where, f"{entry_id!r} is not in the zoo {zoo_path}"
                             + (f"; did you mean {', '.join(close)}?" if close else "")
                             + f" (the zoo holds {len(ids)} policies; `concordctl zoo list --zoo {zoo_path}` lists them)")
-        lay = _layout_of(prov[entry_id], spec.env.family)
+        lay = fam.zoo_layout(str(prov[entry_id].get("layout", "")))
         if lay != layout:
             raise ctx.error(where, f"{entry_id!r} in {zoo_path} is a policy of layout {lay or '(none)'!r}, "
                             f"but the stream plays {layout!r}")
@@ -685,7 +607,7 @@ def resolve(spec: StreamSpec, zoo_override: Path | str | None = None) -> StreamS
             wheres.append(where)
             continue
         matches = [x for x in ids
-                   if _layout_of(prov[x], spec.env.family) == layout
+                   if fam.zoo_layout(str(prov[x].get("layout", ""))) == layout
                    and (t.kind is None or prov[x].get("kind") in t.kind)
                    and (t.checkpoint is None or prov[x].get("checkpoint") in t.checkpoint)
                    and (t.match is None or fnmatch.fnmatchcase(x, t.match))]
@@ -705,7 +627,7 @@ def resolve(spec: StreamSpec, zoo_override: Path | str | None = None) -> StreamS
     # have added an id whose short label collides with one of them)
     relabelled = [TaskSpec(label=t.label if _was_explicit(t) else "", ids=t.ids) for t in tasks]
     return StreamSpec(name=spec.name, path=spec.path, env=spec.env, zoo=zoo_path,
-                      tasks=_finish_labels(ctx, relabelled, wheres, spec.env.family), steps_per_teammate=spec.steps_per_teammate,
+                      tasks=_finish_labels(ctx, relabelled, wheres, fam), steps_per_teammate=spec.steps_per_teammate,
                       eval=spec.eval, learner=spec.learner, description=spec.description,
                       zoo_budget=spec.zoo_budget)
 
@@ -770,9 +692,9 @@ def _eval_extra(ctx, raw: Any, env: EnvSpec) -> tuple[str, ...]:
     for i, x in enumerate(items):
         where = f"eval.extra[{i}]" if not isinstance(raw, str) else "eval.extra"
         if x == HUMAN_EXTRA:
-            if env.family != "overcooked" or env.layout not in HUMAN_LAYOUTS:
+            if env.layout not in get_family(env.family).human_layouts:
                 raise ctx.error(where, f"{HUMAN_EXTRA!r} needs a layout of the 2019 human data "
-                                f"({', '.join(HUMAN_LAYOUTS)}); {env.layout!r} has none")
+                                f"({', '.join(families.human_data_layouts())}); {env.layout!r} has none")
         elif not _ID.fullmatch(x):
             raise ctx.error(where, f"expected a zoo id (e.g. {env.layout}/sp-0/final) or {HUMAN_EXTRA!r}, got {x!r}")
         if x not in out:
@@ -787,7 +709,7 @@ def extra_teammates(spec: StreamSpec) -> tuple[list[str], bool]:
     (left out where the zoo does not hold it)."""
     given = spec.eval.extra
     if given is None:
-        if spec.env.family != "overcooked" or spec.env.layout not in HUMAN_LAYOUTS:
+        if spec.env.layout not in get_family(spec.env.family).human_layouts:
             return [], False
         given, required = (HUMAN_EXTRA,), False
     else:
