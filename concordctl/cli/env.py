@@ -15,7 +15,8 @@ from rich.text import Text
 from concordctl.cli import limits
 from concordctl.envs.combat.maps import MAPS as COMBAT_MAPS
 from concordctl.envs.combat.maps import is_combat_map
-from concordctl.envs.overcooked.layouts import LAYOUTS, LayoutError, get_layout
+from concordctl.envs.overcooked.layouts import LayoutError, get_layout
+from concordctl.zoo.families import FAMILIES
 
 app = typer.Typer(help="Layouts and combat maps, engine benchmarks, the human-data replay.\n\nList and show "
                        "Overcooked layouts and combat maps, benchmark the engines, replay the 2019 human data.",
@@ -27,31 +28,9 @@ TILE_STYLE = {"X": "black on grey70", "O": "bold black on yellow", "T": "bold wh
               " ": "on grey11", "1": "bold white on blue", "2": "bold white on dark_orange3"}
 
 
-def _orders_text(lay) -> str:
-    parts = []
-    for o in lay.orders:
-        counts = "+".join(f"{o.count(i)}{i[0]}" for i in ("onion", "tomato") if o.count(i))
-        parts.append(f"{counts} {lay.delivery_value(o)}/{lay.recipe_time(o)}")
-    return "\n".join(parts)
-
-
-FAMILIES = ("overcooked", "combat")
-
-
-def _combat_entry(m) -> dict:
-    from concordctl.envs.combat.engine import CombatVecEnv
-
-    e = CombatVecEnv(m, num_envs=1, obs=False)
-    return {"name": m.name, "aliases": [], "family": "combat", "width": m.width, "height": m.height,
-            "allies": list(m.allies), "enemies": list(m.enemies), "ai_units": list(m.ai_units),
-            "teammate_units": list(m.teammate_units), "episode_limit": m.episode_limit,
-            "limit_source": m.limit_source, "n_actions": m.n_actions, "obs_dim": e.obs_dim,
-            "state_dim": e.state_dim, "max_reward": m.max_reward, "paper_name": m.paper_name}
-
-
 @app.command("list")
 def list_layouts(json_out: bool = typer.Option(False, "--json", help="Print one JSON array instead of tables."),
-                 family: Optional[str] = typer.Option(None, help="Only this family: overcooked or combat.")):
+                 family: Optional[str] = typer.Option(None, help=f"Only this family: {' or '.join(FAMILIES)}.")):
     """List the layouts and combat maps.
 
     The built-in Overcooked layouts (name, aliases, size, orders) and combat maps (units,
@@ -60,37 +39,19 @@ def list_layouts(json_out: bool = typer.Option(False, "--json", help="Print one 
 
     if family is not None and family not in FAMILIES:
         raise ConcordError(f"--family {family!r}: allowed values are {', '.join(FAMILIES)}")
-    lays = list(LAYOUTS().values()) if family in (None, "overcooked") else []
-    maps = list(COMBAT_MAPS().values()) if family in (None, "combat") else []
+    listings = [f.listing() for name, f in FAMILIES.items() if family in (None, name)]
     if json_out:
-        print(json.dumps([{"name": lay.name, "aliases": list(lay.aliases), "width": lay.width,
-                           "height": lay.height, "dynamics": lay.dynamics, "paper_name": lay.paper_name,
-                           "orders": [list(o) for o in lay.orders], "family": "overcooked"} for lay in lays]
-                         + [_combat_entry(m) for m in maps], indent=2))
+        print(json.dumps([r for listing in listings for r in listing.records], indent=2))
         return
-    if lays:
-        table = Table(title="Overcooked layouts", caption="orders: ingredients (o onion, t tomato) points/cook ticks")
-        for col in ("name", "aliases", "size", "orders", "in the paper"):
-            table.add_column(col, no_wrap=col != "in the paper")
-        for lay in lays:
-            table.add_row(lay.name, ", ".join(lay.aliases), f"{lay.width}x{lay.height}", _orders_text(lay),
-                          lay.paper_name or "")
+    for listing in listings:
+        if not listing.rows:
+            continue
+        table = Table(title=listing.title, caption=listing.caption)
+        for col, wraps in listing.columns:
+            table.add_column(col, no_wrap=not wraps)
+        for row in listing.rows:
+            table.add_row(*row)
         console.print(table)
-    if maps:
-        table = Table(title="Combat maps (SMAC-like, against a scripted enemy)",
-                      caption="AI agents, teammates: ally unit indices; the enemies mirror the allies")
-        for col in ("name", "units a side", "AI agents", "teammates", "limit", "in the paper"):
-            table.add_column(col, no_wrap=col not in ("units a side", "in the paper"))
-        for m in maps:
-            table.add_row(m.name, m.composition(), _units_text(m, m.ai_units), _units_text(m, m.teammate_units),
-                          str(m.episode_limit), m.paper_name)
-        console.print(table)
-
-
-def _units_text(m, units) -> str:
-    types = {m.allies[i] for i in units}
-    kind = next(iter(types)) if len(types) == 1 else "mixed"
-    return ", ".join(str(i) for i in units) + f" ({kind}{'s' if len(units) > 1 and kind != 'mixed' else ''})"
 
 
 def _unknown(exc: LayoutError) -> LayoutError:

@@ -150,11 +150,13 @@ def _plain_line(r: dict, rows: list[dict]) -> None:
 
 def _warn_quick_teammates(spec) -> None:
     """Say so when the stream's teammates come from a quick-budget (test-only) zoo build and the
-    stream does not ask for one (its ``zoo_budget``)."""
-    from concordctl.streams.spec import _build_hint
+    stream does not ask for one (its ``zoo_budget``); only a family whose teammates come from
+    ``zoo build --budget`` has one (its ``quick_builds``)."""
     from concordctl.teammates.store import Zoo
+    from concordctl.zoo.families import get_family
 
-    if spec.env.family != "overcooked" or spec.zoo_budget == "quick":
+    family = get_family(spec.env.family)
+    if not family.quick_builds or spec.zoo_budget == "quick":
         return
     with Zoo(spec.zoo) as z:
         quick = [i for i in spec.teammate_ids if str(z.summary(i)["provenance"].get("budget")) == "quick"]
@@ -162,7 +164,7 @@ def _warn_quick_teammates(spec) -> None:
         console.print(f"[yellow]warning:[/] {len(quick)} of the stream's {len(spec.teammate_ids)} teammates "
                       f"({', '.join(quick[:3])}{', ...' if len(quick) > 3 else ''}) come from a quick-budget zoo "
                       f"build, which is for tests (some of its members score 0 in self-play); for the stream's "
-                      f"teammates {_build_hint(spec).replace('build it', 'rebuild the zoo')}",
+                      f"teammates {family.build_hint(spec).replace('build it', 'rebuild the zoo')}",
                       highlight=False, soft_wrap=True)
 
 

@@ -32,44 +32,18 @@ from concordctl.runs.runfolder import read_config, read_state
 from concordctl.runs.run import (build_learner, checkpoint_dir, env_info, load_checkpoint, make_env, read_json,
                                      write_json)
 from concordctl.streams import from_dict
-from concordctl.teammates.play import Team
 from concordctl.teammates.store import Zoo
 from concordctl.threads import torch_threads
+from concordctl.zoo.families import get_family
 
 FORMAT = "concordctl-eval-matrix"
 
 
 def _team(spec, extra_ids: Sequence[str]):
-    if spec.env.family == "combat":
-        return _combat_team(spec, extra_ids)
-    ids = [t.ids[0] for t in spec.tasks] + list(extra_ids)
-    with Zoo(spec.zoo) as zoo:
-        recs = []
-        for i in ids:
-            if i not in zoo:
-                raise ConcordError(f"{spec.zoo}: no policy {i!r} (teammates outside the stream must be zoo policies)")
-            rec = zoo.policy(i)
-            if i in extra_ids and rec.layout != spec.env.layout:
-                raise ConcordError(f"{spec.zoo}: {i!r} plays {rec.layout!r}, the stream plays {spec.env.layout!r}")
-            recs.append(rec)
-    return Team.from_records(recs), ids
-
-
-def _combat_team(spec, extra: Sequence[str]):
-    """Combat teammates: each task's tuple of policies; an extra teammate is a ``+``-joined tuple of
-    zoo ids, one per teammate unit (``4m/dop-0/poor+4m/dop-0/expert``)."""
-    from concordctl.learners.combat_team import CombatTeam
-
-    groups = [list(t.ids) for t in spec.tasks] + [x.split("+") for x in extra]
-    with Zoo(spec.zoo) as zoo:
-        recs = []
-        for g in groups:
-            for i in g:
-                if i not in zoo:
-                    raise ConcordError(f"{spec.zoo}: no policy {i!r} (teammates outside the stream must be zoo policies)")
-            recs.append([zoo.policy(i) for i in g])
-    team = CombatTeam.from_records(recs, spec.env.layout, f"stream {spec.name!r}")
-    return team, ["+".join(g) for g in groups]
+    """The matrix's teammates (the stream's, then ``extra_ids``) and its rows' ids, from the stream's
+    family (:meth:`concordctl.zoo.families.EnvFamily.eval_team`; combat: an extra teammate is a
+    ``+``-joined tuple of zoo ids, one per teammate unit)."""
+    return get_family(spec.env.family).eval_team(spec, extra_ids)
 
 
 def evaluate_run(run_dir: Path, episodes: int | None = None, recognition_episodes: int | None = None,

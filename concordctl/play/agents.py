@@ -81,6 +81,7 @@ class _RunModel:
         from concordctl.learners.teamenv import OvercookedTeamEnv
         from concordctl.streams import from_dict
         from concordctl.teammates.play import Team
+        from concordctl.zoo.families import get_family
 
         self.run_dir = Path(run_dir)
         if not (self.run_dir / "config.json").is_file():
@@ -88,7 +89,7 @@ class _RunModel:
                                "`concordctl train`")
         config = read_json(self.run_dir / "config.json")
         spec = from_dict(config["stream"])
-        if spec.env.family != "overcooked":
+        if not get_family(spec.env.family).browser_game:
             raise ConcordError(f"{self.run_dir}: the run plays {spec.env.family!r}; the browser game is Overcooked")
         done = finished_tasks(self.run_dir)
         t = int(checkpoint) if checkpoint is not None else done

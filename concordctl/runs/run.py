@@ -22,14 +22,12 @@ import numpy as np
 from concordctl.errors import ConcordError
 from concordctl import fileio
 from concordctl.fileio import write_json, write_text
-from concordctl.learners.combat_team import CombatTeam, CombatTeamEnv
 from concordctl.runs import runfolder
 from concordctl.learners.registry import LEARNERS, LearnerConfig, settings_read_by
 from concordctl.learners.core import EpisodeBuffer, Learner, epsilon_at
-from concordctl.learners.teamenv import OvercookedTeamEnv, env_info
+from concordctl.learners.teamenv import env_info
 from concordctl.streams import StreamSpec, from_dict, to_dict
-from concordctl.teammates.play import Team
-from concordctl.teammates.store import Zoo
+from concordctl.zoo.families import get_family
 from concordctl.threads import torch_threads
 
 RUN_FORMAT = "concordctl-run"
@@ -47,28 +45,15 @@ def read_json(path: Path) -> Any:
 
 
 def load_team(spec: StreamSpec, zoo_path: Path | None = None):
-    """The stream's teammates: an Overcooked :class:`Team` (member i plays task i), or a combat
-    :class:`CombatTeam` (task i's policies, one per teammate unit)."""
-    path = Path(zoo_path or spec.zoo)
-    with Zoo(path) as zoo:
-        if spec.env.family == "combat":
-            return CombatTeam.from_records([[zoo.policy(i) for i in task.ids] for task in spec.tasks], spec.env.layout,
-                                           f"stream {spec.name!r}")
-        records = []
-        for task in spec.tasks:
-            if len(task.ids) != 1:
-                raise ConcordError(f"stream {spec.name!r}: task {task.label!r} has {len(task.ids)} teammates; "
-                                   "Overcooked tasks have exactly one")
-            records.append(zoo.policy(task.ids[0]))
-    return Team.from_records(records)
+    """The stream's teammates, as its family's team env takes them (member i plays task i):
+    Overcooked, a :class:`concordctl.teammates.play.Team`; combat, a
+    :class:`concordctl.learners.combat_team.CombatTeam` (task i's policies, one per teammate unit)."""
+    return get_family(spec.env.family).load_team(spec, Path(zoo_path or spec.zoo))
 
 
 def make_env(spec: StreamSpec, team, num_envs: int, seed: int):
-    if spec.env.family == "combat":
-        return CombatTeamEnv(spec.env.layout, num_envs, spec.env.horizon, team, seed=seed)
-    if spec.env.family != "overcooked":
-        raise ConcordError(f"stream {spec.name!r}: the {spec.env.family!r} family has no learner environment")
-    return OvercookedTeamEnv(spec.env.layout, num_envs, spec.env.horizon, team, seed=seed)
+    """The learner's team env of the stream's family (:meth:`EnvFamily.make_env`)."""
+    return get_family(spec.env.family).make_env(spec, team, num_envs, seed)
 
 
 def checkpoint_dir(run_dir: Path, task: int) -> Path:
@@ -199,23 +184,14 @@ def planned_task_steps(spec: StreamSpec) -> int:
     episodes as the budget still needs: in Overcooked, where every episode runs the whole horizon,
     that is exactly the budget when it is a multiple of the horizon, and the budget rounded up to
     whole episodes otherwise.  Battles (combat maps) end early, so there the count is the budget
-    plus less than one battle (this returns the budget)."""
-    budget, T = spec.steps_per_teammate, spec.env.horizon
-    if spec.env.family == "combat":
-        return budget
-    return -(-budget // T) * T
+    plus less than one battle (this returns the budget).  Each family says which
+    (:meth:`EnvFamily.planned_task_steps`)."""
+    return get_family(spec.env.family).planned_task_steps(spec)
 
 
 def budget_note(spec: StreamSpec) -> str | None:
     """One line saying how the trained steps differ from the asked budget (None when they do not)."""
-    planned, budget, T = planned_task_steps(spec), spec.steps_per_teammate, spec.env.horizon
-    if spec.env.family == "combat":
-        return (f"battles end at different times: each teammate trains {budget:,} env steps plus the rest of "
-                "the last battles (less than one battle per env more)")
-    if planned != budget:
-        return (f"{budget:,} steps per teammate is not a whole number of {T}-step episodes: training {planned:,} "
-                f"({planned // T} episodes) per teammate")
-    return None
+    return get_family(spec.env.family).budget_note(spec)
 
 
 class RunLog:

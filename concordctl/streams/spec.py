@@ -57,7 +57,7 @@ class StreamError(ConcordError):
 
 @dataclass(frozen=True)
 class EnvSpec:
-    family: str  # "overcooked" | "combat"
+    family: str  # a name in concordctl.zoo.families.FAMILIES ("overcooked", "combat")
     layout: str  # canonical Overcooked layout name (a layout file's: its name), or the combat map name
     horizon: int
     layout_file: str | None = None  # the layout file the layout was read from (None: a built-in layout)
@@ -273,7 +273,7 @@ def _env(ctx: _Ctx, raw: Any) -> EnvSpec:
     if raw is None:
         raise ctx.error("env", "missing; e.g. env: {family: overcooked, layout: coordination_ring, horizon: 400}")
     env = _mapping(ctx, raw, "env", _ENV_KEYS, "a mapping with family, layout and horizon")
-    name = env.get("family", "overcooked")
+    name = env.get("family", families.DEFAULT_FAMILY)
     try:
         fam = get_family(name)
     except UnknownFamily as exc:

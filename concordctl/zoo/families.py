@@ -415,6 +415,9 @@ FAMILIES: dict[str, EnvFamily] = {f.name: f for f in (
 )}
 
 
+DEFAULT_FAMILY = "overcooked"  # a spec's env.family when it names none
+
+
 def get_family(name: object) -> EnvFamily:
     """The entry of ``name``; :class:`UnknownFamily` (naming the allowed families) for any other."""
     if not isinstance(name, str) or name not in FAMILIES:
