@@ -451,6 +451,33 @@ def test_recognition_probe_random_makes_the_recognisers_episodes_independent_of_
         LearnerConfig.from_overrides({"recognition_probe": "mean"}, "test")
 
 
+
+@pytest.mark.parametrize("output", ["embedding", "nearest"])
+def test_recognition_output_nearest_plays_a_learned_teammates_actor(output):
+    """``recognition_output: nearest``: the test actor is generated from the learned embedding
+    nearest to the recognised one (only teammates met so far); the default, the paper's, from the
+    recognised embedding itself; the recorded predictions stay the recogniser's."""
+    from concordctl.learners.core import Probe
+
+    info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+    c = Concord(LearnerConfig(critic_hidden=8, recognition_output=output), info, n_tasks=3, seed=0)
+    c.before_task(1)  # two teammates met: embeddings 0 and 1 (2 is not learned yet)
+    z = c.embeddings.detach()
+    between = 0.6 * z[0] + 0.4 * z[1]
+    preds = torch.stack([between, between, z[2], z[2]])  # 2 players x 2 recognition episodes
+    c.recognise = lambda env, records, tm_actions: preds
+    policy = c.test_policy(np.array([0, 1]), ["a", "b"], Probe(None, None, None, 2))
+    got = [p["fc2.bias"] for p, _, _ in policy.groups]
+    if output == "nearest":
+        want = [z[0], z[int(torch.cdist(z[2:3], z[:2]).argmin())]]
+    else:
+        want = [between, z[2]]
+    for g, w in zip(got, want):
+        assert torch.allclose(g, c.params_for(w)["fc2.bias"])
+    assert policy.records["embeddings"]["predicted"][0]["z"] == pytest.approx(between.tolist())
+    with pytest.raises(Exception, match="'recognition_output' must be embedding or nearest"):
+        LearnerConfig.from_overrides({"recognition_output": "mean"}, "test")
+
 def test_buffer_stores_codes_compactly(tiny):
     spec = load_stream(tiny / "tiny.yaml")
     from concordctl.runs.run import load_team, make_env

@@ -40,6 +40,9 @@ class ConcordConfig(CoreConfig):
     # the recogniser reads, in its buffer and at test: actor (its own actor in the buffer, the mean embedding's
     # at test) or random (uniform random actions in both, so test episodes look like the training ones;
     # docs/learners.md)
+    recognition_output: str = setting("embedding", choices=("embedding", "nearest"))  # the actor at test:
+    # generated from the recognised embedding (the paper) or from the learned embedding nearest to it, so a
+    # prediction between two teammates plays one of their actors, not a blend of both (docs/learners.md)
     recogniser_hidden: int = setting(64, size(4096))
     recogniser_dropout: float = setting(0.3, (0.0, 1.0, True, False))
     recogniser_lambda: float = setting(0.994, UNIT)
@@ -267,6 +270,9 @@ class Concord(Learner):
         R, N = probe.episodes, self.n_tasks
         preds = self.recognise(probe.env, probe.records, probe.tm_actions)
         z_hat = preds.view(-1, R, preds.shape[-1]).mean(1)
+        if self.cfg.recognition_output == "nearest":  # the learned embedding nearest to each prediction
+            known = self.embeddings[:self.task + 1].detach()
+            z_hat = known[torch.cdist(z_hat, known).argmin(-1)]
         if self.told_identity:
             z_hat[:N] = self.embeddings[:N].detach()
         record = {"teammates": list(players), "learned": self.embeddings[:N].detach().tolist(),
