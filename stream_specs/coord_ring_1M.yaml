@@ -10,6 +10,11 @@
 # half the env steps per second here (measured side by side with other runs: 2.4k against 4.8k).
 # Concord's embeddings share the hyper-network's rate here (no lr_embedding): the quick start's
 # lr_embedding came after these runs and has not been tried on this stream.
+# At test Concord plays the actor of the learned embedding nearest to the recognised one
+# (recognition_output: nearest; the paper generates it from the recognised embedding itself): on
+# this stream's first four teammates, 3 seeds, the same checkpoints averaged 127.0 that way and
+# 91.8 the paper's way, where told the teammate (Concord (ID)) they average 126.8
+# (docs/learners.md, "Recognition, not learning").
 name: coord_ring_1M
 description: >-
   Coord. Ring (random1), 8 MEP then 4 HSP teammates, 1M env steps each, with the quick start's
@@ -25,4 +30,5 @@ steps_per_teammate: 1M
 eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
 learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, updates_per_batch: 4,
           lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true, reg_step: separate, recognition_probe: random,
-          entropy_form: uniform, oracle_critic: per_teammate}
+          entropy_form: uniform, oracle_critic: per_teammate,
+          recognition_output: nearest}
