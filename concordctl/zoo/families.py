@@ -121,7 +121,9 @@ class EnvFamily:
         raise NotImplementedError
 
     def planned_task_steps(self, spec) -> int:
-        """The env steps a run trains on each teammate for the spec's ``steps_per_teammate``."""
+        """The env steps a run trains on each teammate for the spec's ``steps_per_teammate``: the
+        budget itself where episodes end at different times (combat's battles: the run trains the
+        budget plus less than one battle)."""
         return spec.steps_per_teammate
 
     def budget_note(self, spec) -> str | None:
@@ -368,11 +370,6 @@ class Combat(EnvFamily):
         from concordctl.learners.combat_team import CombatTeamEnv
 
         return CombatTeamEnv(spec.env.layout, num_envs, spec.env.horizon, team, seed=seed)
-
-    def planned_task_steps(self, spec) -> int:
-        """Battles end early, so a run trains the budget plus less than one battle (this returns the
-        budget)."""
-        return spec.steps_per_teammate
 
     def budget_note(self, spec) -> str | None:
         return (f"battles end at different times: each teammate trains {spec.steps_per_teammate:,} env steps plus "
