@@ -34,14 +34,15 @@ TIME_FIELDS = {"steps_per_s", "task_seconds", "seconds"}  # state.json: seconds 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory) -> Path:
     """Two scripted teammates on cramped_room; ``tiny.yaml`` (160 steps a teammate, seconds) and
-    ``long.yaml`` (3200, long enough to kill a worker in the middle of its second teammate)."""
+    ``long.yaml`` (12800, long enough to kill a worker in the middle of its second teammate: at 3200
+    its second teammate took 1.6 s on an idle EPYC, and the driver's status missed it)."""
     d = tmp_path_factory.mktemp("sweep")
     with ZooWriter(d / "cramped_room.h5") as w:
         for name, logits in (("mover", [2.0, 2.0, 2.0, 2.0, -2.0, 0.0]), ("sitter", [-2.0, -2.0, -2.0, -2.0, 3.0, 1.0])):
             net = CategoricalPolicy(logits=logits)
             w.put(PolicyRecord(f"cramped_room/{name}/final", net.architecture(), "lossless", to_arrays(net),
                                {"kind": "scripted", "layout": "cramped_room", "checkpoint": "final"}))
-    for name, steps in (("tiny", 160), ("long", 3200)):
+    for name, steps in (("tiny", 160), ("long", 12800)):
         spec = {"name": name, "env": {"family": "overcooked", "layout": "cramped_room", "horizon": 20},
                 "zoo": str(d / "cramped_room.h5"), "teammates": ["cramped_room/mover/final", "cramped_room/sitter/final"],
                 "steps_per_teammate": steps, "eval": {"test_episodes": 2, "recognition_episodes": 2},
