@@ -93,7 +93,7 @@ class Concord(Learner):
             return GeneratedStep(self.hyper, self.embeddings, lambda: self.task, cfg.lr_hyper, lr_z, cfg.lr_actor,
                                  cfg.rms_alpha, cfg.rms_eps)
         return torch.optim.Adam([{"params": list(self.hyper.parameters())}, {"params": [self.embeddings], "lr": lr_z}],
-                                lr=cfg.lr_hyper)
+                                lr=cfg.lr_hyper, fused=True)
 
     def make_extra_optimizer(self) -> torch.optim.Optimizer | None:
         # reg_step separate: the regulariser has its own Adam, so its gradients, large next to a
@@ -101,7 +101,7 @@ class Concord(Learner):
         # needs it too: its step reads the current teammate's gradient alone)
         if self.cfg.reg_step != "separate" and self.cfg.hyper_step != "actor":
             return None
-        return torch.optim.Adam(self.hyper.parameters(), lr=self.cfg.lr_hyper)
+        return torch.optim.Adam(self.hyper.parameters(), lr=self.cfg.lr_hyper, fused=True)
 
     def actor_params(self, task: int | None = None) -> ActorParams:
         t = self.task if task is None else task
@@ -166,7 +166,7 @@ class Concord(Learner):
     def train_recogniser(self, env, task: int) -> dict:
         cfg = self.cfg
         ntr = cfg.recogniser_train_episodes
-        opt = torch.optim.Adam(self.recogniser.parameters(), lr=cfg.recogniser_lr)
+        opt = torch.optim.Adam(self.recogniser.parameters(), lr=cfg.recogniser_lr, fused=True)
         z = self.embeddings.detach()
         recs = [self.rec_buffer[f"records.{i}"] for i in range(task + 1)]
         inputs = [self.recogniser_inputs(env, r, self.rec_buffer[f"tm_actions.{i}"]) for i, r in enumerate(recs)]
@@ -333,7 +333,8 @@ class GeneratedStep:
         self.hyper, self.embeddings, self.task = hyper, embeddings, task
         self.outs = [hyper.mlps[g][-1] for g in hyper.GROUPS]
         hidden = [p for g in hyper.GROUPS for layer in hyper.mlps[g][:-1] for p in layer.parameters()]
-        self.adam = torch.optim.Adam([{"params": hidden}, {"params": [embeddings], "lr": lr_z}], lr=lr_hidden)
+        self.adam = torch.optim.Adam([{"params": hidden}, {"params": [embeddings], "lr": lr_z}], lr=lr_hidden,
+                                     fused=True)
         self.out_group = {"params": [p for o in self.outs for p in (o.weight, o.bias)], "lr": lr_out}
         self.param_groups = [*self.adam.param_groups, self.out_group]
         self.alpha, self.eps = alpha, eps
