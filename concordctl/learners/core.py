@@ -586,19 +586,22 @@ class Learner:
         off = self._off_policy_targets(env, buffer, B, eps) if cfg.off_policy and buffer.size >= B else None
         stats: dict[str, float] = {}
         before = self._actor_vector()
+        # each actor group's episodes and compact inputs, the same for every pass
+        groups = []
+        for task, idx in self.actor_groups(batch.members):
+            part = (obs, state, actions, valid, avail) if idx is None else \
+                tuple(None if x is None else x[:, idx] for x in (obs, state, actions, valid, avail))
+            members = batch.members if idx is None else batch.members[idx]
+            groups.append((task, members, part, self.sequence_inputs(part[0], part[2], members)))
+        t0 = self._tick("actor", t0)
         for _ in range(cfg.updates_per_batch):
             for mb in np.array_split(self.rng.permutation(B), min(cfg.minibatches, B)):
                 off_mb = None if off is None else (*(None if x is None else x[:, mb] for x in off[:4]), off[4])
                 stats.update(self._critic_step(state[:, mb], actions[:, mb], y_on[:, mb], off_mb,
                                                None if valid is None else valid[:, mb], cols))
             t0 = self._tick("critic", t0)
-            for task, idx in self.actor_groups(batch.members):
-                if idx is None:
-                    stats.update(self._actor_steps(env, eps, task, batch.members, obs, state, actions, valid, avail,
-                                                   cols))
-                else:
-                    stats.update(self._actor_steps(env, eps, task, batch.members[idx], *(
-                        None if x is None else x[:, idx] for x in (obs, state, actions, valid, avail)), cols))
+            for task, members, part, inputs in groups:
+                stats.update(self._actor_steps(env, eps, task, members, *part, cols, inputs=inputs))
             t0 = self._tick("actor", t0)
         after = self._actor_vector()
         # the size of the current teammate's actor and how far this iteration moved it (for a generated
@@ -640,15 +643,23 @@ class Learner:
         return x[:C * L].reshape(C, L, *x.shape[1:]).transpose(0, 1).reshape(L, C * x.shape[1], *x.shape[2:])
 
     @torch.no_grad()
-    def piece_inputs(self, obs, actions, members, L: int, task: int | None = None
+    def sequence_inputs(self, obs, actions, members) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The compact actor inputs over whole episodes, ``[T, B * n_ai, in]``, and their features
+        ``cols`` (:func:`compact`): what :meth:`piece_inputs` cuts into pieces."""
+        return compact(self._sequence_inputs(obs, actions[..., :self.n_ai], members))
+
+    @torch.no_grad()
+    def piece_inputs(self, obs, actions, members, L: int, task: int | None = None,
+                     inputs: tuple[torch.Tensor, torch.Tensor | None] | None = None
                      ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """Actor inputs cut into pieces of L steps, ``[L, C * B * n_ai, in]``, the GRU state
         task ``task``'s actor (the current one's by default) has at each piece's start,
         ``[C * B * n_ai, H]`` (from one pass over whole episodes); the inputs are compact, with the
-        features ``cols`` (:func:`compact`)."""
+        features ``cols`` (:func:`compact`). ``inputs``: :meth:`sequence_inputs` of the same
+        episodes, computed once for several passes (None: computed here)."""
         T, B = obs.shape[:2]
         C = T // L
-        x, cols = compact(self._sequence_inputs(obs, actions[..., :self.n_ai], members))  # [T, B * n_ai, in]
+        x, cols = inputs if inputs is not None else self.sequence_inputs(obs, actions, members)  # [T, B * n_ai, in]
         p = self.actor_params(self.task if task is None else task)
         y = F.relu(sparse_linear(x, p["fc1.weight"], p["fc1.bias"], cols))
         out, _ = torch._VF.gru(y, x.new_zeros(1, x.shape[1], self.cfg.actor_hidden),
@@ -659,7 +670,7 @@ class Learner:
         return self._chunks(x, T, L), h0, cols
 
     def _actor_steps(self, env, eps: float, task: int, members, obs, state, actions, valid=None, avail=None,
-                     state_cols=None) -> dict:
+                     state_cols=None, inputs=None) -> dict:
         """``actor_minibatches`` actor steps of task ``task``'s actor on the batch, by truncated
         back-propagation through time.
 
@@ -672,7 +683,7 @@ class Learner:
         C = T // L
         with torch.no_grad():
             q, k, _ = self.critic(state, state_cols)
-        xc, h0, x_cols = self.piece_inputs(obs, actions, members, L, task)
+        xc, h0, x_cols = self.piece_inputs(obs, actions, members, L, task, inputs)
         qc, kc = self._chunks(q[:, :, :self.n_ai], T, L), self._chunks(k[:, :, :self.n_ai], T, L)
         ac = self._chunks(actions[..., :self.n_ai], T, L)  # [L, C * B, n_ai]
         vc = None if valid is None else self._chunks(valid, T, L)  # [L, C * B]
