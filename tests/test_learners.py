@@ -451,6 +451,38 @@ def test_recognition_probe_random_makes_the_recognisers_episodes_independent_of_
         LearnerConfig.from_overrides({"recognition_probe": "mean"}, "test")
 
 
+def test_recogniser_reset_trains_a_fresh_recogniser_after_every_teammate(tiny):
+    """``recogniser_reset``: the recogniser trained after a teammate starts from an initialisation
+    drawn from (seed, teammate) alone, whatever it learned before; the default trains the last
+    teammate's recogniser further. The reset draws nothing from torch's generator (the run's draws
+    after it are those of a run without it), and the training is deterministic."""
+    from concordctl.runs.run import env_info, load_team, make_env
+
+    spec = load_stream(tiny / "tiny.yaml")
+    team = load_team(spec)
+    info = env_info(make_env(spec, team, 1, 0))
+
+    def trained(reset: bool, before: float) -> tuple[dict, torch.Tensor]:
+        cfg = LearnerConfig.from_overrides({**TINY_LEARNER, "recogniser_reset": reset, "recogniser_epochs": 1,
+                                            "recogniser_patience": 0, "recogniser_lr": 1e-9}, "test")
+        c = Concord(cfg, info, n_tasks=2, seed=0)
+        with torch.no_grad():  # what the recogniser had learned before this teammate
+            for p in c.recogniser.parameters():
+                p.fill_(before)
+        c.before_task(0)
+        c.after_task(0, None, lambda n: make_env(spec, team, n, 7))
+        return {k: v.clone() for k, v in c.recogniser.state_dict().items()}, torch.rand(3)
+
+    (a, next_a), (b, next_b) = trained(True, 0.5), trained(True, -0.25)
+    assert all(torch.equal(a[k], b[k]) for k in a)  # what it learned before is gone
+    assert all(float(a[k].abs().max()) < 0.49 for k in a if k.endswith("weight"))  # a default initialisation
+    (c, next_c), (d, _) = trained(False, 0.5), trained(False, -0.25)
+    assert not all(torch.equal(c[k], d[k]) for k in c)  # without the reset it trains what it had further
+    assert all(float(c[k].abs().max()) > 0.49 for k in c if k.endswith("weight"))
+    assert torch.equal(next_a, next_c) and torch.equal(next_a, next_b)  # torch's generator: as without the reset
+    again, _ = trained(True, 0.5)
+    assert all(torch.equal(a[k], again[k]) for k in a)
+
 
 @pytest.mark.parametrize("output", ["embedding", "nearest"])
 def test_recognition_output_nearest_plays_a_learned_teammates_actor(output):

@@ -55,6 +55,8 @@ class ConcordConfig(CoreConfig):
     # cost stays flat as teammates add up)
     recogniser_patience: int = setting(20, (0, 100_000, True, True))  # stop after this many epochs without a
     # better validation loss (0: never)
+    recogniser_reset: bool = False  # train a freshly initialised recogniser after every teammate (on the buffer of
+    # every teammate so far, as always), not the last teammate's one further (docs/learners.md, "The recogniser")
 
 
 class Concord(Learner):
@@ -166,6 +168,12 @@ class Concord(Learner):
     def train_recogniser(self, env, task: int) -> dict:
         cfg = self.cfg
         ntr = cfg.recogniser_train_episodes
+        if cfg.recogniser_reset:  # a fresh initialisation, drawn from (seed, teammate) without moving torch's generator
+            with torch.random.fork_rng():
+                torch.manual_seed(self.seed * 1000 + task + 333)
+                for m in self.recogniser.modules():
+                    if m is not self.recogniser and hasattr(m, "reset_parameters"):
+                        m.reset_parameters()
         opt = torch.optim.Adam(self.recogniser.parameters(), lr=cfg.recogniser_lr, fused=True)
         z = self.embeddings.detach()
         recs = [self.rec_buffer[f"records.{i}"] for i in range(task + 1)]
