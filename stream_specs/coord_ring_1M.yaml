@@ -15,6 +15,11 @@
 # this stream's first four teammates, 3 seeds, the same checkpoints averaged 127.0 that way and
 # 91.8 the paper's way, where told the teammate (Concord (ID)) they average 126.8
 # (docs/learners.md, "Recognition, not learning").
+# The recogniser is trained afresh after every teammate, for up to 500 epochs with patience 100
+# (recogniser_reset, recogniser_epochs, recogniser_patience; the defaults train the last teammate's
+# recogniser further for at most 100 epochs, patience 20, which had not learned mep-3 in two seeds
+# of three): on those checkpoints, recognised the paper's way, P_t(t) went from 108.0 to 126.4
+# (told: 126.6; docs/learners.md, "The recogniser: undertrained, ...").
 name: coord_ring_1M
 description: >-
   Coord. Ring (random1), 8 MEP then 4 HSP teammates, 1M env steps each, with the quick start's
@@ -31,4 +36,4 @@ eval: {test_episodes: 32, recognition_episodes: 2, epsilon: 0.05}
 learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, updates_per_batch: 4,
           lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true, reg_step: separate, recognition_probe: random,
           entropy_form: uniform, oracle_critic: per_teammate,
-          recognition_output: nearest}
+          recognition_output: nearest, recogniser_reset: true, recogniser_epochs: 500, recogniser_patience: 100}

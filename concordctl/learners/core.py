@@ -586,6 +586,7 @@ class Learner:
         off = self._off_policy_targets(env, buffer, B, eps) if cfg.off_policy and buffer.size >= B else None
         stats: dict[str, float] = {}
         before = self._actor_vector()
+        t0 = self._tick("critic", t0)  # the targets
         # each actor group's episodes and compact inputs, the same for every pass
         groups = []
         for task, idx in self.actor_groups(batch.members):
