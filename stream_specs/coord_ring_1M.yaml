@@ -19,7 +19,8 @@
 # (recogniser_reset, recogniser_epochs, recogniser_patience; the defaults train the last teammate's
 # recogniser further for at most 100 epochs, patience 20, which had not learned mep-3 in two seeds
 # of three): on those checkpoints, recognised the paper's way, P_t(t) went from 108.0 to 126.4
-# (told: 126.6; docs/learners.md, "The recogniser: undertrained, ...").
+# (told: 126.6), and on the whole stream's checkpoints recognition cost nothing (seed 0; docs/learners.md,
+# "The recogniser: undertrained, ..."). It adds 20-30 minutes of recogniser training to a run here.
 name: coord_ring_1M
 description: >-
   Coord. Ring (random1), 8 MEP then 4 HSP teammates, 1M env steps each, with the quick start's
