@@ -29,8 +29,7 @@ from concordctl.evaluation.metrics import all_metrics
 from concordctl.fileio import write_text
 from concordctl.learners.core import Probe, TestPolicy
 from concordctl.runs.runfolder import read_config, read_state
-from concordctl.runs.run import (build_learner, checkpoint_dir, env_info, load_checkpoint, make_env,
-                                     write_json)
+from concordctl.runs.run import build_learner, checkpoint_dir, env_info, load_checkpoint, make_env, write_json
 from concordctl.streams import from_dict
 from concordctl.teammates.store import Zoo
 from concordctl.threads import torch_threads

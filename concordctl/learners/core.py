@@ -552,7 +552,7 @@ class Learner:
                 params: ActorParams, avail: torch.Tensor | None = None) -> torch.Tensor:
         """Epsilon-mixed policy ``[T, B, n_ai, A]`` of the actor over whole episodes."""
         T, B = obs.shape[:2]
-        x, cols = compact(self._sequence_inputs(obs, ai_actions, members))
+        x, cols = self.sequence_inputs(obs, ai_actions, members)
         logits = actor_sequence(params, x, cols=cols)
         return mixed_probs(logits.view(T, B, self.n_ai, -1), eps, avail)
 
@@ -646,7 +646,8 @@ class Learner:
     @torch.no_grad()
     def sequence_inputs(self, obs, actions, members) -> tuple[torch.Tensor, torch.Tensor | None]:
         """The compact actor inputs over whole episodes, ``[T, B * n_ai, in]``, and their features
-        ``cols`` (:func:`compact`): what :meth:`piece_inputs` cuts into pieces."""
+        ``cols`` (:func:`compact`), from the episodes' actions ``[T, B, n]`` (the AI agents' first):
+        what :meth:`piece_inputs` cuts into pieces and the whole-episode policies read."""
         return compact(self._sequence_inputs(obs, actions[..., :self.n_ai], members))
 
     @torch.no_grad()

@@ -8,7 +8,6 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from concordctl.compact import compact
 from concordctl.learners.config import NONNEG, CoreConfig, setting, size
 from concordctl.learners.core import EpisodeBuffer, Learner, StepContext, masked_mean, weighted_drift
 from concordctl.learners.nets import actor_sequence
@@ -49,7 +48,7 @@ class MAS(Learner):
         T, B = b.reward.shape[:2]
         obs, _ = env.decode(b.records, np.arange(T)[:, None])
         valid, _ = env.masks(b.records)
-        x, cols = compact(self._sequence_inputs(obs, torch.from_numpy(b.ai_actions), b.members))
+        x, cols = self.sequence_inputs(obs, torch.from_numpy(b.ai_actions), b.members)
         logits = actor_sequence(self.actor_params(task), x, cols=cols).view(T, B, self.n_ai, -1)
         return masked_mean((logits ** 2).sum(-1), None if valid is None else valid.unsqueeze(-1))
 
