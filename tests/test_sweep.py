@@ -238,6 +238,36 @@ def test_a_failing_run_is_reported_with_its_log_and_the_others_finish(tiny, clus
     assert "\n" not in bad["error"] and "Traceback" in Path(bad["log"]).read_text()
 
 
+def test_a_worker_reports_every_kind_of_progress_record_even_the_recognisers_phases(tiny, tmp_path, monkeypatch):
+    """Concord's recogniser reports ``event: phase`` records (no step counts) after each teammate; a
+    worker that reports every record (no throttling) must pass them on, not fail on them, and the
+    driver's state shows the phase while it runs (this failed a real Concord run of the #21 grid,
+    whose recogniser trains for minutes, where the tiny runs above never outlast the 1 s throttle)."""
+    from concordctl.sweep import worker
+    from concordctl.sweep.progress import RunState
+
+    monkeypatch.setattr(worker, "PROGRESS_EVERY_S", 0.0)
+    run_dir, config = prepare_run(load_stream(tiny / "tiny.yaml"), "concord", 0, {"threads": 1},
+                                  tmp_path / "tiny__concord__s0", False, False)
+    got = []
+    out = worker.run_in_place({"run_dir": str(run_dir), "config": config}, got.append)
+    assert out["run_state"]["complete"] and (run_dir / "eval" / "matrix.json").exists()
+    phases = [r["phase"] for r in got if r.get("phase")]
+    assert any(p.startswith("recogniser: training ") for p in phases), phases
+    s = RunState("r", "tiny", "concord", 0, 2, str(run_dir))
+    for rec in got:
+        s.update(rec)
+        if rec.get("phase"):
+            assert s.where().endswith(": " + rec["phase"]) and s.task_steps >= 0
+    assert s.state == "evaluating" and s.phase is None and s.finished_teammates == 2
+    # the three kinds of record, one by one
+    it = {"stage": 1, "tasks": 2, "task_steps": 40, "steps_per_teammate": 160, "steps_per_s": 9.0, "train_return": 1.0}
+    assert worker.progress_record(it)["task_steps"] == 40
+    assert worker.progress_record({"event": "phase", "stage": 1, "tasks": 2, "phase": "recogniser: training",
+                                   "done": 3, "total": 500})["phase"] == "recogniser: training 3/500"
+    assert worker.progress_record({"event": "task_done", "stage": 1, "tasks": 2})["done_teammate"] is True
+
+
 @pytest.mark.parametrize("sweep, message", [
     ({"streams": ["no_such_stream"], "learners": ["vanilla"], "seeds": [0]}, "field 'streams[0]': unknown stream"),
     ({"streams": ["TINY"], "learners": ["vanilla", "dqn"], "seeds": [0]}, "field 'learners[1]': unknown learner 'dqn'"),

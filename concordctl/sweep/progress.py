@@ -28,6 +28,7 @@ class RunState:
     task_steps: int = 0
     steps_per_teammate: int = 0
     steps_per_s: Optional[float] = None
+    phase: Optional[str] = None  # what follows a teammate's training, while it runs ("recogniser: training 40/500")
     node: Optional[str] = None
     pid: Optional[int] = None
     error: Optional[str] = None
@@ -59,10 +60,15 @@ class RunState:
             self.steps_per_teammate = int(rec.get("steps_per_teammate", self.steps_per_teammate))
         if rec.get("steps_per_s") is not None:
             self.steps_per_s = float(rec["steps_per_s"])
+        if "phase" in rec:
+            self.phase = rec["phase"]
+        if state is not None and state != "running":
+            self.phase = None
 
     def where(self) -> str:
         if self.state in ("running", "evaluating"):
-            return f"{self.state} on {self.node}" if self.node else self.state
+            where = f"{self.state} on {self.node}" if self.node else self.state
+            return f"{where}: {self.phase}" if self.state == "running" and self.phase else where
         if self.state == "failed":
             return f"failed: {self.error or '?'}"
         return self.state

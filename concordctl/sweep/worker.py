@@ -109,6 +109,20 @@ def node_name() -> str:
     return socket.gethostname()
 
 
+def progress_record(rec: dict) -> dict:
+    """What the driver is told of one of ``train``'s progress records (``runs.run.train``): a finished
+    teammate; a phase after a teammate's training (``event: phase``: the recogniser's epochs, ...),
+    with no step counts; or a training iteration, with its steps, rate and return."""
+    out = {"state": "running", "teammate": rec["stage"], "tasks": rec["tasks"]}
+    event = rec.get("event")
+    if event == "task_done":
+        return {**out, "done_teammate": True, "phase": None}
+    if event == "phase":
+        return {**out, "phase": f"{rec['phase']} {rec['done']}/{rec['total']}"}
+    return {**out, "task_steps": rec["task_steps"], "steps_per_teammate": rec["steps_per_teammate"],
+            "steps_per_s": rec["steps_per_s"], "train_return": rec.get("train_return"), "phase": None}
+
+
 def _train_and_evaluate(run_dir: Path, config: dict, report: Callable[[dict], None],
                         on_teammate: Callable[[dict], None]) -> dict:
     """Train (continuing from the folder's last teammate), then evaluate unless already done."""
@@ -120,14 +134,10 @@ def _train_and_evaluate(run_dir: Path, config: dict, report: Callable[[dict], No
     def progress(rec: dict) -> None:
         if rec.get("event") == "task_done":
             on_teammate(rec)
-            report({"state": "running", "teammate": rec["stage"], "tasks": rec["tasks"], "done_teammate": True})
-            return
         now = time.monotonic()
-        if now - last[0] >= PROGRESS_EVERY_S:
+        if rec.get("event") == "task_done" or now - last[0] >= PROGRESS_EVERY_S:
             last[0] = now
-            report({"state": "running", "teammate": rec["stage"], "tasks": rec["tasks"],
-                    "task_steps": rec["task_steps"], "steps_per_teammate": rec["steps_per_teammate"],
-                    "steps_per_s": rec["steps_per_s"], "train_return": rec.get("train_return")})
+            report(progress_record(rec))
 
     t0 = time.perf_counter()
     state = train(run_dir, config, progress=progress)
