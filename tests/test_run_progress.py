@@ -79,6 +79,10 @@ def test_without_a_terminal_one_line_per_teammate_and_a_log_beside_the_run(strea
     state = json.loads((run / "state.json").read_text())
     assert state["steps_per_s"] > 0
     assert {"rollout", "critic", "actor", "recogniser", "checkpoint", "total"} <= set(state["seconds"])
+    # the machine the run trained on, in one line (CPU, cores, bfloat16, torch and its threads)
+    from concordctl.runs.run import machine
+
+    assert state["machines"] == [machine()] and " cores, " in machine() and "bfloat16, torch " in machine()
 
 
 def test_the_recognisers_epochs_are_capped_and_it_stops_on_a_plateau(stream, tmp_path):

@@ -259,6 +259,9 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
         log(note)
     timings = learner.timings
     prior = _read_timings(run_dir)  # a resumed run's seconds so far
+    here = machine()
+    machines = _read_machines(run_dir)
+    machines += [here] if here not in machines else []  # every machine a session of the run trained on
     sessions_steps = 0
 
     def phase(name: str, i: int, n: int) -> None:
@@ -349,7 +352,7 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
         seconds["total"] = prior.get("total", 0.0) + elapsed
         state = {"finished_tasks": task + 1, "total_tasks": N, "complete": task + 1 == N, "total_steps": total_steps,
                  "steps_per_teammate": planned, "seconds": seconds,
-                 "steps_per_s": (total_steps) / max(seconds["total"], 1e-9)}
+                 "steps_per_s": (total_steps) / max(seconds["total"], 1e-9), "machines": machines}
         write_json(run_dir / "state.json", state)
         log(f"teammate {task + 1}/{N} done: {task_steps:,} steps, return {rets[-1]:.1f}, elapsed {fmt_seconds(elapsed)}, "
             f"remaining ~{fmt_seconds(remaining)}")
@@ -366,6 +369,38 @@ def _train(run_dir: Path, config: dict, spec: StreamSpec, seed: int, cfg: Learne
             f"learning, recognition and checkpoints; " + ", ".join(
                 f"{k} {fmt_seconds(v)}" for k, v in sorted(learner.timings.items(), key=lambda kv: -kv[1])))
     return state
+
+
+def machine() -> str:
+    """This machine in one line, for a run's ``state.json``: the CPU's model name (``/proc/cpuinfo``,
+    else ``platform.processor()``), its logical cores, whether it multiplies bfloat16 in hardware, and
+    the torch build and its thread count now (inside a run: the run's), e.g. ``AMD EPYC, 2 cores, no bfloat16, torch
+    2.13.0+cpu, 1 thread``."""
+    import platform
+
+    import torch
+
+    from concordctl.learners.nets import cpu_has_bf16
+
+    name = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            name = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), "")
+    except OSError:
+        pass
+    name = name or platform.processor() or platform.machine() or "unknown CPU"
+    threads = torch.get_num_threads()
+    return (f"{name}, {os.cpu_count()} cores, {'bfloat16' if cpu_has_bf16() else 'no bfloat16'}, "
+            f"torch {torch.__version__}, {threads} thread{'s' if threads != 1 else ''}")
+
+
+def _read_machines(run_dir: Path) -> list[str]:
+    """The machines a resumed run's ``state.json`` records for its earlier sessions."""
+    try:
+        got = read_json(run_dir / "state.json").get("machines") or []
+    except ConcordError:
+        return []
+    return [str(m) for m in got] if isinstance(got, list) else []
 
 
 def _read_timings(run_dir: Path) -> dict[str, float]:
