@@ -72,6 +72,20 @@ def test_missing_cells_only_void_the_metrics_that_need_them():
     assert np.isnan(mf).all()
 
 
+def test_plasticity_is_the_mean_of_the_diagonal():
+    from concordctl.evaluation import plasticity
+
+    assert plasticity(P3) == pytest.approx((P3[0, 0] + P3[1, 1] + P3[2, 2]) / 3)
+    assert plasticity([[7.0]]) == 7.0
+    assert math.isnan(plasticity([[1.0], [2.0], [6.0]]))  # one multi-task checkpoint: no diagonal
+    P = P3.copy()
+    P[2, 2] = np.nan
+    assert math.isnan(plasticity(P))
+    P = P3.copy()
+    P[2, 0] = np.nan  # off the diagonal: not needed
+    assert plasticity(P) == pytest.approx(plasticity(P3))
+
+
 def test_bad_shape():
     with pytest.raises(ValueError):
         average([1.0, 2.0])

@@ -439,3 +439,67 @@ def test_final_return_figure_without_held_out_teammates(report, runs):
     assert {r["held_out"] for r in rows} == {"false"}
     oracle = [float(r["value"]) for r in rows if r["algo"] == "oracle" and r["seed"] == "1"]
     assert oracle == [111.0] * 3      # its one multi-task checkpoint
+
+
+# ---------------------------------------------------------------- learning each teammate: P_t(t)
+
+def test_own_turn_table_means_marks_and_per_teammate_cells(report, runs):
+    out = runs / "report"
+    md = (out / "plasticity.md").read_text().strip().splitlines()
+    # Concord's diagonal is 100 + s everywhere: 101 ± 1; Vanilla's 100, 100, 100 + s: means 100, 100.33,
+    # 100.67, which interleave with Concord's 100, 101, 102: no significant difference
+    assert md[0] == "| Stream | Vanilla | Concord |"  # Oracle's one checkpoint is no diagonal: left out
+    assert md[2] == "| toy | 100.33 ± 0.33 ~ | 101.00 ± 1.00 |"
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in md if line.startswith("| toy/")}
+    # own turn / after the stream, means over seeds: Vanilla forgets mep-0 (100 -> 40 + s)
+    assert rows["toy/mep-0/final"] == "| toy/mep-0/final | 100.0 / 41.0 | 101.0 / 101.0 |"
+    assert rows["toy/hsp-0/final"] == "| toy/hsp-0/final | 101.0 / 101.0 | 101.0 / 101.0 |"
+    text = (out / "report.md").read_text()
+    assert "## Learning each teammate: P_t(t)" in text and "(plasticity.csv)" in text
+    assert "Left out (not one checkpoint per teammate): `toy__oracle__s0`" in text
+    with (out / "plasticity.csv").open() as f:
+        got = list(csv.DictReader(f))
+    assert len(got) == 2 * 3 * 3  # Vanilla and Concord, 3 seeds, 3 teammates
+    v2 = {r["teammate"]: r for r in got if r["algo"] == "vanilla" and r["seed"] == "2"}
+    assert float(v2["toy/mep-0/final"]["own_turn"]) == 100 and float(v2["toy/mep-0/final"]["final"]) == 42
+    assert report.to_json()["plasticity"][0]["algos"]["concord"]["mean"]["values"] == [100.0, 101.0, 102.0]
+
+
+def test_own_turn_marks_a_learner_that_does_not_learn(tmp_path):
+    for s in SEEDS:
+        write_run(tmp_path, "concord", s, concord_P(s))
+        # learns nothing in its own turn (10 + s on the diagonal), so nothing to forget
+        write_run(tmp_path, "ewc", s, [[10 + s, 10, 10], [5, 10 + s, 10], [5, 5, 10 + s]])
+    build_report([str(tmp_path / "toy__*")], out=tmp_path / "rep")
+    md = (tmp_path / "rep" / "plasticity.md").read_text()
+    assert "| toy | 11.00 ± 1.00 - | 101.00 ± 1.00 |" in md
+
+
+def test_training_time_from_state_json(tmp_path):
+    runs = []
+    for s, (sps, machines) in enumerate([(3000.0, ["AMD EPYC, 2 cores, no bfloat16, torch 2.13.0+cpu, 1 thread"]),
+                                         (1500.0, None)]):
+        run = write_run(tmp_path, "concord", s, concord_P(s))
+        state = {"finished_tasks": 3, "total_tasks": 3, "complete": True, "total_steps": 12_000_000,
+                 "steps_per_s": sps, "seconds": {"rollout": 400.0, "critic": 800.0, "recogniser": 300.0,
+                                                 "total": 12_000_000 / sps}}
+        if machines:
+            state["machines"] = machines
+        (run / "state.json").write_text(json.dumps(state))
+        runs.append(run)
+    rep = build_report([str(tmp_path / "toy__*")], out=tmp_path / "rep")
+    md = (tmp_path / "rep" / "throughput.md").read_text().strip().splitlines()
+    assert md[0] == "| run | env steps | env steps/s | wall time | rollout (s) | critic (s) | recogniser (s) | machine |"
+    assert md[2] == ("| `toy__concord__s0` | 12,000,000 | 3,000 | 1 h 07 min | 400 | 800 | 300 "
+                     "| AMD EPYC, 2 cores, no bfloat16, torch 2.13.0+cpu, 1 thread |")
+    assert md[3] == "| `toy__concord__s1` | 12,000,000 | 1,500 | 2 h 13 min | 400 | 800 | 300 |  |"
+    assert "## Training time" in rep.report_md.read_text()
+    with (tmp_path / "rep" / "throughput.csv").open() as f:
+        got = list(csv.DictReader(f))
+    assert [float(r["seconds_total"]) for r in got] == [4000.0, 8000.0] and got[1]["machines"] == ""
+
+
+def test_no_recorded_time_no_training_time_section(report, runs):
+    # the fixture's state.json files record no seconds
+    assert not (runs / "report" / "throughput.md").exists()
+    assert "## Training time" not in (runs / "report" / "report.md").read_text()

@@ -7,7 +7,9 @@ the average is defined.  In 1-based notation, with ``N`` teammates:
 
 - average ``1/N sum_i P_i(N)`` (the last column),
 - forgetting ``1/(N-1) sum_{i<N} (P_i(N) - P_i(i))`` (negative = forgot),
-- forward transfer ``1/(N-1) sum_{i>=2} P_i(i-1)`` (play with a teammate before training on it).
+- forward transfer ``1/(N-1) sum_{i>=2} P_i(i-1)`` (play with a teammate before training on it),
+- plasticity ``1/N sum_i P_i(i)`` (the diagonal: each teammate right after its own turn; not one of the
+  paper's metrics, but a learner that does not learn a teammate has nothing to keep or forget).
 
 A metric whose cells include a NaN, or that is undefined for the shape (``N == 1``, ``T != N``), is
 NaN from the functions and ``None`` from :func:`all_metrics`.
@@ -21,8 +23,8 @@ from typing import Optional, Sequence
 import numpy as np
 from scipy.stats import ranksums
 
-__all__ = ["as_matrix", "average", "forgetting", "forward_transfer", "max_forgetting_per_teammate", "all_metrics",
-           "wilcoxon_test", "wilcoxon_mark"]
+__all__ = ["as_matrix", "average", "forgetting", "forward_transfer", "plasticity", "max_forgetting_per_teammate",
+           "all_metrics", "wilcoxon_test", "wilcoxon_mark"]
 
 
 def as_matrix(P) -> np.ndarray:
@@ -62,6 +64,16 @@ def forward_transfer(P) -> float:
     if arr is None:
         return math.nan
     return float(np.mean(np.diagonal(arr, offset=-1)))
+
+
+def plasticity(P) -> float:
+    """``1/N sum_i P_i(i)``: each teammate's score at the checkpoint right after training on it (the
+    diagonal), i.e. how well the learner learned the teammate in its own turn.  NaN unless ``P`` is
+    square (a one-teammate stream's single cell counts), or where a diagonal cell is NaN."""
+    arr = as_matrix(P)
+    if arr.shape[0] != arr.shape[1]:
+        return math.nan
+    return float(np.mean(np.diag(arr)))
 
 
 def max_forgetting_per_teammate(P) -> np.ndarray:

@@ -13,7 +13,7 @@ from concordctl.errors import ConcordError
 from concordctl.report import tables
 from concordctl.fileio import write_text
 from concordctl.report.runs import Run, find_runs, read_curves, read_embeddings
-from concordctl.report.tables import METRICS, HeldOut, Summary, algo_name
+from concordctl.report.tables import METRICS, HeldOut, Plasticity, Summary, algo_name
 
 
 @dataclass
@@ -28,6 +28,7 @@ class Report:
     groups: dict[tuple[str, str], list[Run]]
     summary: Summary
     heldout: Optional[HeldOut] = None    # None when no complete run has held-out teammates (matrix.json 'extra')
+    plasticity: Optional[Plasticity] = None  # P_t(t); None when no complete run has a square P
     files: dict[str, list[Path]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
@@ -53,6 +54,7 @@ class Report:
         return {"report": str(self.report_md), "out": str(self.out), "reference": self.reference,
                 "patterns": self.patterns, "groups": groups,
                 "heldout": self.heldout.to_json() if self.heldout is not None else [],
+                "plasticity": self.plasticity.to_json() if self.plasticity is not None else [],
                 "incomplete": [{"run": r.name, "path": str(r.path), "stream": r.stream, "algo": r.algo,
                                 "seed": r.seed, "reason": r.reason} for r in self.incomplete],
                 "ignored": [str(p) for p in self.ignored], "notes": self.notes,
@@ -96,8 +98,10 @@ def build_report(patterns: Sequence[str], out: Path = Path("results/report"), re
     groups = group_runs(runs)
     summary = tables.summarise(groups, reference)
     heldout = tables.summarise_heldout(groups, reference)
+    plast = tables.summarise_plasticity(groups, reference)
     rep = Report(out=out, patterns=list(patterns), reference=reference, runs=runs, ignored=ignored, groups=groups,
-                 summary=summary, heldout=heldout if heldout.streams else None)
+                 summary=summary, heldout=heldout if heldout.streams else None,
+                 plasticity=plast if plast.streams else None)
     if not groups:
         rep.notes.append("No complete run: nothing to tabulate or plot.")
     else:
@@ -122,12 +126,28 @@ def _write_tables(rep: Report) -> None:
         write_text(out / "table3.csv", tables.table_csv(s, ("forgetting", "forward_transfer"))),
         write_text(out / "per_seed.csv", tables.per_seed_csv(rep.groups)),
     ]
+    p, trained = rep.plasticity, _trained(rep)
+    rep.files["plasticity"] = [] if p is None else [
+        write_text(out / "plasticity.md", tables.plasticity_markdown(p)),
+        write_text(out / "plasticity.csv", tables.plasticity_csv(p, rep.groups)),
+    ]
+    timed = tables.throughput_markdown(trained)
+    rep.files["throughput"] = [] if not timed else [
+        write_text(out / "throughput.md", timed),
+        write_text(out / "throughput.csv", tables.throughput_csv(trained)),
+    ]
     h = rep.heldout
     rep.files["heldout"] = [] if h is None else [
         write_text(out / "heldout.md", tables.heldout_markdown(h)),
         write_text(out / "heldout.tex", tables.heldout_latex(h)),
         write_text(out / "heldout.csv", tables.heldout_csv(h)),
     ]
+
+
+def _trained(rep: Report) -> list[Run]:
+    """The complete runs of the report's groups (a run evaluated ``--as`` another learner included; the
+    training-time table leaves it out, as it is the same training)."""
+    return [r for runs in rep.groups.values() for r in runs]
 
 
 def _read_inputs(rep: Report) -> dict[Path, object]:
@@ -273,6 +293,22 @@ def _heldout_markdown(rep: Report, marks: str) -> list[str]:
     return lines
 
 
+def _plasticity_markdown(rep: Report, marks: str) -> list[str]:
+    p = rep.plasticity
+    if p is None:
+        return []
+    lines = ["## Learning each teammate: P_t(t)", "",
+             "`1/N Σ_t P_t(t)`, the diagonal of P: the score with each teammate at the checkpoint right after "
+             "its own turn. Not one of the paper's tables, but a learner that does not learn a teammate has "
+             "nothing to remember or forget, so read the averages above with it. (A multi-task learner such as "
+             "Oracle trains with every teammate at each stage, so its diagonal is not a per-teammate measure.) "
+             + marks, "", tables.plasticity_markdown(p)]
+    if p.left_out:
+        lines += [f"Left out (not one checkpoint per teammate): {', '.join(f'`{n}`' for n in p.left_out)}.", ""]
+    return lines + ["Files: [plasticity.md](plasticity.md), [plasticity.csv](plasticity.csv) (every seed's "
+                    "own-turn and final value per teammate).", ""]
+
+
 def _markdown(rep: Report) -> str:
     s = rep.summary
     lines = ["# concordctl report", "",
@@ -302,6 +338,7 @@ def _markdown(rep: Report) -> str:
                   "`1/(N-1) Σ_{i≥2} P_i(i-1)`; higher is better for both. " + marks, "",
                   tables.table3_markdown(s), "Files: [table3.md](table3.md), [table3.tex](table3.tex), "
                   "[table3.csv](table3.csv).", ""]
+        lines += _plasticity_markdown(rep, marks)
         lines += _heldout_markdown(rep, marks)
         lines += ["## P matrices (the paper's Fig. 12-15)", "",
                   "Row i = teammate, column t = checkpoint after training on task t; mean over seeds.", ""]
@@ -339,6 +376,14 @@ def _markdown(rep: Report) -> str:
             few = [n for n in rep.notes if ": no t-SNE: " in n]
             lines += [("Skipped: " + " ".join(few)) if few else "Skipped: no complete run has `eval/embeddings.json`.",
                       ""]
+    if rep.files.get("throughput"):
+        lines += ["## Training time", "",
+                  "From each trained run's `state.json`: env steps, env steps/s over the whole run (learning, "
+                  "recognition, periodic evaluation and checkpoints included), wall time and the seconds of each "
+                  "part, summed over the run's sessions; the machine where `train` recorded it. Times from "
+                  "different machines, or from runs that shared one, are not comparable.", "",
+                  tables.throughput_markdown(_trained(rep)),
+                  "Files: [throughput.md](throughput.md), [throughput.csv](throughput.csv).", ""]
     if rep.ignored:
         lines += ["## Ignored", "", "Matched by `--runs` but not run folders: "
                   + ", ".join(f"`{p}`" for p in rep.ignored) + ".", ""]

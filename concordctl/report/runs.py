@@ -43,6 +43,7 @@ class Run:
     extra_teammates: list[str] = field(default_factory=list)   # held-out teammates (matrix.json 'extra')
     extra_P: Optional[np.ndarray] = None  # [extra teammates, checkpoints], NaN where missing
     evaluated_as: str = ""               # `eval matrix --as` (eval/as-<learner>/): the learner it was evaluated as
+    state: dict = field(default_factory=dict)  # state.json as written by `train` ({} when absent)
 
     @property
     def eval_dir(self) -> Path:
@@ -179,7 +180,7 @@ def load_run(path: Path, evaluated_as: str = "") -> Run:
     if evaluated_as:
         algo = evaluated_as
     state_path = path / "state.json"
-    state_reason = ""
+    state_reason, state = "", {}
     if state_path.exists():
         state = read_json(state_path)
         if not isinstance(state, dict) or not isinstance(state.get("complete"), bool):
@@ -188,7 +189,8 @@ def load_run(path: Path, evaluated_as: str = "") -> Run:
             state_reason = (f"training stopped after {state.get('finished_tasks', '?')} of "
                             f"{state.get('total_tasks', '?')} tasks (state.json)")
     run = Run(path=path, name=path.name + (f" (as {evaluated_as})" if evaluated_as else ""), stream=stream,
-              algo=algo, seed=seed, complete=False, evaluated_as=evaluated_as)
+              algo=algo, seed=seed, complete=False, evaluated_as=evaluated_as,
+              state=state)
     if not run.matrix_path.exists():
         run.reason = state_reason or "no eval/matrix.json (run `concordctl eval matrix`)"
         return run

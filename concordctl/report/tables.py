@@ -1,6 +1,7 @@
-"""The paper's Table 4 (average performance) and Table 3 (forgetting, forward transfer) analogues, and
-the held-out teammates table (generalisation to teammates outside the stream): mean ± std over seeds
-with Wilcoxon rank-sum marks against a reference algorithm, as Markdown, LaTeX and CSV."""
+"""The paper's Table 4 (average performance) and Table 3 (forgetting, forward transfer) analogues, the
+held-out teammates table (generalisation to teammates outside the stream), how well each teammate was
+learned in its own turn (P_t(t)): mean ± std over seeds with Wilcoxon rank-sum marks against a
+reference algorithm, as Markdown, LaTeX and CSV; and the runs' training time from state.json."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from typing import Optional
 
 import numpy as np
 
-from concordctl.evaluation.metrics import wilcoxon_test
+from concordctl.evaluation.metrics import plasticity, wilcoxon_test
 from concordctl.report.runs import Run
 
 METRICS = ("average", "forgetting", "forward_transfer")
@@ -350,3 +351,173 @@ def heldout_csv(h: HeldOut) -> str:
 
 def _opt(v: Optional[float], digits: int = 4) -> str:
     return "" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
+
+
+@dataclass
+class Plasticity:
+    """Learning each teammate in its own turn.  Per (stream, algo): ``means``, each seed's mean over the
+    teammates of ``P_t(t)`` (the diagonal), with its rank-sum mark against the reference; ``own`` and
+    ``final``, per teammate, ``P_t(t)`` and ``P_t(N)`` over seeds.  Only runs with one checkpoint per
+    teammate (a square P) count; ``left_out`` names the others (e.g. a one-checkpoint multi-task run)."""
+
+    streams: list[str]
+    teammates: dict[str, list[str]]            # per stream, in stream order (union over its algorithms)
+    algos: list[str]
+    reference: str
+    means: dict[tuple[str, str], Cell]
+    own: dict[tuple[str, str], dict[str, Cell]]
+    final: dict[tuple[str, str], dict[str, Cell]]
+    left_out: list[str] = field(default_factory=list)
+
+    def to_json(self) -> list[dict]:
+        return [{"stream": s, "teammates": self.teammates[s],
+                 "algos": {a: {"mean": self.means[(s, a)].as_dict(),
+                               "own_turn": {t: c.as_dict() for t, c in self.own[(s, a)].items()},
+                               "final": {t: c.as_dict() for t, c in self.final[(s, a)].items()}}
+                           for a in self.algos if (s, a) in self.means}} for s in self.streams]
+
+
+def summarise_plasticity(groups: dict[tuple[str, str], list[Run]], reference: str,
+                         level: float = LEVEL) -> Plasticity:
+    """P_t(t) of every complete run with a square P: the per-seed mean over teammates (marked against
+    ``reference`` in the same stream, as :func:`summarise` does) and, per teammate, its own-turn and
+    final values.  A NaN cell leaves that seed out of the teammate's cell and of the mean."""
+    means: dict[tuple[str, str], Cell] = {}
+    own: dict[tuple[str, str], dict[str, Cell]] = {}
+    final: dict[tuple[str, str], dict[str, Cell]] = {}
+    teammates: dict[str, list[str]] = {}
+    left_out: list[str] = []
+    for (stream, algo), runs in sorted(groups.items()):
+        square = [r for r in runs if r.P is not None and r.P.shape[0] == r.P.shape[1]]
+        left_out += [r.name for r in runs if all(r is not q for q in square)]
+        if not square:
+            continue
+        names = teammates.setdefault(stream, [])
+        names += [t for t in square[0].teammates if t not in names]
+        have = [(r.seed, plasticity(r.P)) for r in square]
+        means[(stream, algo)] = Cell(seeds=[sd for sd, v in have if math.isfinite(v)],
+                                     values=[v for _, v in have if math.isfinite(v)])
+        own[(stream, algo)], final[(stream, algo)] = {}, {}
+        for i, t in enumerate(square[0].teammates):
+            for out, col in ((own, i), (final, -1)):
+                vals = [(r.seed, float(r.P[i, col])) for r in square if np.isfinite(r.P[i, col])]
+                out[(stream, algo)][t] = Cell(seeds=[sd for sd, _ in vals], values=[v for _, v in vals])
+    for (stream, algo), cell in means.items():
+        if algo != reference and (stream, reference) in means:
+            mark_against(cell, means[(stream, reference)], level)
+    return Plasticity(streams=sorted(teammates), teammates=teammates, algos=order_algos(a for _, a in means),
+                      reference=reference, means=means, own=own, final=final, left_out=left_out)
+
+
+def plasticity_markdown(p: Plasticity) -> str:
+    """The mean P_t(t) per stream and algorithm (one row per stream), then per stream one row per
+    teammate with ``own turn / after the stream`` (means over seeds)."""
+    header = ["Stream"] + [algo_name(a) for a in p.algos]
+    out = _md(header, [[s] + [format_cell(p.means.get((s, a))) for a in p.algos] for s in p.streams])
+    for s in p.streams:
+        algos = [a for a in p.algos if (s, a) in p.means]
+        rows = []
+        for t in p.teammates[s]:
+            row = [t]
+            for a in algos:
+                o, f = p.own[(s, a)].get(t), p.final[(s, a)].get(t)
+                row.append(f"{_cell_mean(o)} / {_cell_mean(f)}")
+            rows.append(row)
+        out += f"\n{s}, per teammate: own turn P_t(t) / after the stream P_t(N), mean over seeds\n\n"
+        out += _md(["Teammate"] + [algo_name(a) for a in algos], rows)
+    return out
+
+
+def _cell_mean(cell: Optional[Cell]) -> str:
+    return "—" if cell is None or not cell.values else f"{cell.mean:.1f}"
+
+
+def plasticity_csv(p: Plasticity, groups: dict[tuple[str, str], list[Run]]) -> str:
+    """Long CSV: one row per (stream, algo, seed, teammate) with P_t(t) and P_t(N) (empty where NaN)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["stream", "algo", "seed", "run", "teammate", "own_turn", "final"])
+    for (s, a) in sorted(groups):
+        if (s, a) not in p.means:
+            continue
+        for r in groups[(s, a)]:
+            if r.P.shape[0] != r.P.shape[1]:
+                continue
+            for i, t in enumerate(r.teammates):
+                w.writerow([s, a, r.seed, r.name, t, _opt(float(r.P[i, i]), 6), _opt(float(r.P[i, -1]), 6)])
+    return buf.getvalue()
+
+
+def _seconds(state: dict) -> dict[str, float]:
+    sec = state.get("seconds")
+    if not isinstance(sec, dict):
+        return {}
+    return {k: float(v) for k, v in sec.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+
+
+def _timed(runs: list[Run]) -> tuple[list[Run], list[str]]:
+    """The trained runs whose ``state.json`` records their time (by name; a run evaluated ``--as``
+    another learner is the same training, so it is left out) and the parts of their ``seconds``
+    in the order they first appear, ``total`` last."""
+    timed = sorted((r for r in runs if not r.evaluated_as and _seconds(r.state).get("total")), key=lambda r: r.name)
+    parts: list[str] = []
+    for r in timed:
+        parts += [k for k in _seconds(r.state) if k not in parts and k != "total"]
+    return timed, parts + ["total"]
+
+
+def _machines(r: Run) -> str:
+    got = r.state.get("machines") or []
+    return "; ".join(map(str, got)) if isinstance(got, list) else str(got)
+
+
+def throughput_rows(runs: list[Run]) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of the training-time table, one row per timed run (:func:`_timed`): env steps,
+    env steps/s over the whole run, wall time, the seconds of each part (``state.json`` ``seconds``:
+    rollout, critic, actor, what follows each teammate, ...) and, where any run records them
+    (``state.json`` ``machines``, since 2026-12-24), the machines it trained on."""
+    timed, parts = _timed(runs)
+    parts = parts[:-1]
+    with_machine = any(_machines(r) for r in timed)
+    header = (["run", "env steps", "env steps/s", "wall time"] + [f"{k} (s)" for k in parts]
+              + (["machine"] if with_machine else []))
+    rows = []
+    for r in timed:
+        sec, st = _seconds(r.state), r.state
+        steps, sps = st.get("total_steps"), st.get("steps_per_s")
+        rows.append([f"`{r.name}`", f"{steps:,}" if isinstance(steps, int) else "",
+                     f"{sps:,.0f}" if isinstance(sps, (int, float)) else "", _wall(sec["total"])]
+                    + [f"{sec[k]:,.0f}" if k in sec else "" for k in parts]
+                    + ([_machines(r)] if with_machine else []))
+    return header, rows
+
+
+def _wall(seconds: float) -> str:
+    """``1 h 07 min`` (to the minute) from an hour on, ``35 min 55 s`` below it."""
+    if seconds >= 3600:
+        m = round(seconds / 60)
+        return f"{m // 60} h {m % 60:02d} min"
+    m, s = divmod(int(round(seconds)), 60)
+    return f"{m} min {s:02d} s"
+
+
+def throughput_markdown(runs: list[Run]) -> str:
+    header, rows = throughput_rows(runs)
+    return _md(header, rows) if rows else ""
+
+
+def throughput_csv(runs: list[Run]) -> str:
+    """One row per timed run: run, stream, algo, seed, total_steps, steps_per_s, machines, then each
+    part's seconds (``seconds_<part>``, empty where the run has no such part)."""
+    timed, parts = _timed(runs)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["run", "stream", "algo", "seed", "total_steps", "steps_per_s", "machines"]
+               + [f"seconds_{k}" for k in parts])
+    for r in timed:
+        sec, st = _seconds(r.state), r.state
+        sps = st.get("steps_per_s")
+        w.writerow([r.name, r.stream, r.algo, r.seed, st.get("total_steps", ""),
+                    _opt(float(sps), 1) if isinstance(sps, (int, float)) else "", _machines(r)]
+                   + [_opt(sec.get(k), 3) for k in parts])
+    return buf.getvalue()
