@@ -238,6 +238,34 @@ def test_a_failing_run_is_reported_with_its_log_and_the_others_finish(tiny, clus
     assert "\n" not in bad["error"] and "Traceback" in Path(bad["log"]).read_text()
 
 
+def test_a_sweep_into_a_run_folder_another_process_writes_into_is_refused_before_anything_is_written(
+        tiny, tmp_path, monkeypatch, capsys):
+    """The driver takes every run folder's writer lock before it writes or deletes anything, as ``train``
+    does: while another process holds one (a ``train`` of it; here the test holds its lock), the sweep
+    is refused with exit 2 and one line naming the folder, even with --force, and nothing is written."""
+    from concordctl.cli.main import main
+    from concordctl.runs.runfolder import lock_run
+
+    results = tmp_path / "results"
+    busy = results / "tiny__vanilla__s1"
+    busy.mkdir(parents=True)
+    (busy / "train.log").write_text("another writer's log\n")
+    for extra in ([], ["--force"]):
+        monkeypatch.setattr(sys, "argv", ["concordctl", "sweep", "--streams", str(tiny / "tiny.yaml"), "--algos",
+                                          "vanilla", "--seeds", "0,1", "--jobs", "2", "--results", str(results),
+                                          "--no-report", "--json", *extra])
+        with lock_run(busy), pytest.raises(SystemExit) as exc:
+            main()
+        err = capsys.readouterr().err.strip()
+        assert exc.value.code == 2 and err.startswith("error:") and "\n" not in err and str(busy) in err, err
+        assert sorted(p.name for p in results.iterdir()) == ["tiny__vanilla__s1"]  # no other folder, no status
+        assert (busy / "train.log").read_text() == "another writer's log\n" and len(list(busy.iterdir())) == 1
+    # and once it is free, the sweep runs both
+    code, out, text = _sweep("--streams", str(tiny / "tiny.yaml"), "--algos", "vanilla", "--seeds", "0,1",
+                             "--jobs", "2", "--results", str(results), "--no-report")
+    assert code == 0 and [r["state"] for r in out["runs"]] == ["done", "done"], text
+
+
 def test_a_worker_reports_every_kind_of_progress_record_even_the_recognisers_phases(tiny, tmp_path, monkeypatch):
     """Concord's recogniser reports ``event: phase`` records (no step counts) after each teammate; a
     worker that reports every record (no throttling) must pass them on, not fail on them, and the

@@ -65,7 +65,23 @@ def write_configs(jobs: list[Job]) -> None:
 
 def run_sweep(sweep: SweepSpec, jobs: list[Job], backend, root: Path, console: Console, live: bool = True,
               force: bool = False, report: bool = True, resume_hint: str = "") -> dict:
-    """Run the grid; returns the summary (see :func:`concordctl.sweep.progress.summary`)."""
+    """Run the grid; returns the summary (see :func:`concordctl.sweep.progress.summary`).  The writer
+    lock of every run folder is taken first and held to the end, as ``train`` holds its folder's: while
+    a ``train`` or another sweep writes into one of them, the sweep is refused at once
+    (:class:`concordctl.locks.LockHeld`, naming the folder and the holder's pid) before anything is
+    written or deleted (``--force``)."""
+    from contextlib import ExitStack
+
+    from concordctl.runs.runfolder import lock_run
+
+    with ExitStack() as locks:
+        for job in jobs:
+            locks.enter_context(lock_run(job.run_dir))
+        return _run_locked(sweep, jobs, backend, root, console, live, force, report, resume_hint)
+
+
+def _run_locked(sweep: SweepSpec, jobs: list[Job], backend, root: Path, console: Console, live: bool,
+                force: bool, report: bool, resume_hint: str) -> dict:
     t_start = time.time()
     states = prepare(jobs, force)
     by_name = {s.name: s for s in states}
