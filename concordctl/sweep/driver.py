@@ -23,9 +23,10 @@ def status_path(root: Path, sweep: str) -> Path:
     return root / ".sweeps" / f"{sweep}.json"
 
 
-def prepare(jobs: list[Job], force: bool) -> list[RunState]:
-    """Write each run's config.json (a run already there must have the same configuration, as
-    ``train --resume`` asks) and say which runs are finished and evaluated."""
+def prepare(jobs: list[Job], force: bool, delete: bool = True) -> list[RunState]:
+    """Check each run folder (a run already there must have the same configuration, as ``train
+    --resume`` asks; with ``force``, be a run folder, which is then deleted unless ``delete`` is
+    false: a check only) and say which runs are finished and evaluated."""
     from concordctl.runs.run import RUN_FORMAT, config_differences, read_json
 
     states = []
@@ -36,9 +37,10 @@ def prepare(jobs: list[Job], force: bool) -> list[RunState]:
             if force:
                 if old.get("format") != RUN_FORMAT:
                     raise ConcordError(f"{job.run_dir}: not a concordctl run folder; refusing to delete it")
-                import shutil
+                if delete:
+                    import shutil
 
-                shutil.rmtree(job.run_dir)
+                    shutil.rmtree(job.run_dir)
             else:
                 diff = config_differences(old, job.config)
                 if diff:
@@ -65,30 +67,32 @@ def write_configs(jobs: list[Job]) -> None:
 
 def run_sweep(sweep: SweepSpec, jobs: list[Job], backend, root: Path, console: Console, live: bool = True,
               force: bool = False, report: bool = True, resume_hint: str = "") -> dict:
-    """Run the grid; returns the summary (see :func:`concordctl.sweep.progress.summary`).  The writer
-    lock of every run folder is taken first and held to the end, as ``train`` holds its folder's: while
-    a ``train`` or another sweep writes into one of them, the sweep is refused at once
-    (:class:`concordctl.locks.LockHeld`, naming the folder and the holder's pid) before anything is
-    written or deleted (``--force``)."""
+    """Run the grid; returns the summary (see :func:`concordctl.sweep.progress.summary`).  First every
+    run folder is checked and the backend reached (a bad run or an unreachable cluster stops the sweep
+    before anything is written). Then the writer lock of every run folder is taken and held to the end,
+    as ``train`` holds its folder's: while a ``train`` or another sweep writes into one of them, the
+    sweep is refused at once (:class:`concordctl.locks.LockHeld`, naming the folder and the holder's
+    pid) before anything is written or deleted (``--force``)."""
     from contextlib import ExitStack
 
     from concordctl.runs.runfolder import lock_run
 
+    t_start = time.time()
+    checked = prepare(jobs, force, delete=False)
+    if any(s.state != "reused" for s in checked) and hasattr(backend, "start"):
+        backend.start()
     with ExitStack() as locks:
         for job in jobs:
             locks.enter_context(lock_run(job.run_dir))
-        return _run_locked(sweep, jobs, backend, root, console, live, force, report, resume_hint)
+        return _run_locked(sweep, jobs, backend, root, console, live, force, report, resume_hint, t_start)
 
 
 def _run_locked(sweep: SweepSpec, jobs: list[Job], backend, root: Path, console: Console, live: bool,
-                force: bool, report: bool, resume_hint: str) -> dict:
-    t_start = time.time()
-    states = prepare(jobs, force)
+                force: bool, report: bool, resume_hint: str, t_start: float) -> dict:
+    states = prepare(jobs, force)  # again, under the locks: what another writer finished meanwhile counts
     by_name = {s.name: s for s in states}
     todo = [j for j, s in zip(jobs, states) if s.state != "reused"]
     status = status_path(root, sweep.name)
-    if todo and hasattr(backend, "start"):
-        backend.start()
     write_configs(jobs)
     title = f"sweep {sweep.name}: {len(jobs)} runs, {backend.describe()}"
     last_write = [0.0]
