@@ -9,7 +9,8 @@
 # per teammate (as in the quick start) makes each batch twelve small actor updates instead of one:
 # half the env steps per second here (measured side by side with other runs: 2.4k against 4.8k).
 # Concord's embeddings share the hyper-network's rate here (no lr_embedding): the quick start's
-# lr_embedding came after these runs and has not been tried on this stream.
+# lr_embedding came after these runs; one seed of this stream with it (2026-12-24) averaged 103.6
+# against 102.0, better on mep-5 and no better on the HSP teammates (docs/learners.md), so not yet.
 # At test Concord plays the actor of the learned embedding nearest to the recognised one
 # (recognition_output: nearest; the paper generates it from the recognised embedding itself): on
 # this stream's first four teammates, 3 seeds, the same checkpoints averaged 127.0 that way and
