@@ -212,13 +212,24 @@ def _wait_for(check, proc: subprocess.Popen, limit: float = 120) -> None:
     deadline = time.monotonic() + limit
     while not check():
         assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < deadline, "the command never got there"
+        if time.monotonic() >= deadline:
+            _kill(proc)  # a command left running would load the machine for the rest of the suite
+            raise AssertionError("the command never got there")
         time.sleep(0.05)
+
+
+def _kill(proc: subprocess.Popen) -> str:
+    """Stop a command the test gave up on; its stderr."""
+    proc.kill()
+    return proc.communicate()[1]
 
 
 def _interrupt(proc: subprocess.Popen) -> tuple[str, str]:
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=120)
+    try:
+        out, err = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f"still running 120 s after Ctrl-C; stderr: {_kill(proc)[-2000:]}") from None
     assert proc.returncode == 130, (proc.returncode, err)
     assert "Traceback" not in err, err
     lines = [line for line in err.splitlines() if line.startswith("interrupted:")]
