@@ -4,6 +4,7 @@ step of the reference package (the PyPI ``overcooked``) from such a state."""
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,12 @@ import torch
 # The policies in these tests are small MLPs: one torch thread is as fast as two, and on a loaded
 # 2-core machine several threads contend badly (epochs 100x slower); results do not depend on it.
 torch.set_num_threads(1)
+
+# The Ctrl-C tests send SIGINT to commands they start, as a terminal does. A suite started in the
+# background of a shell without job control (`.ci/run &`) inherits SIGINT ignored, and so would the
+# commands (Python then installs no KeyboardInterrupt handler): give them a terminal's Ctrl-C.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 from concordctl.envs.overcooked import EVENT_NAMES, HSP_EVENT_NAMES, OvercookedVecEnv, get_layout
 
