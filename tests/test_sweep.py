@@ -152,6 +152,17 @@ def _wait_for(proc: subprocess.Popen, status: Path, ok, what: str, log: Path) ->
     raise AssertionError(f"never saw {what}: {_status(status)} / {log.read_text()[-2000:]}")
 
 
+def _finish(proc: subprocess.Popen, timeout: float, log: Path) -> str:
+    """The driver's stdout once it exits; killed if it is still running after ``timeout`` seconds
+    (a driver left running would load the machine for the rest of the suite)."""
+    try:
+        return proc.communicate(timeout=timeout)[0]
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise AssertionError(f"the sweep was still running after {timeout:.0f} s: {log.read_text()[-2000:]}") from None
+
+
 def test_a_worker_killed_mid_run_costs_only_its_teammate(tiny, cluster, tmp_path):
     results = tmp_path / "results"
     log = tmp_path / "driver.log"
@@ -164,7 +175,7 @@ def test_a_worker_killed_mid_run_costs_only_its_teammate(tiny, cluster, tmp_path
     pid = s["runs"][0]["pid"]
     assert pid != proc.pid
     os.kill(pid, signal.SIGKILL)
-    out, _ = proc.communicate(timeout=600)
+    out = _finish(proc, 600, log)
     assert proc.returncode == 0, log.read_text()[-3000:]
     summary = json.loads(out.strip().splitlines()[-1])
     run = summary["runs"][0]
@@ -190,7 +201,7 @@ def test_an_interrupted_sweep_finishes_only_what_was_missing(tiny, cluster, tmp_
                                               for r in s["runs"]), "a run past its first teammate", log)
     ahead = next(r["run"] for r in s["runs"] if r["finished_teammates"] == 1)
     os.kill(proc.pid, signal.SIGINT)  # Ctrl-C on the driver
-    proc.communicate(timeout=120)
+    _finish(proc, 120, log)
     said = " ".join(log.read_text().split())
     assert proc.returncode == 130, said[-2000:]
     assert "interrupted" in said and "To resume" in said and "sweep --streams" in said
