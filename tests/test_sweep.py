@@ -102,6 +102,8 @@ def test_ray_and_local_sweeps_equal_the_runs_trained_one_by_one(tiny, cluster, t
     for r in ray_out["runs"]:
         assert r["starts"] == [0] and r["node"] and r["metrics"] is not None
         assert len(r["bytes_sent"]) == 3 and all(b > 0 for b in r["bytes_sent"])  # 2 teammates, then the matrix
+        state = json.loads((tmp_path / "ray" / r["run"] / "state.json").read_text())
+        assert r["steps_per_s"] == state["steps_per_s"]  # the run's mean, not its last progress record's
     assert Path(ray_out["report"]).exists()  # the report of the whole grid
     assert "tiny" in Path(ray_out["report"]).read_text()
 

@@ -116,6 +116,10 @@ def _run_locked(sweep: SweepSpec, jobs: list[Job], backend, root: Path, console:
             s.finished_teammates = s.teammates
             s.metrics = rec.get("metrics")
             s.train_seconds, s.eval_seconds = rec.get("train_seconds"), rec.get("eval_seconds")
+            # the run's mean over all its sessions (state.json's), not the last progress record's rate
+            run_rate = (rec.get("run_state") or {}).get("steps_per_s")
+            if run_rate is not None:
+                s.steps_per_s = float(run_rate)
             if rec.get("bytes_sent") and not s.bytes_sent:
                 s.bytes_sent = list(rec["bytes_sent"])
         elif state == "failed":
