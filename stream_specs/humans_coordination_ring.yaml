@@ -6,9 +6,11 @@ description: >-
   workers pooled by their share of pauses; concordctl.zoo.bc.worker_groups), played with Carroll
   et al.'s play-time rules, 1M env steps each; evaluated also with the held-out h-proxy (the test
   split's players). Build the zoo with
-  `concordctl zoo build --layout coordination_ring --bc-human --bc-groups 4 --budget default`.
+  `concordctl zoo build --layout coordination_ring --bc-human --bc-groups 4 --budget default --out zoo/coordination_ring_humans.h5`.
 env: {family: overcooked, layout: coordination_ring, horizon: 400}
-zoo: zoo/coordination_ring.h5
+# A zoo file of its own: zoo/coordination_ring.h5 is the reference zoo kept in the repository (zoo/README.md),
+# and building the proxies into it would change that file.
+zoo: zoo/coordination_ring_humans.h5
 teammates:
   - {id: coordination_ring/bc-g0/final, label: humans-0}
   - {id: coordination_ring/bc-g1/final, label: humans-1}

@@ -125,6 +125,9 @@ def test_a_named_h_proxy_the_zoo_lacks_is_an_error_and_the_default_one_is_skippe
     r = CliRunner().invoke(app, ["eval", "matrix", "--run", str(run), "--json"])
     assert isinstance(r.exception, ConcordError)  # cli/main.py prints it as one error line, exit 2
     assert "cramped_room/h-proxy/final" in str(r.exception) and "eval.extra" in str(r.exception)
+    # the command that builds it, into the zoo the run reads (not the layout's default file)
+    assert (f"concordctl zoo build --layout cramped_room --bc-human --budget default --out {tiny_run / 'cramped_room.h5'}"
+            in str(r.exception))
     del config["stream"]["eval"]["extra"]  # the default: [human] where the zoo has it
     (run / "config.json").write_text(json.dumps(config))
     m = _matrix(run)
@@ -140,3 +143,25 @@ def test_the_streams_of_real_people_validate(layout):
     assert spec.eval.extra == ("human",) and extra_teammates(spec) == ([f"{layout}/h-proxy/final"], True)
     assert f"--bc-human --bc-groups {len(ids)}" in spec.description
     assert spec.eval == EvalSpec(32, 2, 0.0, ("human",))
+
+
+@pytest.mark.parametrize("layout, zoo", [("coordination_ring", "zoo/coordination_ring_humans.h5"),
+                                         ("cramped_room", "zoo/cramped_room.h5")])
+def test_a_fresh_clone_is_told_the_command_that_builds_a_human_streams_zoo(layout, zoo, monkeypatch, tmp_path):
+    """The error a missing zoo or missing proxies give names the build that makes exactly the
+    spec's teammates in the spec's zoo file (the description's command); coordination_ring's
+    proxies go to a file of their own, so the reference zoo kept in the repository is not changed."""
+    from concordctl.streams.spec import resolve
+    from concordctl.zoo.families import get_family
+
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    spec = load_stream(f"humans_{layout}", resolve=False)
+    assert str(spec.zoo) == zoo and Path(spec.zoo).resolve() != Path("zoo/coordination_ring.h5").resolve()
+    want = f"concordctl zoo build --layout {layout} --bc-human --bc-groups 4 --budget default"
+    want += " --out zoo/coordination_ring_humans.h5" if layout == "coordination_ring" else ""
+    assert f"`{want}`" in get_family("overcooked").build_hint(spec)
+    assert f"`{want}`" in " ".join(spec.description.split())
+    # a zoo that lacks the proxies (the reference zoo), or no zoo file, read in place of the spec's: the same command
+    with pytest.raises(StreamError) as err:
+        resolve(spec, zoo_override="zoo/coordination_ring.h5" if layout == "coordination_ring" else tmp_path / "none.h5")
+    assert want.split(" --out")[0] in str(err.value)

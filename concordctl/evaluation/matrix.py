@@ -96,6 +96,7 @@ def _with_spec_extras(spec, extra_ids: list[str]) -> tuple[list[str], list[str]]
     """``--extra`` ids, then the spec's ``eval.extra`` ones (:func:`extra_teammates`); the default
     ``[human]`` rows the zoo cannot give are left out and returned as skipped."""
     from concordctl.streams.spec import extra_teammates
+    from concordctl.zoo.families import get_family
 
     wanted, required = extra_teammates(spec)
     wanted = [i for i in wanted if i not in extra_ids]
@@ -107,7 +108,7 @@ def _with_spec_extras(spec, extra_ids: list[str]) -> tuple[list[str], list[str]]
         missing = [i for i in wanted if i not in have]
         if missing:
             raise ConcordError(f"{spec.zoo}: no policy {missing[0]!r}, which the stream's eval.extra names "
-                               f"(build it with `concordctl zoo build --layout {spec.env.layout} --bc-human`)")
+                               f"(build it with `{get_family(spec.env.family).human_proxy_hint(spec)}`)")
     return extra_ids + have, [i for i in wanted if i not in have]
 
 

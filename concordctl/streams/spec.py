@@ -590,7 +590,8 @@ def resolve(spec: StreamSpec, zoo_override: Path | str | None = None) -> StreamS
             close = difflib.get_close_matches(entry_id, ids, n=3)
             raise ctx.error(where, f"{entry_id!r} is not in the zoo {zoo_path}"
                             + (f"; did you mean {', '.join(close)}?" if close else "")
-                            + f" (the zoo holds {len(ids)} policies; `concordctl zoo list --zoo {zoo_path}` lists them)")
+                            + f" (the zoo holds {len(ids)} policies; `concordctl zoo list --zoo {zoo_path}` lists them); "
+                            + f"or {_build_hint(spec).replace('build it', 'build the teammates')}")
         lay = fam.zoo_layout(str(prov[entry_id].get("layout", "")))
         if lay != layout:
             raise ctx.error(where, f"{entry_id!r} in {zoo_path} is a policy of layout {lay or '(none)'!r}, "

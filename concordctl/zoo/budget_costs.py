@@ -17,6 +17,9 @@ BUDGET_NOTES = {
 MEP_STEPS_PER_S = 16_275
 HSP_STEPS_PER_S = 18_611
 MEASURED_ON = "a 2-core AMD EPYC without bfloat16"
+# `zoo build --layout cramped_room --bc-human --bc-groups 4 --budget default`: 6 min 51 s there
+# (docs/results.md); the five layouts' BC builds took 4-12 min each beside other work (docs/zoo.md)
+BC_DURATION = "about 7 min"
 # checkpoint evaluations and writing, on top of the training (34 min 13 s measured against 33 min trained)
 OVERHEAD = 1.04
 

@@ -204,6 +204,7 @@ class Overcooked(EnvFamily):
 
         mep = hsp = 0
         by_id = {"mep": 0, "hsp": 0}  # members that explicit ids need (mep-7: 8)
+        bc_groups = 0  # the group proxies that explicit ids need (bc-g3: --bc-groups 4)
         sp_ok = scripted = bc = False
         for t in spec.tasks:
             ids = getattr(t, "ids", None)
@@ -221,7 +222,10 @@ class Overcooked(EnvFamily):
                     parts = x.split("/")
                     member = parts[1] if len(parts) in (2, 3) else x
                     scripted = scripted or member.startswith("script-")
-                    bc = bc or member.startswith("bc-")
+                    bc = bc or member.startswith("bc-") or member == "h-proxy"
+                    g = re.fullmatch(r"bc-g(\d+)", member)
+                    if g:
+                        bc_groups = max(bc_groups, int(g.group(1)) + 1)
                     m = re.fullmatch(r"(mep|hsp|sp)-(\d+)", member)
                     if m:
                         kind = "hsp" if m.group(1) == "hsp" else "mep"
@@ -232,16 +236,41 @@ class Overcooked(EnvFamily):
             mep = 2  # `--mep 1` stores a self-play member (kind sp), not kind mep
         budget = spec.zoo_budget or "default"
         opts = (f" --mep {mep}" if mep else "") + (f" --hsp {hsp}" if hsp else "")
-        if opts:
-            opts += f" --budget {budget}"
         opts += (" --scripted" if scripted else "") + (" --bc-human" if bc else "")
+        opts += f" --bc-groups {bc_groups}" if bc_groups else ""
+        if mep or hsp or bc:  # the BC proxies' training has budgets too (quick is for tests)
+            opts += f" --budget {budget}"
+        if opts and Path(spec.zoo) != self.default_zoo(spec):  # where the spec reads it
+            opts += f" --out {spec.zoo}"
         cmd = f"build it with `concordctl zoo build --layout {spec.env.layout_file or spec.env.layout}{opts or ' ...'}`"
         if mep or hsp:
             seconds = budget_costs.build_seconds(mep, hsp, budget)
             cmd += f" ({budget_costs.duration(seconds)} on {budget_costs.MEASURED_ON})"
+        elif bc:
+            cmd += f" ({budget_costs.BC_DURATION} on {budget_costs.MEASURED_ON})"
         elif scripted:
             cmd += " (seconds)"
         return cmd
+
+    def human_proxy_hint(self, spec) -> str:
+        """The command that adds the layout's held-out human proxy (``<layout>/h-proxy/final``) to the
+        zoo the spec reads."""
+        out = f" --out {spec.zoo}" if Path(spec.zoo) != self.default_zoo(spec) else ""
+        return f"concordctl zoo build --layout {spec.env.layout} --bc-human --budget default{out}"
+
+    @staticmethod
+    def default_zoo(spec) -> Path | None:
+        """The file `zoo build --layout` writes without `--out` (None for a layout file's layout)."""
+        from concordctl.zoo.build import default_zoo
+
+        if spec.env.layout_file:
+            return None
+        try:
+            from concordctl.envs.overcooked import get_layout
+
+            return default_zoo(get_layout(spec.env.layout).name)
+        except ConcordError:
+            return default_zoo(spec.env.layout)
 
     def load_team(self, spec, zoo_path: Path):
         from concordctl.teammates.play import Team
