@@ -165,3 +165,15 @@ def test_a_fresh_clone_is_told_the_command_that_builds_a_human_streams_zoo(layou
     with pytest.raises(StreamError) as err:
         resolve(spec, zoo_override="zoo/coordination_ring.h5" if layout == "coordination_ring" else tmp_path / "none.h5")
     assert want.split(" --out")[0] in str(err.value)
+
+
+def test_the_human_sweep_file_is_the_two_streams_four_learners_and_three_seeds_at_the_specs_budget():
+    """sweeps/humans.yaml (#24's grid): both streams of real people, at their own 1M a teammate."""
+    from concordctl.sweep.spec import load_sweep
+
+    root = Path(__file__).resolve().parents[1]
+    sweep = load_sweep(root / "sweeps" / "humans.yaml")
+    assert sweep.streams == ["humans_cramped_room", "humans_coordination_ring"] and sweep.seeds == [0, 1, 2]
+    assert [l.algo for l in sweep.learners] == ["concord", "oracle", "ewc", "vanilla"]
+    assert sweep.steps_per_teammate is None  # each stream's own budget
+    assert {load_stream(s, resolve=False).steps_per_teammate for s in sweep.streams} == {1_000_000}
