@@ -240,8 +240,8 @@ class Overcooked(EnvFamily):
         opts += f" --bc-groups {bc_groups}" if bc_groups else ""
         if mep or hsp or bc:  # the BC proxies' training has budgets too (quick is for tests)
             opts += f" --budget {budget}"
-        if opts and Path(spec.zoo) != self.default_zoo(spec):  # where the spec reads it
-            opts += f" --out {spec.zoo}"
+        if opts:
+            opts += self._out_option(spec)
         cmd = f"build it with `concordctl zoo build --layout {spec.env.layout_file or spec.env.layout}{opts or ' ...'}`"
         if mep or hsp:
             seconds = budget_costs.build_seconds(mep, hsp, budget)
@@ -255,8 +255,11 @@ class Overcooked(EnvFamily):
     def human_proxy_hint(self, spec) -> str:
         """The command that adds the layout's held-out human proxy (``<layout>/h-proxy/final``) to the
         zoo the spec reads."""
-        out = f" --out {spec.zoo}" if Path(spec.zoo) != self.default_zoo(spec) else ""
-        return f"concordctl zoo build --layout {spec.env.layout} --bc-human --budget default{out}"
+        return f"concordctl zoo build --layout {spec.env.layout} --bc-human --budget default{self._out_option(spec)}"
+
+    def _out_option(self, spec) -> str:
+        """`` --out <the spec's zoo>`` where `zoo build` would write elsewhere without it, else ``""``."""
+        return f" --out {spec.zoo}" if Path(spec.zoo) != self.default_zoo(spec) else ""
 
     @staticmethod
     def default_zoo(spec) -> Path | None:
