@@ -18,9 +18,14 @@ teammates:
   - {id: coordination_ring/bc-g3/final, label: humans-3}
 steps_per_teammate: 1M
 eval: {test_episodes: 32, recognition_episodes: 2, extra: [human]}
-# The quick start's learner settings (stream_specs/quickstart.yaml explains each one): tuned for
-# budgets of minutes on a CPU, and what the runs in docs/results.md used.
+# The quick start's learner settings (stream_specs/quickstart.yaml explains each one), with two
+# changes for 1M env steps a teammate, both measured on humans_cramped_room's first teammate (3 seeds,
+# docs/learners.md, "The human proxies' first teammate"): every batch learned from four times
+# (updates_per_batch 4, as coord_ring_1M), and Concord's generated weights stepped as a plain actor's
+# (hyper_step actor; the paper's one Adam: --set hyper_step=adam). P_1(1) went from 27.7 to 145.2 for
+# Concord and from 72.5 to 139.2 for Vanilla. The 2026-12-24 grid in docs/results.md ran before them
+# (updates_per_batch 2, hyper_step adam).
 learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, lr_embedding: 1.0e-3,
-          updates_per_batch: 2,
+          updates_per_batch: 4, hyper_step: actor,
           lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true, reg_step: separate, recognition_probe: random,
           entropy_form: uniform, oracle_actor: per_teammate, oracle_critic: per_teammate}
