@@ -34,20 +34,24 @@ def p11(run):
 
 
 arms, evals, base = {}, {}, {}  # (algo, arm) -> {seed: rows}, {seed: (P_1(1), h-proxy)}; algo -> the grid's settings
+
+
+def add(curves, arm_of):
+    """The run of ``curves`` under the arm ``arm_of(config)`` names (None: not in the table), once it has
+    finished its first teammate."""
+    cfg = json.load(open(os.path.join(os.path.dirname(curves), "config.json")))
+    arm, rows = arm_of(cfg), first(curves)
+    if arm is not None and rows:
+        arms.setdefault((cfg["algo"], arm), {})[cfg["seed"]] = rows
+        evals.setdefault((cfg["algo"], arm), {})[cfg["seed"]] = p11(os.path.dirname(curves))
+    return cfg
+
+
 for c in sorted(glob.glob(GRID + "/humans_cramped_room__*__s*/curves.jsonl")):
-    cfg = json.load(open(os.path.join(os.path.dirname(c), "config.json")))
-    if cfg["algo"] in ("concord", "vanilla"):
-        base[cfg["algo"]] = cfg["learner"]
-        if first(c):
-            arms.setdefault((cfg["algo"], "spec"), {})[cfg["seed"]] = first(c)
-            evals.setdefault((cfg["algo"], "spec"), {})[cfg["seed"]] = p11(os.path.dirname(c))
+    cfg = add(c, lambda cfg: "spec" if cfg["algo"] in ("concord", "vanilla") else None)
+    base.setdefault(cfg["algo"], cfg["learner"])
 for c in sorted(glob.glob(D + "/*/curves.jsonl")):  # an arm: the settings where its config differs from the grid's
-    cfg = json.load(open(os.path.join(os.path.dirname(c), "config.json")))
-    algo, seed = cfg["algo"], cfg["seed"]
-    arm = "+".join(f"{k}={v}" for k, v in sorted(cfg["learner"].items()) if v != base[algo][k])
-    if first(c):
-        arms.setdefault((algo, arm), {})[seed] = first(c)
-        evals.setdefault((algo, arm), {})[seed] = p11(os.path.dirname(c))
+    add(c, lambda cfg: "+".join(f"{k}={v}" for k, v in sorted(cfg["learner"].items()) if v != base[cfg["algo"]][k]))
 
 print("| learner | arm | seeds | P_1(1), per seed | mean | h-proxy after 1, mean | training return, quarters 1 / 2 / 3 / 4 "
       "(mean of seeds) | last quarter, per seed | entropy at the end, per seed |")
