@@ -8,17 +8,20 @@ import numpy as np
 from concordctl.evaluation.metrics import average, forgetting, forward_transfer
 D = os.path.dirname(os.path.abspath(__file__))
 OLD = os.path.join(os.path.dirname(D), "2026-12-24-humans-cramped-room-1m-epyc")
-NAMES = {"oracle": "Oracle", "ewc": "EWC", "vanilla": "Vanilla", "concord": "Concord"}
+NAMES = {"oracle": "Oracle", "ewc": "EWC", "vanilla": "Vanilla", "concord": "Concord",
+         "concord-id": "Concord's runs told the teammate (eval matrix --as concord-id)"}
 
 
 def load(folder):
-    """algo -> {seed: (P, h-proxy row)} for the folder's complete matrices."""
+    """algo -> {seed: (P, h-proxy row)} for the folder's complete matrices; Concord's runs evaluated
+    as concord-id (eval/as-concord-id/) under "concord-id"."""
     runs = {}
-    for m in sorted(glob.glob(folder + "/*/eval/matrix.json")):
+    for m in sorted(glob.glob(folder + "/*/eval/matrix.json") + glob.glob(folder + "/*/eval/as-concord-id/matrix.json")):
         rec = json.load(open(m))
         if rec["complete"]:
-            runs.setdefault(rec["algo"], {})[rec["seed"]] = (np.array(rec["P"], float),
-                                                            np.array(rec["extra"]["P"][0], float))
+            algo = "concord-id" if "as-concord-id" in m else rec["algo"]
+            runs.setdefault(algo, {})[rec["seed"]] = (np.array(rec["P"], float),
+                                                     np.array(rec["extra"]["P"][0], float))
     return runs
 
 
@@ -54,7 +57,7 @@ for a in order:
 print()
 print("With each proxy set after the whole stream (the last column of P), and in its own turn (P_t(t)):")
 print()
-print("| teammate | " + " | ".join(NAMES[a] for a in order) + " |")
+print("| teammate | " + " | ".join(NAMES[a] if a != "concord-id" else "Concord told" for a in order) + " |")
 print("|---|" + "---:|" * len(order))
 for i in range(n):
     print(f"| humans-{i} | " + " | ".join(
