@@ -12,11 +12,12 @@ NAMES = {"oracle": "Oracle", "ewc": "EWC", "vanilla": "Vanilla", "concord": "Con
          "concord-id": "Concord's runs told the teammate (eval matrix --as concord-id)"}
 
 
-def load(folder):
+def load(folder, told=None):
     """algo -> {seed: (P, h-proxy row)} for the folder's complete matrices; Concord's runs evaluated
-    as concord-id (eval/as-concord-id/) under "concord-id"."""
+    as concord-id (``told``'s */eval/as-concord-id/) under "concord-id"."""
     runs = {}
-    for m in sorted(glob.glob(folder + "/*/eval/matrix.json") + glob.glob(folder + "/*/eval/as-concord-id/matrix.json")):
+    for m in sorted(glob.glob(folder + "/*/eval/matrix.json")
+                    + (glob.glob(told + "/*/eval/as-concord-id/matrix.json") if told else [])):
         rec = json.load(open(m))
         if rec["complete"]:
             algo = "concord-id" if "as-concord-id" in m else rec["algo"]
@@ -30,7 +31,7 @@ def ms(xs, sign=False):
     return f(np.mean(xs)) + (f" ± {np.std(xs, ddof=1):.1f}" if len(xs) > 1 else "")
 
 
-runs, old = load(D), load(OLD)
+runs, old = load(D, D), load(OLD)
 order = [a for a in NAMES if a in runs]
 n = len(next(iter(next(iter(runs.values())).values()))[0])
 print("| learner | seeds | average after 4 | forgetting | forward transfer | P_t(t) | h-proxy after 4 |")
