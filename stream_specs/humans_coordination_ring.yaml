@@ -25,7 +25,14 @@ eval: {test_episodes: 32, recognition_episodes: 2, extra: [human]}
 # (hyper_step actor; the paper's one Adam: --set hyper_step=adam). P_1(1) went from 27.7 to 145.2 for
 # Concord and from 72.5 to 139.2 for Vanilla. The 2026-12-24 grid in docs/results.md ran before them
 # (updates_per_batch 2, hyper_step adam).
+# The recogniser as coord_ring_1M's (trained afresh after every teammate, up to 500 epochs, patience 100;
+# at test the actor of the learned embedding nearest to the recognised one): the second 2026-12-24
+# grid's Concord runs, 3 seeds, recognised from the quick start's recogniser named the right proxy set in
+# 0.52-0.65 of trials after four and averaged 66.0; the same checkpoints with the recogniser retrained
+# this way named it in 0.90-0.95 and averaged 122.5 (told the teammate: 122.3; docs/learners.md,
+# "Recognising the human proxies"). The paper's output: --set recognition_output=embedding.
 learner: {lr_critic: 1.0e-3, td_lambda: 0.95, epsilon_steps: 200000, lr_hyper: 3.0e-5, lr_embedding: 1.0e-3,
           updates_per_batch: 4, hyper_step: actor,
           lr_actor: 1.0e-3, critic_reset: true, lr_anneal: true, reg_step: separate, recognition_probe: random,
-          entropy_form: uniform, oracle_actor: per_teammate, oracle_critic: per_teammate}
+          entropy_form: uniform, oracle_actor: per_teammate, oracle_critic: per_teammate,
+          recognition_output: nearest, recogniser_reset: true, recogniser_epochs: 500, recogniser_patience: 100}

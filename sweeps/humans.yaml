@@ -10,7 +10,9 @@
 #   for s in 0 1 2; do concordctl sweep sweeps/humans.yaml --streams humans_cramped_room --seeds $s --jobs 2; done
 # Measured on a 2-core AMD EPYC at the old two passes: 31 min a seed (runs: Concord 13 min, Vanilla and
 # EWC 10, Oracle 20). Four passes cost about a third of the throughput on Coord. Ring, so expect about
-# 45 min a seed now (not measured).
+# 45 min a seed now: measured, 40.5 min for seed 0 of the second grid with nothing beside it (Concord 17 min,
+# Oracle 26, EWC and Vanilla 14). The recogniser the specs now train (coord_ring_1M's) adds about 6 min a
+# Concord run (measured retraining it on that grid's checkpoints, three processes on two cores).
 name: humans
 description: Concord against Oracle, EWC and Vanilla DOP on the streams of 2019 players' proxies (cramped_room, coordination_ring)
 streams: [humans_cramped_room, humans_coordination_ring]
