@@ -510,6 +510,44 @@ def test_recognition_output_nearest_plays_a_learned_teammates_actor(output):
     with pytest.raises(Exception, match="'recognition_output' must be embedding or nearest"):
         LearnerConfig.from_overrides({"recognition_output": "mean"}, "test")
 
+def test_each_recognition_draw_plays_its_own_share_of_the_test_envs():
+    """With D draws of R recognition episodes a player, draw d's mean prediction generates the actor
+    of the d-th equal share of that player's test envs; the records name each prediction's draw."""
+    from concordctl.learners.core import Probe
+
+    info = {"obs_dim": 10, "state_dim": 10, "n_ai": 1, "n_teammates": 1, "n_actions": 6}
+    c = Concord(LearnerConfig(critic_hidden=8), info, n_tasks=2, seed=0)
+    preds = torch.randn(2 * 2 * 3, c.cfg.emb_dim, generator=torch.Generator().manual_seed(1))  # 2 players x 2 draws x 3
+    c.recognise = lambda env, records, tm_actions: preds
+    policy = c.test_policy(np.repeat([0, 1], 4), ["a", "b"], Probe(None, None, None, 3, draws=2))
+    assert [(a, b) for _, a, b in policy.groups] == [(0, 2), (2, 4), (4, 6), (6, 8)]
+    for g, (p, _, _) in enumerate(policy.groups):  # group g: player g // 2, draw g % 2
+        want = c.params_for(preds[3 * g:3 * g + 3].mean(0))
+        assert all(torch.allclose(p[k], want[k], atol=1e-6) for k in want)
+    rec = policy.records["embeddings"]["predicted"]
+    assert [(r["teammate"], r["draw"], r["episode"]) for r in rec] == \
+        [(p, d, e) for p in range(2) for d in range(2) for e in range(3)]
+    once = c.test_policy(np.repeat([0, 1], 4), ["a", "b"], Probe(None, None, None, 6))  # one draw of all six
+    assert [(a, b) for _, a, b in once.groups] == [(0, 4), (4, 8)]
+
+
+def test_eval_recognises_before_every_test_episode_unless_told_otherwise(tiny, tmp_path):
+    run = tmp_path / "c"
+    assert _cli("train", "--stream", str(tiny / "tiny.yaml"), "--algo", "concord", "--out", str(run), "--quiet").exit_code == 0
+    res = _cli("eval", "matrix", "--run", str(run), "--json", "--episodes", "4")
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["settings"]["recognition_draws"] == 4  # one per test episode
+    draws = {(p["teammate"], p["draw"]) for p in json.loads((run / "eval" / "embeddings.json").read_text())["predicted"]}
+    assert draws == {(p, d) for p in range(2) for d in range(4)}
+    res = _cli("eval", "matrix", "--run", str(run), "--json", "--episodes", "4", "--recognition-draws", "2")
+    assert res.exit_code == 0 and json.loads(res.output)["settings"]["recognition_draws"] == 2
+    assert len(json.loads((run / "eval" / "embeddings.json").read_text())["predicted"]) == 2 * 2 * 2
+    before = (run / "eval" / "matrix.json").read_bytes()
+    res = _cli("eval", "matrix", "--run", str(run), "--episodes", "4", "--recognition-draws", "3")
+    assert "--recognition-draws must divide the 4 test episodes, got 3; allowed: 1, 2, 4" in str(res.exception)
+    assert (run / "eval" / "matrix.json").read_bytes() == before  # refused before any work
+
+
 def test_buffer_stores_codes_compactly(tiny):
     spec = load_stream(tiny / "tiny.yaml")
     from concordctl.runs.run import load_team, make_env

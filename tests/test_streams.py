@@ -308,6 +308,12 @@ def test_to_dict_from_dict_round_trip(tmp_path, ring_zoo):
         back = from_dict(d)
         assert back == spec and back.learner == spec.learner and back.path == spec.path
         assert to_dict(back) == d
+    drawn = base(ring_zoo)
+    drawn["eval"]["recognition_draws"] = 4  # written when set, so earlier runs' records stay the same
+    spec4 = load_stream(write(tmp_path, drawn), resolve=False)
+    assert spec4.eval.recognition_draws == 4 and to_dict(spec4)["eval"]["recognition_draws"] == 4
+    assert from_dict(json.loads(json.dumps(to_dict(spec4)))) == spec4
+    assert "recognition_draws" not in to_dict(spec)["eval"] and spec.eval.recognition_draws is None
     # an unresolved spec can be resolved later
     unresolved = load_stream(write(tmp_path, base(ring_zoo)), resolve=False)
     assert resolve(from_dict(to_dict(unresolved))) == load_stream(write(tmp_path, base(ring_zoo)))
@@ -356,6 +362,8 @@ SCHEMA_ERRORS = [
     ("steps_per_teammate", _DEL, "steps_per_teammate", ["missing"]),
     ("eval.test_episodes", 0, "eval.test_episodes", ["positive integer, got 0"]),
     ("eval.recognition_episodes", "two", "eval.recognition_episodes", ["a string"]),
+    ("eval.recognition_draws", 3, "eval.recognition_draws", ["must divide eval.test_episodes (8), got 3", "allowed: 1, 2, 4, 8"]),
+    ("eval.recognition_draws", 0, "eval.recognition_draws", ["positive integer, got 0"]),
     ("eval", [1], "eval", ["a list"]),
     ("eval.epsilon", 1.5, "eval.epsilon", ["a number from 0 to 1", "1.5"]),
     ("eval.epsilon", "some", "eval.epsilon", ["a number from 0 to 1", "a string"]),

@@ -23,6 +23,11 @@ def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by 
                                                   help="Test episodes per teammate and checkpoint (default: the stream's)."),
            recognition_episodes: Optional[int] = typer.Option(None, "--recognition-episodes", **limits.RECOGNITION_EPISODES,
                                                               help="Concord: episodes played to recognise the teammate."),
+           recognition_draws: Optional[int] = typer.Option(None, "--recognition-draws", **limits.RECOGNITION_DRAWS,
+                                                           help="Concord: independent recognitions of each teammate, "
+                                                                "the test episodes shared out among them; a divisor "
+                                                                "of the test episodes (default: the stream's "
+                                                                "eval.recognition_draws, else one per test episode)."),
            zero_shot: bool = typer.Option(False, "--zero-shot", help="Concord: recognise within the test episode instead."),
            extra: list[str] = typer.Option([], "--extra", help="A zoo policy outside the stream to evaluate with too (repeatable)."),
            seed: int = typer.Option(12345, "--seed", **limits.SEED, help="Seed of the evaluation episodes."),
@@ -46,7 +51,7 @@ def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by 
     if not (run / "config.json").exists():
         raise ConcordError(f"{run}: not a run folder (no config.json); train one with `concordctl train`")
     result = evaluate_with_progress(run, episodes, recognition_episodes, zero_shot, extra, seed, epsilon,
-                                    quiet=as_json, as_algo=as_algo)
+                                    quiet=as_json, as_algo=as_algo, recognition_draws=recognition_draws)
     if as_json:
         print(json.dumps(result))
         return
@@ -55,7 +60,8 @@ def matrix(run: Path = typer.Option(..., "--run", help="A run folder written by 
 
 def evaluate_with_progress(run: Path, episodes: Optional[int] = None, recognition_episodes: Optional[int] = None,
                            zero_shot: bool = False, extra: Optional[list[str]] = None, seed: int = 12345,
-                           epsilon: Optional[float] = None, quiet: bool = False, as_algo: Optional[str] = None) -> dict:
+                           epsilon: Optional[float] = None, quiet: bool = False, as_algo: Optional[str] = None,
+                           recognition_draws: Optional[int] = None) -> dict:
     """:func:`concordctl.evaluation.matrix.evaluate_run` with ``eval matrix``'s progress bar (none
     if ``quiet``), after checking that RUN/eval/ can be written; returns the matrix record."""
     from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -73,7 +79,7 @@ def evaluate_with_progress(run: Path, episodes: Optional[int] = None, recognitio
             bar.update(task, completed=done, total=total)
 
         return evaluate_run(run, episodes, recognition_episodes, zero_shot, list(extra or []), seed, progress=show,
-                            epsilon=epsilon, as_algo=as_algo)
+                            epsilon=epsilon, as_algo=as_algo, recognition_draws=recognition_draws)
 
 
 def print_matrix(run: Path, result: dict, as_algo: Optional[str] = None) -> None:

@@ -23,6 +23,7 @@ ENVS = {"min": 1, "max": 65_536}
 # test episodes per teammate and checkpoint, or per pair / member of the zoo
 EPISODES = {"min": 1, "max": 1_024}
 RECOGNITION_EPISODES = {"min": 1, "max": 64}
+RECOGNITION_DRAWS = {"min": 1, "max": 4096}
 POPULATION = {"min": 0, "max": 64}          # --mep, --hsp
 HSP_CANDIDATES = {"min": 1, "max": 256}
 BENCH_STEPS = {"min": 1, "max": 1_000_000}  # env bench's engine and reference steps per run

@@ -5,7 +5,9 @@ per checkpoint.  How the agent knows whom it plays with is the learner's own (it
 :class:`concordctl.learners.core.Learner`, described in docs/learners.md "The learner contract"):
 
 * ``test_probe``: episodes it plays with each teammate first (Concord's recognition episodes,
-  ``recognition_episodes`` of them), batched over checkpoints as the test episodes are;
+  ``recognition_episodes`` of them, ``recognition_draws`` times: by default once before every test
+  episode, so a cell averages over recognitions as over games), batched over checkpoints as the
+  test episodes are;
 * ``test_policy``: the actors (and extra actor input) its test envs are played with, from those
   episodes (Vanilla, EWC, CLEAR: one actor; Oracle: told the teammate; Concord: the actor generated
   from the recognised embedding), and records to keep beside the matrix (Concord's embeddings);
@@ -70,11 +72,13 @@ def config_as(run_dir: Path, config: dict, as_algo: str | None) -> dict:
 def evaluate_run(run_dir: Path, episodes: int | None = None, recognition_episodes: int | None = None,
                  zero_shot: bool = False, extra_ids: Sequence[str] = (), seed: int = 12345,
                  progress: Callable[[int, int], None] | None = None, epsilon: float | None = None,
-                 as_algo: str | None = None) -> dict:
+                 as_algo: str | None = None, recognition_draws: int | None = None) -> dict:
     """Compute the matrix of a run folder; writes ``eval/matrix.json``, ``eval/matrix.csv`` and the
     records the learner's test policy keeps (Concord: ``eval/embeddings.json``); returns the matrix record.
     With ``as_algo`` the checkpoints are evaluated as that learner (:func:`as_choices`: Concord's as
-    Concord (ID)), written to ``eval/as-<as_algo>/`` beside the run's own evaluation."""
+    Concord (ID)), written to ``eval/as-<as_algo>/`` beside the run's own evaluation.
+    ``recognition_draws`` (default: the spec's ``eval.recognition_draws``, else one per test
+    episode) must divide the test episodes."""
     run_dir = Path(run_dir)
     config = config_as(run_dir, read_config(run_dir), as_algo)
     spec = from_dict(config["stream"])
@@ -83,12 +87,17 @@ def evaluate_run(run_dir: Path, episodes: int | None = None, recognition_episode
     R = int(recognition_episodes if recognition_episodes is not None else spec.eval.recognition_episodes)
     if E <= 0 or R <= 0:
         raise ConcordError(f"--episodes and --recognition-episodes must be positive, got {E} and {R}")
+    D = recognition_draws if recognition_draws is not None else spec.eval.recognition_draws
+    D = E if D is None else int(D)
+    if D <= 0 or E % D:
+        raise ConcordError(f"--recognition-draws must divide the {E} test episodes, got {D}; allowed: "
+                           + ", ".join(str(d) for d in range(1, E + 1) if E % d == 0))
     eps = float(epsilon if epsilon is not None else spec.eval.epsilon)
     if not 0 <= eps <= 1:
         raise ConcordError(f"--epsilon must be from 0 to 1, got {eps}")
     extra_ids, skipped = _with_spec_extras(spec, list(extra_ids))
     with torch_threads(max(1, int(config["learner"].get("threads", 1)))):
-        return _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress, eps, skipped,
+        return _evaluate(run_dir, config, spec, E, R, D, zero_shot, extra_ids, seed, progress, eps, skipped,
                          eval_dir(run_dir, config["algo"] if "trained_as" in config else None))
 
 
@@ -146,7 +155,7 @@ def _batched_rollout(driver, spec, team, blocks: list[TestPolicy], members: np.n
 
 
 @torch.no_grad()
-def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress, eps, skipped, out: Path) -> dict:
+def _evaluate(run_dir, config, spec, E, R, D, zero_shot, extra_ids, seed, progress, eps, skipped, out: Path) -> dict:
     """Every checkpoint with every player: the checkpoints' envs play side by side in as few
     batched rollouts as ``MAX_ENVS`` allows (Concord first plays its recognition episodes the same
     way); each actor, generated or not, plays its own envs within the batch."""
@@ -184,22 +193,23 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress,
         probes = {t: learners[t].test_probe(eps) for t in present}
         probing = [t for t in present if probes[t] is not None]
         chunks = _chunks(present, members.size)
-        n_calls, done = len(chunks) + len(_chunks(probing, R * players)), 0
+        n_calls, done = len(chunks) + len(_chunks(probing, R * D * players)), 0
         T = spec.env.horizon
 
         def stepped(t: int) -> None:
             if progress and t % 10 == 9:
                 progress(done * T + t + 1, n_calls * T)
 
-        # the episodes learners play before their test (Concord's recognition), batched over checkpoints
-        probe_members = np.repeat(np.arange(players), R)
+        # the episodes learners play before their test (Concord's recognition: D draws of R episodes
+        # with each player), batched over checkpoints
+        probe_members = np.repeat(np.arange(players), R * D)
         S = probe_members.size
         for c, chunk in enumerate(_chunks(probing, S)):
             blocks = [TestPolicy([(probes[t][0], 0, S)]) for t in chunk]
             env, batch, _ = _batched_rollout(learners[chunk[0]], spec, team, blocks, probe_members,
                                              probes[chunk[0]][1], seed + 1000 + c, stepped)
             for k, t in enumerate(chunk):
-                played = Probe(env, batch.records[:, k * S:(k + 1) * S], batch.tm_actions[:, k * S:(k + 1) * S], R)
+                played = Probe(env, batch.records[:, k * S:(k + 1) * S], batch.tm_actions[:, k * S:(k + 1) * S], R, D)
                 policies[t] = learners[t].test_policy(members, ids, played)
             done += 1
         for t in present:
@@ -225,7 +235,7 @@ def _evaluate(run_dir, config, spec, E, R, zero_shot, extra_ids, seed, progress,
         "teammate_ids": ids[:N], "checkpoints": list(range(1, N + 1)),
         "P": P[:N], "episodes": returns[:N], "complete": complete, "missing_checkpoints": missing,
         "metrics": metrics,
-        "settings": {"episodes": E, "recognition_episodes": R, "zero_shot": zero_shot, "seed": seed, "epsilon": eps},
+        "settings": {"episodes": E, "recognition_episodes": R, "recognition_draws": D, "zero_shot": zero_shot, "seed": seed, "epsilon": eps},
     }
     if X:
         result["extra"] = {"teammates": list(extra_ids), "P": P[N:], "episodes": returns[N:]}

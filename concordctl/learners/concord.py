@@ -270,24 +270,31 @@ class Concord(Learner):
         return self.params_for(self.embeddings[:self.task + 1].mean(0)), self.probe_epsilon(eps)
 
     def test_policy(self, members: np.ndarray, players: Sequence[str], probe: Probe | None = None) -> TestPolicy:
-        """Each player's actor generated from the recogniser's last-step prediction, averaged over its
-        recognition episodes (Concord (ID): a stream teammate's learned embedding instead); the
-        predictions and the learned embeddings go to ``eval/embeddings.json``."""
+        """Each player's actors generated from the recogniser's last-step predictions, averaged over
+        each draw's recognition episodes, a draw for each equal share of the player's test envs
+        (Concord (ID): a stream teammate's learned embedding instead); the predictions and the
+        learned embeddings go to ``eval/embeddings.json``."""
         if probe is None:
             raise ValueError("Concord's test policy needs its recognition episodes (see test_probe)")
-        R, N = probe.episodes, self.n_tasks
+        R, D, N = probe.episodes, probe.draws, self.n_tasks
         preds = self.recognise(probe.env, probe.records, probe.tm_actions)
-        z_hat = preds.view(-1, R, preds.shape[-1]).mean(1)
+        dim = preds.shape[-1]
+        z_hat = preds.view(-1, D, R, dim).mean(2)  # [players, draws, dim]
         if self.cfg.recognition_output == "nearest":  # the learned embedding nearest to each prediction
             known = self.embeddings[:self.task + 1].detach()
-            z_hat = known[torch.cdist(z_hat, known).argmin(-1)]
+            z_hat = known[torch.cdist(z_hat.reshape(-1, dim), known).argmin(-1)].view(z_hat.shape)
         if self.told_identity:
-            z_hat[:N] = self.embeddings[:N].detach()
+            z_hat[:N] = self.embeddings[:N].detach().unsqueeze(1)
+        params = self.params_for(z_hat.reshape(-1, dim))
+        groups = []
+        for i, a, b in runs_of(members):  # draw d plays the d-th share of the player's envs
+            for d, part in enumerate(np.array_split(np.arange(a, b), D)):
+                if part.size:
+                    groups.append(({k: v[i * D + d] for k, v in params.items()}, int(part[0]), int(part[-1]) + 1))
         record = {"teammates": list(players), "learned": self.embeddings[:N].detach().tolist(),
-                  "predicted": [{"teammate": int(p // R), "checkpoint": self.task + 1, "episode": int(p % R),
-                                 "z": preds[p].tolist()} for p in range(preds.shape[0])]}
-        return TestPolicy([(self.params_for(z_hat[i]), a, b) for i, a, b in runs_of(members)],
-                          records={"embeddings": record})
+                  "predicted": [{"teammate": int(p // (R * D)), "checkpoint": self.task + 1, "draw": int(p // R % D),
+                                 "episode": int(p % R), "z": preds[p].tolist()} for p in range(preds.shape[0])]}
+        return TestPolicy(groups, records={"embeddings": record})
 
     adapts_in_episode = True
 

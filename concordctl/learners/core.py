@@ -83,13 +83,16 @@ class StepContext:
 @dataclass
 class Probe:
     """The episodes one checkpoint played before its test episodes, as its ``test_probe`` asked:
-    ``episodes`` with each player in turn (player-major: envs ``p * episodes ...`` played player
-    ``p``), in ``env`` (to decode the records), with the teammates' actions ``[T, E, n_tm]``."""
+    ``draws`` independent sets of ``episodes`` with each player in turn (player-major, then draw:
+    envs ``(p * draws + d) * episodes ...`` played player ``p`` for draw ``d``), in ``env`` (to
+    decode the records), with the teammates' actions ``[T, E, n_tm]``.  Each draw serves an equal,
+    consecutive share of the player's test envs."""
 
     env: Any
     records: np.ndarray
     tm_actions: np.ndarray
     episodes: int
+    draws: int = 1
 
 
 @dataclass

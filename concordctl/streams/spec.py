@@ -39,7 +39,7 @@ _ID = re.compile(r"^[A-Za-z0-9_.+-]+(/[A-Za-z0-9_.+-]+)*$")  # as concordctl.tea
 _TOP_KEYS = ("name", "description", "env", "zoo", "teammates", "steps_per_teammate", "eval", "learner", "zoo_budget")
 ZOO_BUDGETS = ("quick", "default", "paper")  # `zoo build --budget` names a spec's zoo_budget may take
 _ENV_KEYS = ("family", "layout", "horizon", "layout_file")
-_EVAL_KEYS = ("test_episodes", "recognition_episodes", "epsilon", "extra")
+_EVAL_KEYS = ("test_episodes", "recognition_episodes", "recognition_draws", "epsilon", "extra")
 #: ``eval.extra: human``: the layout's held-out human proxy, as ``zoo build --bc-human`` names it;
 #: on the layouts of its family's ``human_layouts`` (the 2019 human data) the default
 HUMAN_EXTRA = "human"
@@ -71,6 +71,9 @@ class EvalSpec:
     # teammates outside the stream that `eval matrix` adds as rows: zoo ids, or "human" (the layout's
     # h-proxy); None: not given, which on the human-data layouts means [human] if the zoo holds it
     extra: tuple[str, ...] | None = None
+    # independent recognitions of each teammate a checkpoint makes, each of recognition_episodes episodes,
+    # the test episodes shared out among them; None: one before every test episode (a divisor of test_episodes)
+    recognition_draws: int | None = None
 
 
 @dataclass(frozen=True)
@@ -508,8 +511,13 @@ def _parse(data: Any, source: str, path: Path | None, default_name: str | None,
     steps = parse_budget(top["steps_per_teammate"], "steps_per_teammate", source)
     ev_raw = top.get("eval")
     ev = _mapping(ctx, {} if ev_raw is None else ev_raw, "eval", _EVAL_KEYS,
-                  "a mapping with test_episodes, recognition_episodes, epsilon and extra")
-    ev_args: dict[str, Any] = {k: _positive_int(ctx, ev[k], f"eval.{k}") for k in _EVAL_KEYS[:2] if k in ev}
+                  "a mapping with test_episodes, recognition_episodes, recognition_draws, epsilon and extra")
+    ev_args: dict[str, Any] = {k: _positive_int(ctx, ev[k], f"eval.{k}") for k in _EVAL_KEYS[:3] if k in ev}
+    if "recognition_draws" in ev_args:
+        E, D = ev_args.get("test_episodes", EvalSpec.test_episodes), ev_args["recognition_draws"]
+        if E % D:
+            raise ctx.error("eval.recognition_draws", f"must divide eval.test_episodes ({E}), got {D}; allowed: "
+                            + ", ".join(str(d) for d in range(1, E + 1) if E % d == 0))
     if "epsilon" in ev:
         e = ev["epsilon"]
         if isinstance(e, bool) or not isinstance(e, (int, float)) or not 0 <= e <= 1:
@@ -676,6 +684,7 @@ def to_dict(spec: StreamSpec) -> dict[str, Any]:
         "steps_per_teammate": spec.steps_per_teammate,
         "eval": {"test_episodes": spec.eval.test_episodes, "recognition_episodes": spec.eval.recognition_episodes,
                  # written only when set, so the records of runs from before the field stay the same
+                 **({"recognition_draws": spec.eval.recognition_draws} if spec.eval.recognition_draws else {}),
                  **({"epsilon": spec.eval.epsilon} if spec.eval.epsilon else {}),
                  **({"extra": list(spec.eval.extra)} if spec.eval.extra is not None else {})},
         "learner": _copy(spec.learner),
