@@ -155,6 +155,44 @@ def test_evaluate_by_hand():
     assert ev["cross_entropy"] == pytest.approx((2 * math.log(2) + 2 * math.log(10)) / 4, rel=1e-5)
 
 
+def test_fine_tuning_starts_from_the_given_network(train_games):
+    """train_bc(init=...) starts from a copy of that network; its validation loss is the one to
+    beat, so with no epochs (or nothing better) the copy comes back unchanged; val_mask names the
+    held-out samples."""
+    tr = bc.human_dataset(LAYOUT, "train", games=train_games[:2])
+    start, _ = bc.train_bc(tr.obs, tr.actions, epochs=2, hidden=(32, 32), seed=0)
+    before = {k: v.clone() for k, v in start.state_dict().items()}
+    same, hist = bc.train_bc(tr.obs, tr.actions, epochs=0, hidden=(32, 32), seed=1, init=start)
+    assert hist["best_epoch"] == 0 and hist["steps"] == 0
+    for k, v in same.state_dict().items():
+        assert torch.equal(v, before[k])
+    assert same is not start
+    mask = np.zeros(len(tr), dtype=bool)
+    mask[:300] = True
+    tuned, hist = bc.train_bc(tr.obs, tr.actions, epochs=2, hidden=(32, 32), seed=1, init=start, val_mask=mask)
+    assert hist["val_samples"] == 300 and hist["train_samples"] == len(tr) - 300
+    for k, v in start.state_dict().items():  # the start is left as it was
+        assert torch.equal(v, before[k])
+    if hist["best_epoch"] > 0:
+        assert any(not torch.equal(v, before[k]) for k, v in tuned.state_dict().items())
+    with pytest.raises(ConcordError, match="same architecture"):
+        bc.train_bc(tr.obs, tr.actions, epochs=1, hidden=(16, 16), init=start)
+    with pytest.raises(ConcordError, match="val_mask"):
+        bc.train_bc(tr.obs, tr.actions, epochs=1, hidden=(32, 32), val_mask=mask[:10])
+
+
+def test_fine_tuned_group_proxies_validate_on_what_the_pooled_proxy_held_out(quick_records, train_data):
+    cfg = bc.BUDGETS["quick"]
+    pooled_val = bc._validation_mask(len(train_data), cfg["val_fraction"], 0, bc.chunk_groups(train_data, cfg["chunk"]))
+    tuned = [r for r in quick_records if r.id.split("/")[1].startswith("bc-gp")]
+    assert len(tuned) == 2
+    for rec in tuned:
+        held = np.isin(train_data.worker, rec.provenance["data"]["workers"]) & pooled_val
+        assert held.any()
+        assert rec.provenance["training"]["validation"] == "the group's samples the pooled proxy held out"
+        assert rec.provenance["training"]["val_samples"] == int(held.sum())
+
+
 def test_bc_on_a_slice_beats_the_majority_baseline(train_games, test_games):
     """Three train games (both seats, ~7k samples) -> scored on three test games of other workers."""
     tr = bc.human_dataset(LAYOUT, "train", games=train_games[:3])
@@ -232,6 +270,7 @@ def test_build_bc_proxies_quick(quick_records, train_games, test_games):
     workers = sorted({g.worker for g in train_games})
     ids = [r.id for r in quick_records]
     assert ids == ([f"{LAYOUT}/bc-w{w}/final" for w in workers] + [f"{LAYOUT}/bc-g{k}/final" for k in range(2)]
+                   + [f"{LAYOUT}/bc-gp{k}/final" for k in range(2)]
                    + [f"{LAYOUT}/bc-pooled/final", f"{LAYOUT}/h-proxy/final"])
     n_test = 2 * sum(len(g) for g in test_games)
     for rec in quick_records[:-1]:
@@ -259,10 +298,14 @@ def test_build_bc_proxies_quick(quick_records, train_games, test_games):
     assert pooled.provenance["data"]["workers"] == workers
     assert pooled.provenance["data"]["samples"] == 2 * sum(len(g) for g in train_games)
     groups = bc.worker_groups(bc.human_dataset(LAYOUT, "train", games=train_games), 2)
-    for k, rec in enumerate(quick_records[len(workers):len(workers) + 2]):  # the proxy sets of groups
+    for i, rec in enumerate(quick_records[len(workers):len(workers) + 4]):  # the proxy sets of groups
+        k = i % 2  # fresh bc-g0, bc-g1, then the fine-tuned bc-gp0, bc-gp1
         assert rec.provenance["data"]["workers"] == groups[k]
         assert rec.provenance["data"]["grouping"] == {"by": "stay_share", "groups": groups, "group": k}
         assert rec.provenance["data"]["samples"] == 2 * sum(len(g) for g in train_games if g.worker in groups[k])
+        assert ("init" in rec.provenance["training"]) == (i >= 2)
+        if i >= 2:
+            assert rec.provenance["training"]["init"] == f"{LAYOUT}/bc-pooled/final"
     for rec, w, g in zip(quick_records, workers, train_games):
         assert rec.provenance["data"]["workers"] == [w]
         assert rec.provenance["data"]["samples"] == 2 * sum(len(x) for x in train_games if x.worker == w)

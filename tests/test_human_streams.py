@@ -11,6 +11,7 @@ the h-proxy row; the humans_* specs validate and name 4-8 group proxies of their
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -165,6 +166,18 @@ def test_a_fresh_clone_is_told_the_command_that_builds_a_human_streams_zoo(layou
     with pytest.raises(StreamError) as err:
         resolve(spec, zoo_override="zoo/coordination_ring.h5" if layout == "coordination_ring" else tmp_path / "none.h5")
     assert want.split(" --out")[0] in str(err.value)
+
+
+def test_fine_tuned_group_proxies_are_built_by_the_same_command(monkeypatch):
+    """A spec naming the fine-tuned group proxies (bc-gp<k>) is told the --bc-groups build too."""
+    from concordctl.zoo.families import get_family
+
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    spec = load_stream("humans_cramped_room", resolve=False)
+    tasks = [dataclasses.replace(t, ids=[i.replace("/bc-g", "/bc-gp") for i in t.ids]) for t in spec.tasks]
+    assert all("/bc-gp" in i for t in tasks for i in t.ids)
+    hint = get_family("overcooked").build_hint(dataclasses.replace(spec, tasks=tasks))
+    assert "--bc-human --bc-groups 4 --budget default" in hint
 
 
 def test_the_human_sweep_file_is_the_two_streams_four_learners_and_three_seeds_at_the_specs_budget():

@@ -68,8 +68,9 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
           bc_pair_episodes: int = typer.Option(100, "--bc-pair-episodes", min=1,
                                                help="Games per seat order of the train-split BC with the h-proxy."),
           bc_groups: int = typer.Option(0, "--bc-groups", min=0, max=8,
-                                        help="Also BC proxies of N groups of alike train workers (ids "
-                                             "<layout>/bc-g<k>/final), the teammates of stream_specs/humans_*.yaml."),
+                                        help="Also BC proxies of N groups of alike train workers, the teammates of "
+                                             "stream_specs/humans_*.yaml: <layout>/bc-g<k>/final trained on the group's "
+                                             "games alone, <layout>/bc-gp<k>/final the pooled proxy fine-tuned on them."),
           bc_from: list[Path] = typer.Option([], "--bc-from", help="Recorded browser games (`play serve`: files or "
                                              "folders, repeatable) to clone BC proxies of the people from."),
           bc_group: str = typer.Option("participant", "--bc-group", help="--bc-from: a proxy per participant or per "

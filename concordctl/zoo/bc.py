@@ -199,13 +199,19 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, *, epochs: int, hidden: Seque
              lr: float = 1e-3, batch_size: int = 256, val_fraction: float = 0.1, seed: int = 0,
              progress: Callable[[int, float, float | None], Any] | None = None,
              groups: np.ndarray | None = None, patience: int | None = None,
-             activation: str = "tanh") -> tuple[MLPPolicy, dict]:
+             activation: str = "tanh", init: MLPPolicy | None = None,
+             val_mask: np.ndarray | None = None) -> tuple[MLPPolicy, dict]:
     """Behaviour cloning: cross-entropy, Adam, on ``obs`` (uint8 ``[n, W, H, C]``, used as float32).
 
     ``val_fraction`` of the samples (or, with ``groups``, of the groups: samples sharing a group id
     stay together) is held out, chosen by ``seed``; the weights of the epoch with the best
     validation loss are kept. ``patience`` (optional) stops after that many epochs without
-    improvement. With ``val_fraction=0`` the last epoch's weights are kept.
+    improvement. With ``val_fraction=0`` the last epoch's weights are kept. ``val_mask`` (optional,
+    one bool a sample) names the held-out samples instead of drawing them.
+
+    ``init`` (optional) starts from a copy of that network's weights (its architecture must be the
+    one ``obs`` and ``hidden`` give) instead of fresh ones: fine-tuning. Its validation loss is
+    the one to beat, so with nothing better to learn the copy is returned unchanged (best_epoch 0).
 
     Deterministic for a seed: the initial weights come from ``torch.manual_seed(seed)`` (inside a
     forked RNG, so the caller's global torch stream is left as it was) and the minibatch order from
@@ -229,7 +235,12 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, *, epochs: int, hidden: Seque
         raise ConcordError("need epochs >= 0, batch_size >= 1 and 0 <= val_fraction < 1")
     t0 = time.perf_counter()
     n = actions.shape[0]
-    val = _validation_mask(n, float(val_fraction), int(seed), groups)
+    if val_mask is None:
+        val = _validation_mask(n, float(val_fraction), int(seed), groups)
+    else:
+        val = np.asarray(val_mask, dtype=bool)
+        if val.shape != (n,):
+            raise ConcordError(f"val_mask must have one entry per sample ({n}), got shape {val.shape}")
     x_all = _as_float(obs)
     y_all = torch.from_numpy(actions)
     tr_idx = torch.from_numpy(np.flatnonzero(~val))
@@ -241,6 +252,11 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, *, epochs: int, hidden: Seque
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))
         net = MLPPolicy(tuple(obs.shape[1:]), tuple(hidden), activation)
+    if init is not None:
+        if init.architecture() != net.architecture():
+            raise ConcordError(f"fine-tuning needs the same architecture: {init.architecture()} "
+                               f"against {net.architecture()}")
+        net.load_state_dict(copy.deepcopy(init.state_dict()))
     gen = torch.Generator().manual_seed(int(seed))
     opt = torch.optim.Adam(net.parameters(), lr=float(lr))
     has_val = va_idx.numel() > 0
@@ -494,6 +510,14 @@ def worker_groups(data: HumanDataset, n_groups: int) -> list[list[int]]:
     return out
 
 
+def _proxy_rank(rec: PolicyRecord) -> int:
+    member = rec.id.split("/")[1]
+    for rank, prefix in enumerate(("bc-w", "bc-gp", "bc-g", "bc-pooled", "h-proxy")):
+        if member.startswith(prefix):
+            return (0, 2, 1, 3, 4)[rank]
+    raise ConcordError(f"not a BC proxy id: {rec.id}")
+
+
 def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
                      progress: Callable[[str, int, float, float | None], Any] | None = None,
                      workers: bool = True, self_play_episodes: int = 16,
@@ -513,7 +537,12 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
     data, Carroll's numbers and whether the targets are met.  ``progress(proxy_name, epoch,
     train_loss, val_loss)`` follows the training.  ``workers=False`` leaves out the per-worker proxies.
     ``groups`` (> 0) adds that many proxies of groups of alike train workers (:func:`worker_groups`),
-    ids ``{layout}/bc-g{k}/final``, before the pooled one: the proxy sets of a stream of real people.
+    before the pooled one, each in two versions: ``{layout}/bc-g{k}/final``, trained from fresh
+    weights on its group's games alone, and ``{layout}/bc-gp{k}/final``, the pooled proxy fine-tuned
+    on its group's games (the pooled proxy's weights as the start, validated on the group's samples
+    the pooled proxy held out, so it stays the pooled proxy where the group's games teach nothing
+    more). Both are proxy sets of a stream of real people; a group's two games are little to learn
+    a layout's play from (docs/zoo.md).
     """
     _check_layout(layout)
     budget_name, cfg = _budget(budget)
@@ -534,16 +563,31 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
     for k, ws in enumerate(grouping):
         jobs.append((f"bc-g{k}", "train", ws, np.isin(train.worker, ws)))
     jobs.append(("bc-pooled", "train", train.workers, np.ones(len(train), dtype=bool)))
+    # the fine-tuned group proxies start from the pooled one, so they train after it (and are
+    # listed with the other group proxies, before it)
+    for k, ws in enumerate(grouping):
+        jobs.append((f"bc-gp{k}", "train", ws, np.isin(train.worker, ws)))
     if h_proxy:
         jobs.append(("h-proxy", "test", test.workers, np.ones(len(test), dtype=bool)))
+    # the samples the pooled proxy held out: a fine-tuned proxy's validation, unseen by its start
+    pooled_val = _validation_mask(len(train), float(cfg["val_fraction"]), int(seed), splits["train"][1])
 
-    records = []
+    records, nets, steps = [], {}, {}
     for name, split, job_workers, mask in jobs:
         data, groups, other = splits[split]
         cb = None if progress is None else (lambda e, tl, vl, _n=name: progress(_n, e, tl, vl))
+        tune = {}
+        if name.startswith("bc-gp"):
+            tune = {"init": nets["bc-pooled"], "val_mask": pooled_val[mask]}
+            if not tune["val_mask"].any():  # too few blocks held out to reach this group
+                tune["val_mask"] = _validation_mask(int(mask.sum()), float(cfg["val_fraction"]), int(seed),
+                                                    groups[mask])
         net, hist = train_bc(data.obs[mask], data.actions[mask], epochs=cfg["epochs"], hidden=cfg["hidden"],
                              lr=cfg["lr"], batch_size=cfg["batch_size"], val_fraction=cfg["val_fraction"],
-                             seed=seed, progress=cb, groups=groups[mask], patience=cfg.get("patience"))
+                             seed=seed, progress=cb, groups=groups[mask], patience=cfg.get("patience"), **tune)
+        nets[name] = net
+        # the gradient steps behind the weights: a fine-tuned proxy's include its start's
+        steps[name] = int(hist["steps"]) + (steps["bc-pooled"] if tune else 0)
         net = with_temperature(net, float(cfg.get("temperature", 1.0)))
         held = evaluate(net, other.obs, other.actions)
         base = majority_baseline(data.actions[mask], other.actions)
@@ -551,7 +595,7 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
         games = sorted({int(g) for g in np.unique(data.game[mask])})
         provenance = {
             "kind": "bc", "layout": layout, "seed": int(seed), "checkpoint": "final",
-            "training_steps": int(hist["steps"]),
+            "training_steps": steps[name],
             "data": {"source": DATA_SOURCE.replace("clean_train", f"clean_{split}"), "split": split,
                      "workers": [int(w) for w in job_workers], "samples": int(mask.sum()), "seats": "both",
                      "runs": [data.games[g][1] for g in games]},
@@ -564,8 +608,12 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
             "play": rules.to_dict(),
         }
         if name.startswith("bc-g"):
-            provenance["data"]["grouping"] = {"by": "stay_share", "groups": grouping,
-                                              "group": int(name[len("bc-g"):])}
+            k = int(name[len("bc-gp"):] if name.startswith("bc-gp") else name[len("bc-g"):])
+            provenance["data"]["grouping"] = {"by": "stay_share", "groups": grouping, "group": k}
+            if tune:
+                provenance["training"]["init"] = f"{layout}/bc-pooled/final"
+                provenance["training"]["validation"] = ("the group's samples the pooled proxy held out"
+                                                        if pooled_val[mask].any() else "blocks of the group's games")
         stats = {"heldout": {"split": other.split, "samples": held["n"], "accuracy": held["accuracy"],
                              "cross_entropy": held["cross_entropy"], "majority_accuracy": base["accuracy"],
                              "majority_cross_entropy": base["cross_entropy"],
@@ -578,6 +626,8 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
                            params=to_arrays(net), provenance=provenance, stats=stats)
         rec.validate()
         records.append(rec)
+    # the documented order: workers, groups (fresh, then fine-tuned), pooled, h-proxy
+    records = sorted(records, key=_proxy_rank)  # stable: each kind keeps its order
     if h_proxy:
         pooled, hp = records[-2], records[-1]
         pairs = pair_returns(layout, pooled, hp, episodes=pair_episodes, seed=seed)

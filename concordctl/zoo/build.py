@@ -449,7 +449,8 @@ class _Build:
 
             # the proxies are written together, so the pooled one stands for the set
             if self.missing([f"{lay.name}/bc-pooled/final", f"{lay.name}/h-proxy/final"]
-                            + [f"{lay.name}/bc-g{k}/final" for k in range(req.bc_groups)]):
+                            + [f"{lay.name}/bc-g{k}/final" for k in range(req.bc_groups)]
+                            + [f"{lay.name}/bc-gp{k}/final" for k in range(req.bc_groups)]):
                 self.emit(StageStarted("bc", f"BC proxies of {lay.name} ({req.budget}): reading the human data"))
 
                 def bc_step(name, epoch, train_loss, val_loss):

@@ -223,7 +223,7 @@ class Overcooked(EnvFamily):
                     member = parts[1] if len(parts) in (2, 3) else x
                     scripted = scripted or member.startswith("script-")
                     bc = bc or member.startswith("bc-") or member == "h-proxy"
-                    g = re.fullmatch(r"bc-g(\d+)", member)
+                    g = re.fullmatch(r"bc-gp?(\d+)", member)  # fresh (bc-g) or fine-tuned (bc-gp)
                     if g:
                         bc_groups = max(bc_groups, int(g.group(1)) + 1)
                     m = re.fullmatch(r"(mep|hsp|sp)-(\d+)", member)
