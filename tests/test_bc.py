@@ -404,6 +404,51 @@ def test_worker_groups_are_deterministic_balanced_and_alike(train_data):
         bc.worker_groups(d, len(d.workers) + 1)
 
 
+def _walk(path, seat_paths=None, worker=1):
+    """A one-game HumanDataset of chefs at the given (x, y) cells of a 5x5 grid, timestep by
+    timestep (channel 0, the acting chef's own position, is all rotation_share reads)."""
+    seat_paths = seat_paths or [path]
+    obs, seat, ts = [], [], []
+    for t in range(len(seat_paths[0])):
+        for s_, p in enumerate(seat_paths):
+            o = np.zeros((5, 5, 26), dtype=np.uint8)
+            o[p[t][0], p[t][1], 0] = 1
+            obs.append(o)
+            seat.append(s_)
+            ts.append(t)
+    n = len(obs)
+    return bc.HumanDataset("coordination_ring", "train", np.stack(obs), np.zeros(n, dtype=np.int64),
+                           np.full(n, worker, dtype=np.int64), np.array(seat), np.zeros(n, dtype=np.int64),
+                           np.array(ts), [(worker, "r")])
+
+
+def test_rotation_share_by_hand():
+    ring = [(1, 1), (2, 1), (3, 1), (3, 2), (3, 3), (2, 3), (1, 3), (1, 2)] * 2  # once round, twice
+    assert bc.rotation_share(_walk(ring), 1) == 1.0
+    # the other seat going the other way round still keeps to one way: the share is per seat
+    assert bc.rotation_share(_walk(ring, [ring, ring[::-1]]), 1) == 1.0
+    back_and_forth = [(1, 1), (2, 1), (1, 1), (2, 1), (1, 1)]  # 4 moves: 2 one way, 2 the other
+    assert bc.rotation_share(_walk(back_and_forth), 1) == 0.5
+    three_one = [(1, 1), (2, 1), (3, 1), (3, 2), (3, 1)]  # 3 moves one way, then 1 back
+    assert bc.rotation_share(_walk(three_one), 1) == 0.75
+    assert bc.rotation_share(_walk([(1, 1)] * 4), 1) == 0.5  # no moves round
+
+
+def test_rotation_groups_of_coordination_ring_are_the_measured_ones(train_data):
+    """Grouped by rotation, coordination_ring's train workers come out as docs/zoo.md's rotation row
+    (its groups were read off rotation.txt, computed from the recorded states, not the observations)."""
+    d = train_data
+    share = {w: bc.rotation_share(d, w) for w in d.workers}
+    assert share[3] > 0.98 and share[18] < 0.51  # rotation.txt: 0.98/0.99 and 0.50/0.50
+    groups = bc.worker_groups(d, 4, by="rotation")
+    assert groups == [[12, 18], [14, 17], [1, 2], [3, 11]]
+    for a, b_ in zip(groups, groups[1:]):
+        assert max(share[w] for w in a) <= min(share[w] for w in b_)
+    assert groups != bc.worker_groups(d, 4)  # not the STAY-share grouping
+    with pytest.raises(ConcordError, match="allowed values are stay_share, rotation"):
+        bc.worker_groups(d, 4, by="pace")
+
+
 def test_build_bc_proxies_rejects_bad_layout_and_budget():
     with pytest.raises(ConcordError) as err:
         bc.build_bc_proxies("many_orders")

@@ -22,6 +22,10 @@ from concordctl.zoo.build import BuildRequest, build_zoo
     (BuildRequest("cramped_room", mep=2, backend="slurm"), "--backend 'slurm': allowed values are local, ray"),
     (BuildRequest("cramped_room", mep=2, address="auto"), "--address auto: only with --backend ray"),
     (BuildRequest("cramped_room", mep=2, backend="ray", jobs=2), "--jobs 2: only with --backend local"),
+    (BuildRequest("coordination_ring", bc_human=True, bc_groups=4, bc_groups_by="pace"),
+     "--bc-groups-by 'pace': allowed values are stay_share, rotation"),
+    (BuildRequest("coordination_ring", bc_human=True, bc_groups_by="rotation"),
+     "--bc-groups-by rotation: only with --bc-human --bc-groups N"),
 ])
 def test_a_bad_request_is_refused_before_any_file_is_touched(tmp_path, req, message):
     out = tmp_path / "z.h5"
@@ -186,3 +190,26 @@ def test_the_quick_start_plan_reuses_resumes_and_retrains(tmp_path, monkeypatch)
     (done / "eval" / "matrix.json").write_text(json.dumps({"complete": False}))
     os.utime(done / "eval" / "matrix.json", (later, later))
     assert needs_evaluation(done, trained_now=False)
+
+
+def test_the_cli_knows_the_groupings_the_bc_builder_does():
+    from concordctl.zoo import bc
+
+    assert b.BC_GROUPS_BY == bc.WORKER_GROUPINGS
+
+
+def test_bc_proxies_are_rebuilt_when_missing_or_grouped_another_way():
+    lay = "coordination_ring"
+    req = BuildRequest(lay, bc_human=True, bc_groups=2, budget="default", seed=0)
+
+    def prov(by="stay_share"):
+        return {"budget": "default", "seed": 0, "data": {"grouping": {"by": by}}}
+
+    have = {f"{lay}/{n}/final": {"budget": "default", "seed": 0} for n in ("bc-pooled", "h-proxy")}
+    have.update({f"{lay}/{f}{k}/final": prov() for f in ("bc-g", "bc-gp") for k in range(2)})
+    assert not b.bc_proxies_to_build(req, lay, have)
+    assert b.bc_proxies_to_build(BuildRequest(**{**req.__dict__, "bc_groups": 3}), lay, have)  # bc-g2 missing
+    assert b.bc_proxies_to_build(BuildRequest(**{**req.__dict__, "seed": 1}), lay, have)
+    assert b.bc_proxies_to_build(BuildRequest(**{**req.__dict__, "bc_groups_by": "rotation"}), lay, have)
+    have[f"{lay}/bc-gp1/final"] = prov("rotation")  # one grouped another way: the set is rebuilt
+    assert b.bc_proxies_to_build(req, lay, have)

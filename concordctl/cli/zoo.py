@@ -71,6 +71,9 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
                                         help="Also BC proxies of N groups of alike train workers, the teammates of "
                                              "stream_specs/humans_*.yaml: <layout>/bc-g<k>/final trained on the group's "
                                              "games alone, <layout>/bc-gp<k>/final the pooled proxy fine-tuned on them."),
+          bc_groups_by: str = typer.Option("stay_share", "--bc-groups-by", help="--bc-groups: what makes train "
+                                           "workers alike: stay_share (how often they paused) or rotation (how much "
+                                           "they kept to one way round the layout; for coordination_ring)."),
           bc_from: list[Path] = typer.Option([], "--bc-from", help="Recorded browser games (`play serve`: files or "
                                              "folders, repeatable) to clone BC proxies of the people from."),
           bc_group: str = typer.Option("participant", "--bc-group", help="--bc-from: a proxy per participant or per "
@@ -109,6 +112,7 @@ def build(layout: str = typer.Option(..., help="Layout to build teammates for (n
 
     req = BuildRequest(layout=layout, mep=mep, alpha=alpha, hsp=hsp, hsp_candidates=hsp_candidates, bc_human=bc_human,
                        bc_rules=bc_rules, bc_pair_episodes=bc_pair_episodes, bc_groups=bc_groups,
+                       bc_groups_by=bc_groups_by,
                        bc_from=tuple(bc_from), bc_group=bc_group, scripted=scripted, budget=budget, seed=seed,
                        force=force, threads=threads, jobs=jobs, backend=backend, address=address, out=out)
     display = BuildDisplay()

@@ -486,21 +486,61 @@ def targets_met(layout: str, heldout: dict, pairs: dict) -> dict:
                                 * float(np.mean(ref["bc_train_h_proxy"])))}
 
 
-def worker_groups(data: HumanDataset, n_groups: int) -> list[list[int]]:
+# how ``worker_groups`` summarises a worker's game: its share of STAY, or of moves one way round
+WORKER_GROUPINGS = ("stay_share", "rotation")
+
+
+def rotation_share(data: HumanDataset, worker: int) -> float:
+    """How one-way round the layout a worker's game goes: of the chefs' moves that turn them about
+    the grid's centre (the sign of (position - centre) x step, positions from each sample's own-chef
+    channel), the share that go the seat's main way round, pooled over both seats. 0.5: as often
+    either way; 1: always one way. On coordination_ring, whose floor is a ring about its centre,
+    it tells the games that keep one direction (0.94-0.99) from those that go either way (0.5).
+    0.5 for a game with no such moves."""
+    mask = data.worker == worker
+    obs = data.obs[mask]
+    w, h = obs.shape[1], obs.shape[2]
+    flat = obs[..., 0].reshape(len(obs), w * h).argmax(axis=1)
+    pos = np.stack([flat // h, flat % h], axis=1).astype(float)
+    centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+    one_way = moves = 0
+    for g in np.unique(data.game[mask]):
+        for seat in (0, 1):
+            sel = (data.game[mask] == g) & (data.seat[mask] == seat)
+            p = pos[sel][np.argsort(data.timestep[mask][sel], kind="stable")]
+            r, d = p[:-1] - centre, np.diff(p, axis=0)
+            cross = r[:, 0] * d[:, 1] - r[:, 1] * d[:, 0]
+            pos_n, neg_n = int((cross > 0).sum()), int((cross < 0).sum())
+            one_way += max(pos_n, neg_n)
+            moves += pos_n + neg_n
+    return one_way / moves if moves else 0.5
+
+
+def worker_groups(data: HumanDataset, n_groups: int, by: str = "stay_share") -> list[list[int]]:
     """The workers of ``data`` in ``n_groups`` groups of alike play, for proxy sets of real people.
 
-    A worker's game (both seats) is summarised by its share of STAY: how often the people in it
-    paused, the one number that differs most between games (0.31-0.75 on coordination_ring,
-    docs/zoo.md) and that sets the pace of play. Workers are ordered by that share (then by id),
-    and the order is cut into ``n_groups`` contiguous runs as equal in size as possible (the first
-    ones one worker larger), so each group pools workers who play at a similar pace and the groups
-    get about the same amount of data. Deterministic: the same data gives the same groups.
+    A worker's game (both seats) is summarised by one number, ``by``:
+
+    - ``stay_share``: how often the people in it paused, the number that differs most between games
+      (0.31-0.75 on coordination_ring, docs/zoo.md) and that sets the pace of play;
+    - ``rotation``: :func:`rotation_share`, how much the chefs keep to one way round the layout, a
+      convention a partner has to match on a ring (docs/zoo.md measures both on coordination_ring).
+
+    Workers are ordered by that number (then by id), and the order is cut into ``n_groups``
+    contiguous runs as equal in size as possible (the first ones one worker larger), so each group
+    pools workers who play alike and the groups get about the same amount of data. Deterministic:
+    the same data gives the same groups.
     """
     workers = data.workers
+    if by not in WORKER_GROUPINGS:
+        raise ConcordError(f"worker grouping {by!r}: allowed values are {', '.join(WORKER_GROUPINGS)}")
     if not 1 <= int(n_groups) <= len(workers):
         raise ConcordError(f"{data.layout}: {n_groups} worker groups asked, the {data.split} split has "
                            f"{len(workers)} workers; allowed: 1 to {len(workers)}")
-    share = {w: float(np.mean(data.actions[data.worker == w] == STAY)) for w in workers}
+    if by == "rotation":
+        share = {w: rotation_share(data, w) for w in workers}
+    else:
+        share = {w: float(np.mean(data.actions[data.worker == w] == STAY)) for w in workers}
     order = sorted(workers, key=lambda w: (share[w], w))
     sizes = [len(order) // n_groups + (1 if k < len(order) % n_groups else 0) for k in range(n_groups)]
     out, i = [], 0
@@ -522,7 +562,8 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
                      progress: Callable[[str, int, float, float | None], Any] | None = None,
                      workers: bool = True, self_play_episodes: int = 16,
                      rules: PlayRules | None = CARROLL_RULES, h_proxy: bool = True,
-                     pair_episodes: int = 100, groups: int = 0) -> list[PolicyRecord]:
+                     pair_episodes: int = 100, groups: int = 0,
+                     group_by: str = "stay_share") -> list[PolicyRecord]:
     """BC proxies of the human players of ``layout``: one per train worker, a pooled one, and (with
     ``h_proxy``) Carroll's held-out proxy.
 
@@ -536,7 +577,8 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
     with the h-proxy over ``pair_episodes`` games per seat order, the human-human return of the
     data, Carroll's numbers and whether the targets are met.  ``progress(proxy_name, epoch,
     train_loss, val_loss)`` follows the training.  ``workers=False`` leaves out the per-worker proxies.
-    ``groups`` (> 0) adds that many proxies of groups of alike train workers (:func:`worker_groups`),
+    ``groups`` (> 0) adds that many proxies of groups of alike train workers (:func:`worker_groups`,
+    alike by ``group_by``),
     before the pooled one, each in two versions: ``{layout}/bc-g{k}/final``, trained from fresh
     weights on its group's games alone, and ``{layout}/bc-gp{k}/final``, the pooled proxy fine-tuned
     on its group's games (the pooled proxy's weights as the start, validated on the group's samples
@@ -559,7 +601,7 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
     if workers:
         for w in train.workers:
             jobs.append((f"bc-w{w}", "train", [w], train.worker == w))
-    grouping = worker_groups(train, groups) if groups else []
+    grouping = worker_groups(train, groups, group_by) if groups else []
     for k, ws in enumerate(grouping):
         jobs.append((f"bc-g{k}", "train", ws, np.isin(train.worker, ws)))
     jobs.append(("bc-pooled", "train", train.workers, np.ones(len(train), dtype=bool)))
@@ -609,7 +651,7 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
         }
         if name.startswith("bc-g"):
             k = int(name[len("bc-gp"):] if name.startswith("bc-gp") else name[len("bc-g"):])
-            provenance["data"]["grouping"] = {"by": "stay_share", "groups": grouping, "group": k}
+            provenance["data"]["grouping"] = {"by": group_by, "groups": grouping, "group": k}
             if tune:
                 provenance["training"]["init"] = f"{layout}/bc-pooled/final"
                 provenance["training"]["validation"] = ("the group's samples the pooled proxy held out"

@@ -41,6 +41,8 @@ from concordctl.errors import ConcordError
 ZOO_DIR = Path("zoo")
 BACKENDS = ("local", "ray")
 BC_GROUPINGS = ("participant", "pair")
+# --bc-groups-by: zoo.bc.WORKER_GROUPINGS, here without importing torch (a test keeps them equal)
+BC_GROUPS_BY = ("stay_share", "rotation")
 CHECKPOINT_TAGS = ("init", "mid", "final")
 
 
@@ -69,6 +71,7 @@ class BuildRequest:
     bc_rules: bool = True
     bc_pair_episodes: int = 100
     bc_groups: int = 0
+    bc_groups_by: str = "stay_share"
     bc_from: tuple[Path, ...] = ()
     bc_group: str = "participant"
     scripted: bool = False
@@ -179,6 +182,10 @@ def check_request(req: BuildRequest) -> None:
                            "(rule-based teammates with fixed roles) and/or --bc-from GAMES (proxies of recorded players)")
     if req.hsp_candidates is not None and req.hsp_candidates < req.hsp:
         raise ConcordError(f"--hsp-candidates {req.hsp_candidates} is fewer than --hsp {req.hsp}")
+    if req.bc_groups_by not in BC_GROUPS_BY:
+        raise ConcordError(f"--bc-groups-by {req.bc_groups_by!r}: allowed values are {', '.join(BC_GROUPS_BY)}")
+    if req.bc_groups_by != "stay_share" and not (req.bc_human and req.bc_groups):
+        raise ConcordError(f"--bc-groups-by {req.bc_groups_by}: only with --bc-human --bc-groups N (the groups it forms)")
     if req.backend not in BACKENDS:
         raise ConcordError(f"--backend {req.backend!r}: allowed values are {', '.join(BACKENDS)}")
     if req.backend != "ray" and req.address is not None:
@@ -221,6 +228,17 @@ def missing(req: BuildRequest, have: dict, ids: list[str]) -> list[str]:
     (``have``: id -> provenance of the zoo's entries)."""
     return [i for i in ids if req.force or not (i in have and have[i].get("budget") == req.budget
                                                   and have[i].get("seed") == req.seed)]
+
+
+def bc_proxies_to_build(req: BuildRequest, layout: str, have: dict) -> bool:
+    """Whether ``--bc-human`` has to (re)build the layout's BC proxies: they are written together, so
+    any one missing (with this budget and seed) rebuilds the set, and so do group proxies grouped
+    another way than ``--bc-groups-by`` asks."""
+    groups = [f"{layout}/bc-g{k}/final" for k in range(req.bc_groups)]
+    groups += [f"{layout}/bc-gp{k}/final" for k in range(req.bc_groups)]
+    regrouped = [i for i in groups if i in have
+                 and (have[i].get("data") or {}).get("grouping", {}).get("by", "stay_share") != req.bc_groups_by]
+    return bool(regrouped or missing(req, have, [f"{layout}/bc-pooled/final", f"{layout}/h-proxy/final"] + groups))
 
 
 def plan_populations(req: BuildRequest, layout: str, path: Path,
@@ -447,10 +465,7 @@ class _Build:
         if req.bc_human:
             from concordctl.zoo import bc
 
-            # the proxies are written together, so the pooled one stands for the set
-            if self.missing([f"{lay.name}/bc-pooled/final", f"{lay.name}/h-proxy/final"]
-                            + [f"{lay.name}/bc-g{k}/final" for k in range(req.bc_groups)]
-                            + [f"{lay.name}/bc-gp{k}/final" for k in range(req.bc_groups)]):
+            if bc_proxies_to_build(req, lay.name, self.have):
                 self.emit(StageStarted("bc", f"BC proxies of {lay.name} ({req.budget}): reading the human data"))
 
                 def bc_step(name, epoch, train_loss, val_loss):
@@ -461,7 +476,8 @@ class _Build:
 
                 self.save(bc.build_bc_proxies(lay.name, budget=req.budget, seed=req.seed, progress=bc_step,
                                               rules=CARROLL_RULES if req.bc_rules else None,
-                                              pair_episodes=req.bc_pair_episodes, groups=req.bc_groups))
+                                              pair_episodes=req.bc_pair_episodes, groups=req.bc_groups,
+                                              group_by=req.bc_groups_by))
                 proto = self.records[-1].stats.get("carroll_protocol")
                 if proto:
                     self.emit(CarrollProtocol(lay.name, proto))
