@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -503,11 +504,12 @@ def rotation_share(data: HumanDataset, worker: int) -> float:
     flat = obs[..., 0].reshape(len(obs), w * h).argmax(axis=1)
     pos = np.stack([flat // h, flat % h], axis=1).astype(float)
     centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+    game, seat_of, timestep = data.game[mask], data.seat[mask], data.timestep[mask]
     one_way = moves = 0
-    for g in np.unique(data.game[mask]):
+    for g in np.unique(game):
         for seat in (0, 1):
-            sel = (data.game[mask] == g) & (data.seat[mask] == seat)
-            p = pos[sel][np.argsort(data.timestep[mask][sel], kind="stable")]
+            sel = (game == g) & (seat_of == seat)
+            p = pos[sel][np.argsort(timestep[sel], kind="stable")]
             r, d = p[:-1] - centre, np.diff(p, axis=0)
             cross = r[:, 0] * d[:, 1] - r[:, 1] * d[:, 0]
             pos_n, neg_n = int((cross > 0).sum()), int((cross < 0).sum())
@@ -550,12 +552,15 @@ def worker_groups(data: HumanDataset, n_groups: int, by: str = "stay_share") -> 
     return out
 
 
+# the documented order of a build's proxies: workers, groups (fresh, then fine-tuned), pooled, h-proxy
+_PROXY_ORDER = {"bc-w": 0, "bc-g": 1, "bc-gp": 2, "bc-pooled": 3, "h-proxy": 4}
+
+
 def _proxy_rank(rec: PolicyRecord) -> int:
-    member = rec.id.split("/")[1]
-    for rank, prefix in enumerate(("bc-w", "bc-gp", "bc-g", "bc-pooled", "h-proxy")):
-        if member.startswith(prefix):
-            return (0, 2, 1, 3, 4)[rank]
-    raise ConcordError(f"not a BC proxy id: {rec.id}")
+    kind = re.match(r"bc-w|bc-gp|bc-g|bc-pooled|h-proxy", rec.id.split("/")[1])  # bc-gp before its prefix bc-g
+    if kind is None:
+        raise ConcordError(f"not a BC proxy id: {rec.id}")
+    return _PROXY_ORDER[kind.group()]
 
 
 def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
@@ -650,7 +655,7 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
             "play": rules.to_dict(),
         }
         if name.startswith("bc-g"):
-            k = int(name[len("bc-gp"):] if name.startswith("bc-gp") else name[len("bc-g"):])
+            k = int(name.removeprefix("bc-gp").removeprefix("bc-g"))
             provenance["data"]["grouping"] = {"by": group_by, "groups": grouping, "group": k}
             if tune:
                 provenance["training"]["init"] = f"{layout}/bc-pooled/final"
@@ -668,7 +673,6 @@ def build_bc_proxies(layout: str, budget: str = "quick", seed: int = 0,
                            params=to_arrays(net), provenance=provenance, stats=stats)
         rec.validate()
         records.append(rec)
-    # the documented order: workers, groups (fresh, then fine-tuned), pooled, h-proxy
     records = sorted(records, key=_proxy_rank)  # stable: each kind keeps its order
     if h_proxy:
         pooled, hp = records[-2], records[-1]
